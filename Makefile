@@ -1,0 +1,35 @@
+# Every target bootstraps its own virtual environment from constraints.txt.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test test-slow lint format bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+run: $(STAMP)  ## the main job: an episode on each task, with its animation
+	$(BIN)/softarm demo --out results/demo
+
+test: $(STAMP)  ## the fast test suite
+	$(BIN)/python -m pytest -q
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
+
+lint: $(STAMP)
+	$(BIN)/ruff check soft_shape_envs agents tests examples
+	$(BIN)/ruff format --check soft_shape_envs agents tests examples
+
+format: $(STAMP)
+	$(BIN)/ruff format soft_shape_envs agents tests examples
+	$(BIN)/ruff check --fix soft_shape_envs agents tests examples
+
+bench: $(STAMP)
+	$(BIN)/softarm bench env
+
+clean:
+	rm -rf $(VENV) .pytest_cache

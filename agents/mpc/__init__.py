@@ -1,0 +1,21 @@
+"""Condensed linear MPC on a Koopman model."""
+
+from agents.mpc.agent import KoopmanMPCAgent
+from agents.mpc.qp import (
+    CondensedMPC,
+    MPCController,
+    OSQPSolver,
+    QpsolversSolver,
+    make_solver,
+)
+from agents.mpc.settings import MPCSettings
+
+__all__ = [
+    "CondensedMPC",
+    "KoopmanMPCAgent",
+    "MPCController",
+    "MPCSettings",
+    "OSQPSolver",
+    "QpsolversSolver",
+    "make_solver",
+]

@@ -1,0 +1,250 @@
+"""Koopman-MPC agent with SB3's ``predict`` contract."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agents.koopman.edmd import KoopmanModel
+from agents.mpc.qp import CondensedMPC, MPCController, make_solver
+from agents.mpc.settings import MPCSettings
+from soft_shape_envs.layout import (
+    ACTION_DIM,
+    N_TRACKING_POINTS,
+    OBSERVATION_LAYOUT,
+    TIP_INDEX,
+)
+
+FloatArray = NDArray[np.float64]
+
+TIP_OUTPUTS = tuple(range(3 * TIP_INDEX, 3 * TIP_INDEX + 3))
+"""Rows of y (18) tracked for the tip task: point 5, xyz."""
+SHAPE_OUTPUTS = tuple(range(3, 3 * N_TRACKING_POINTS))
+"""Rows of y tracked for shape tasks: points 1..5, xyz (the base never moves)."""
+
+
+def tracked_outputs_for_goal(goal_size: int) -> tuple[int, ...]:
+    """Tracked output rows from the size of ``desired_goal`` (3: tip, 15: shape)."""
+    if goal_size == len(TIP_OUTPUTS):
+        return TIP_OUTPUTS
+    if goal_size == len(SHAPE_OUTPUTS):
+        return SHAPE_OUTPUTS
+    raise ValueError(
+        f"desired_goal has {goal_size} values; expected 3 (tip) or 15 (tracking points 1..5)"
+    )
+
+
+@dataclass
+class _History:
+    """Per-env delay coordinates: outputs [m] and inputs [N*m/m], chronological."""
+
+    outputs: FloatArray  # (d + 1, n_y)
+    inputs: FloatArray  # (d_u, m)
+
+
+class KoopmanMPCAgent:
+    """Receding-horizon control of the soft arm with a fitted Koopman model.
+
+    Each call lifts the current observation with the model's observable (delay
+    coordinates kept per env), solves the condensed QP of :mod:`agents.mpc.qp` in
+    normalised action units and returns the first action.
+
+    Args:
+        model: fitted :class:`~agents.koopman.edmd.KoopmanModel` (inputs in N*m/m).
+        settings: MPC settings; ``max_torque_density`` defaults to the value recorded
+            in the model at fit time and must match the env's action scale.
+
+    Attributes:
+        max_torque_density: action scale [N*m/m] used to convert actions to torques.
+    """
+
+    def __init__(
+        self, model: KoopmanModel, settings: MPCSettings | None = None
+    ) -> None:
+        if not model.is_fitted:
+            raise ValueError("model is not fitted: call fit() or KoopmanModel.load()")
+        if model.n_inputs != ACTION_DIM or model.n_outputs != 3 * N_TRACKING_POINTS:
+            raise ValueError(
+                f"model has {model.n_outputs} outputs and {model.n_inputs} inputs; the env "
+                f"needs {3 * N_TRACKING_POINTS} and {ACTION_DIM}"
+            )
+        self.model = model
+        self.settings = MPCSettings() if settings is None else settings
+        scale = self.settings.max_torque_density
+        if scale is None:
+            scale = model.max_torque_density
+        if scale is None:
+            raise ValueError(
+                "max_torque_density is unknown: pass MPCSettings(max_torque_density=...) "
+                "equal to the env's max_torque_density [N*m/m]"
+            )
+        self.max_torque_density = float(scale)
+        self._problems: dict[tuple[int, ...], CondensedMPC] = {}
+        self._controllers: dict[int, MPCController] = {}
+        self._histories: dict[int, _History] = {}
+        self._retired_times: list[float] = []
+        self._retired_counts = [0, 0]
+
+    @classmethod
+    def load(cls, model_path: Path | str, **settings_overrides: Any) -> KoopmanMPCAgent:
+        """Load a model file and build the agent; keyword arguments override MPCSettings."""
+        model = KoopmanModel.load(model_path)
+        return cls(model, MPCSettings().with_overrides(**settings_overrides))
+
+    # ------------------------------------------------------------------ control
+
+    def reset(self) -> None:
+        """Forget every env's history (controllers and their warm starts are kept)."""
+        self._histories.clear()
+
+    def predict(
+        self,
+        observation: Mapping[str, Any],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3 predictor contract; the policy is deterministic either way.
+
+        Args:
+            observation: the env's Dict, single (``observation`` ``(118,)``) or batched
+                (``(n_envs, 118)``, ``desired_goal`` ``(n_envs, 3 | 15)``).
+            state: passed through unchanged (no recurrent state).
+            episode_start: ``(n_envs,)`` bool; True resets that env's delay history
+                (y_{k-1} = y_k, u_{k-1} = previous action). The first call per env
+                resets too.
+            deterministic: ignored.
+
+        Returns:
+            ``(action, state)``: float32 actions ``(10,)`` or ``(n_envs, 10)`` in [-1, 1].
+        """
+        if not isinstance(observation, Mapping) or "observation" not in observation:
+            raise TypeError(
+                "observation must be the env's Dict observation with keys 'observation', "
+                "'achieved_goal', 'desired_goal'"
+            )
+        flat = np.asarray(observation["observation"], dtype=np.float64)
+        goal = np.asarray(observation["desired_goal"], dtype=np.float64)
+        single = flat.ndim == 1
+        flat = np.atleast_2d(flat)
+        goal = np.atleast_2d(goal)
+        n_envs = flat.shape[0]
+        if flat.shape[1] != OBSERVATION_LAYOUT.size or goal.shape[0] != n_envs:
+            raise ValueError(
+                f"observation must be ({OBSERVATION_LAYOUT.size},) or (n_envs, "
+                f"{OBSERVATION_LAYOUT.size}) with one desired_goal per env; got "
+                f"{flat.shape} and desired_goal {goal.shape}"
+            )
+        starts = np.zeros(n_envs, dtype=bool)
+        if episode_start is not None:
+            starts = np.broadcast_to(
+                np.asarray(episode_start, dtype=bool).ravel(), (n_envs,)
+            )
+
+        positions = OBSERVATION_LAYOUT.positions(flat).reshape(n_envs, -1)
+        previous = OBSERVATION_LAYOUT.previous_action(flat)
+        actions = np.empty((n_envs, ACTION_DIM), dtype=np.float32)
+        for i in range(n_envs):
+            history = self._update_history(
+                i, positions[i], previous[i], bool(starts[i])
+            )
+            extras = self._extras(flat[i])
+            z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
+            controller = self._controller(i, tracked_outputs_for_goal(goal.shape[1]))
+            actions[i] = controller.step(z0, goal[i], previous[i])
+        return (actions[0] if single else actions), state
+
+    def _update_history(
+        self, env_index: int, y: FloatArray, previous_action: FloatArray, start: bool
+    ) -> _History:
+        obs = self.model.observable
+        u_prev = previous_action * self.max_torque_density
+        history = self._histories.get(env_index)
+        if start or history is None:
+            history = _History(
+                outputs=np.tile(y, (obs.output_delays + 1, 1)),
+                inputs=np.tile(u_prev, (obs.input_delays, 1)),
+            )
+        else:
+            history.outputs = np.vstack([history.outputs[1:], y])
+            if obs.input_delays:
+                history.inputs = np.vstack([history.inputs[1:], u_prev])
+        self._histories[env_index] = history
+        return history
+
+    def _extras(self, flat: FloatArray) -> dict[str, FloatArray] | None:
+        sources = self.model.observable.extra_sources
+        if not sources:
+            return None
+        layout = OBSERVATION_LAYOUT
+        available = {
+            "orientations": lambda: layout.orientations(flat),
+            "velocities": lambda: flat[layout.slices["velocities"]].reshape(
+                layout.n_points, 3
+            ),
+        }
+        return {name: available[name]() for name in sources}
+
+    def _controller(self, env_index: int, tracked: tuple[int, ...]) -> MPCController:
+        controller = self._controllers.get(env_index)
+        if controller is not None and controller.problem.tracked_outputs == tracked:
+            return controller
+        if controller is not None:  # the task changed for this env: keep its stats
+            self._retired_times.extend(controller.solve_times_s)
+            self._retired_counts[0] += controller.n_solves
+            self._retired_counts[1] += controller.n_failures
+        problem = self._problems.get(tracked)
+        if problem is None:
+            A, B, C = self.model.A_, self.model.B_, self.model.C_
+            assert A is not None and B is not None and C is not None
+            problem = CondensedMPC(
+                A, B, C, tracked, self.settings, self.max_torque_density
+            )
+            self._problems[tracked] = problem
+        controller = MPCController(problem, make_solver(problem, self.settings))
+        self._controllers[env_index] = controller
+        return controller
+
+    # -------------------------------------------------------------------- stats
+
+    @property
+    def solve_times_s(self) -> list[float]:
+        """Wall time of every QP step (linear term + solve) [s], all envs."""
+        times = list(self._retired_times)
+        for controller in self._controllers.values():
+            times.extend(controller.solve_times_s)
+        return times
+
+    @property
+    def stats(self) -> dict[str, float | int]:
+        """Solve count, solver failures (fallback to the previous action), times [ms]."""
+        times = np.asarray(self.solve_times_s)
+        n_solves = self._retired_counts[0] + sum(
+            c.n_solves for c in self._controllers.values()
+        )
+        n_failures = self._retired_counts[1] + sum(
+            c.n_failures for c in self._controllers.values()
+        )
+        return {
+            "n_solves": int(n_solves),
+            "n_failures": int(n_failures),
+            "median_solve_ms": float(np.median(times) * 1e3)
+            if times.size
+            else float("nan"),
+            "p95_solve_ms": float(np.percentile(times, 95) * 1e3)
+            if times.size
+            else float("nan"),
+        }
+
+    def reset_stats(self) -> None:
+        """Clear solve counts and times."""
+        self._retired_times.clear()
+        self._retired_counts = [0, 0]
+        for controller in self._controllers.values():
+            controller.n_solves = controller.n_failures = 0
+            controller.solve_times_s.clear()

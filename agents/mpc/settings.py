@@ -1,0 +1,116 @@
+"""Settings of the Koopman MPC (one frozen dataclass, validated on construction)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Weights, horizon and solver options of :class:`~agents.mpc.agent.KoopmanMPCAgent`.
+
+    The QP works in normalised action units v in [-1, 1] (torque density
+    ``v * max_torque_density`` [N*m/m]); position errors are in metres. Cost::
+
+        sum_{i=1..Nh} w_i * tracking_weight * ||y_i - r||^2               [m^2]
+        + input_weight      * sum_i ||v_i||^2
+        + input_rate_weight * sum_i ||v_i - v_{i-1}||^2   (v_{-1} = last applied action)
+        + null_input_weight * sum_i ||P_null v_i||^2
+
+    with ``w_Nh = terminal_weight_factor`` and 1 otherwise. ``P_null`` projects onto
+    input directions that do not move the tracked points at the end of the horizon
+    (non-trivial for the tip task: 10 inputs, 3 tracked coordinates); without it those
+    directions drift where the model is wrong.
+
+    Attributes:
+        horizon: prediction horizon Nh [control steps].
+        tracking_weight: Q [1/m^2], scalar, same for every tracked coordinate.
+        input_weight: R on normalised actions; keep tiny (large R leaves offsets).
+        input_rate_weight: penalty on action changes, including the change from the
+            last applied action; stops bang-bang chatter once converged.
+        null_input_weight: penalty on the input components that do not affect the
+            tracked points (see above).
+        terminal_weight_factor: multiplies the tracking weight at step Nh.
+        solver: ``"osqp"`` (used directly: set up once, warm started) or any
+            ``qpsolvers`` solver name such as ``"proxqp"``, ``"quadprog"``, ``"daqp"``.
+        max_torque_density: action scale [N*m/m]; ``None`` takes it from the model's
+            metadata (recorded at fit time) and fails if that is missing too.
+        eps_abs: OSQP absolute tolerance (on the cost normalised to unit Hessian diagonal).
+        eps_rel: OSQP relative tolerance.
+        max_iter: OSQP iteration limit; hitting it counts as a solver failure.
+        check_termination: OSQP checks convergence every this many iterations (its
+            default 25 makes every warm-started solve cost at least 25 iterations,
+            about 1.3 ms at this size; 5 gives about 0.5 ms).
+        polish: OSQP solution polishing (more accurate, slower).
+        warm_start: start each solve from the previous solution shifted one step.
+    """
+
+    horizon: int = 25
+    tracking_weight: float = 1.0
+    input_weight: float = 1e-6
+    input_rate_weight: float = 1e-4
+    null_input_weight: float = 1e-4
+    terminal_weight_factor: float = 1.0
+    solver: str = "osqp"
+    max_torque_density: float | None = None
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
+    max_iter: int = 4000
+    check_termination: int = 5
+    polish: bool = False
+    warm_start: bool = True
+
+    def __post_init__(self) -> None:
+        _check_int("horizon", self.horizon, low=1)
+        _check_int("max_iter", self.max_iter, low=1)
+        _check_int("check_termination", self.check_termination, low=1)
+        _check_float("tracking_weight", self.tracking_weight, strictly_positive=True)
+        for name in (
+            "input_weight",
+            "input_rate_weight",
+            "null_input_weight",
+            "terminal_weight_factor",
+        ):
+            _check_float(name, getattr(self, name), strictly_positive=False)
+        if self.input_weight == 0 and self.input_rate_weight == 0:
+            raise ValueError(
+                "input_weight and input_rate_weight are both 0: the QP Hessian may be singular"
+            )
+        for name in ("eps_abs", "eps_rel"):
+            _check_float(name, getattr(self, name), strictly_positive=True)
+        if self.max_torque_density is not None:
+            _check_float(
+                "max_torque_density", self.max_torque_density, strictly_positive=True
+            )
+        if not isinstance(self.solver, str) or not self.solver:
+            raise ValueError(
+                f"solver must be a non-empty solver name, got {self.solver!r}"
+            )
+        for name in ("polish", "warm_start"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")  # noqa: TRY004 (contract: ValueError naming the field)
+
+    def with_overrides(self, **overrides: Any) -> MPCSettings:
+        """Copy with some fields replaced; unknown names raise ``ValueError``."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown MPCSettings fields {unknown}; known: {sorted(known)}"
+            )
+        return replace(self, **overrides)
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+def _check_float(name: str, value: Any, strictly_positive: bool) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number, got {value!r}")  # noqa: TRY004
+    if not math.isfinite(value) or value < 0 or (strictly_positive and value == 0):
+        bound = "> 0" if strictly_positive else ">= 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")

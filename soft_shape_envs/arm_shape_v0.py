@@ -1,0 +1,370 @@
+"""``SoftArmShape-v0``: shape control of a PyElastica soft arm (one env class, one file)."""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from soft_shape_envs.actuation import SplineTorqueMap
+from soft_shape_envs.config import RodConfig
+from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
+from soft_shape_envs.physics import ArmSimulator
+from soft_shape_envs.targets import (
+    LETTERS,
+    NAMED_TARGETS,
+    PAPER_TIP_TARGET_M,
+    Target,
+    custom_target,
+    letter_target,
+    random_target,
+    tip_target,
+)
+
+DEFAULT_MAX_TORQUE_DENSITY = 1000.0
+RenderMode = Literal["rgb_array", "human"]
+
+
+class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32]]):
+    """Control the shape of a soft arm: a clamped Cosserat rod simulated by PyElastica.
+
+    ## Description
+
+    The arm of Singh, Sun & Zhao, "Controlling the Shape of Soft Robots Using the
+    Koopman Operator" (ACC 2023), Table I: one Cosserat rod of length 1 m and radius
+    0.05 m (density 1000 kg/m^3, E = 1e7 Pa, Poisson ratio 0.5), base clamped at the
+    origin, pointing up (+z), integrated by PositionVerlet at dt = 1e-4 s with
+    PyElastica's ``AnalyticalLinearDamper(damping_constant=10)``. Each ``step`` holds the
+    action for one control period Ts = 0.01 s (100 substeps). Six tracking points sit
+    equally spaced on the arm, base included. The goal is to bring the tip (task
+    ``"tip"``) or tracking points 1..5 (every other task) to a target.
+
+    ## Action Space
+
+    ``Box(-1, 1, (10,), float32)``: the control points of two torque-density splines,
+    multiplied by ``max_torque_density`` [N*m/m]. Each spline is a natural cubic spline
+    through 7 equally spaced knots on the arm: zero at the base, the 5 control points,
+    zero at the tip. The torque acts about the local (material) frame axes; no twist.
+
+    | Num | Action                                            | Unit          |
+    |-----|---------------------------------------------------|---------------|
+    | 0-4 | torque density about the local normal d1, knots 1-5 (base to tip) | max_torque_density |
+    | 5-9 | torque density about the local binormal d2, knots 1-5 | max_torque_density |
+
+    Finite actions outside [-1, 1] are clipped; NaN, inf or a wrong shape raise
+    ``ValueError``. Torque about d1 bends the arm in the y-z plane, about d2 in x-z.
+
+    ## Observation Space
+
+    A ``Dict`` following Gymnasium-Robotics' GoalEnv convention (all float32):
+
+    | Key             | Shape              | Content |
+    |-----------------|--------------------|---------|
+    | `observation`   | (118,)             | the tracking points' poses (Eq. 1 of the paper), rates and the previous action; layout below |
+    | `achieved_goal` | (15,) or (3,)      | tracked points now [m]: points 1..5 (shape tasks) or the tip (tip task), xyz flattened |
+    | `desired_goal`  | same as achieved   | the target [m] |
+
+    Layout of `observation` (``soft_shape_envs.layout.OBSERVATION_LAYOUT`` gives slices):
+
+    | Slice   | Block                | Shape      | Unit / frame |
+    |---------|----------------------|------------|--------------|
+    | 0-17    | positions p_i        | (6, 3)     | m, lab |
+    | 18-71   | orientations R_i     | (6, 3, 3)  | columns d1, d2, d3 in the lab frame |
+    | 72-89   | velocities           | (6, 3)     | m/s, lab |
+    | 90-107  | angular velocities   | (6, 3)     | rad/s, material frame |
+    | 108-117 | previous action      | (10,)      | [-1, 1] |
+
+    ## Rewards
+
+    ``reward = reward_tracking + reward_ctrl`` with
+
+    - ``reward_tracking = -sum_i ||p_i - p_i_ref||^2`` over the tracked points [m^2]
+      (the paper's Eq. 2a),
+    - ``reward_ctrl = -ctrl_cost_weight * ||a||^2`` (a = the clipped action).
+
+    Both terms are in ``info``. ``compute_reward(achieved_goal, desired_goal, info)``
+    recomputes the reward for a batch (it takes ``reward_ctrl`` from ``info``).
+    ``info`` also holds ``tracking_error_m`` (mean Euclidean error over the tracked
+    points), ``is_success`` (``tracking_error_m < success_threshold_m``), ``diverged``
+    and ``time_s``.
+
+    ## Starting State
+
+    The straight rest shape (tip at [0, 0, 1]) at rest, zero previous action. ``reset``
+    is deterministic except for ``target="random"``, whose target is drawn from the seed.
+
+    ## Episode End
+
+    Truncation after ``max_episode_steps`` steps (300, i.e. 3 s, set by the
+    registration). Termination only on a numerical blow-up (NaN, inf, positions beyond
+    2 L or speeds beyond 1e3 m/s): ``info["diverged"] = True``, the last finite
+    observation is returned, never NaN.
+
+    ## Arguments
+
+    | Parameter            | Type                    | Default           | Description |
+    |----------------------|-------------------------|-------------------|-------------|
+    | `target`             | str or (5, 3) array     | `"tip"`           | `"tip"`, `"C"`, `"S"`, `"U"` (inverted U), `"random"` or (5, 3) positions [m] of tracking points 1..5 |
+    | `tip_target`         | 3 floats                | `(0.1, 0.2, 0.3)` | the tip set point [m] of `target="tip"` (the paper's) |
+    | `max_torque_density` | float                   | `1000.0`          | torque density [N*m/m] of a control point at action 1 |
+    | `ctrl_cost_weight`   | float                   | `0.0001`          | weight of the action penalty |
+    | `success_threshold_m`| float                   | `0.01`            | `is_success` threshold on `tracking_error_m` [m] |
+    | `random_target_scale`| float                   | `0.3`             | `target="random"`: constant actions uniform in [-scale, scale]^10 |
+    | `rod_config`         | RodConfig or None       | `None`            | the arm; None is Table I with 50 elements |
+    | `render_mode`        | str or None             | `None`            | `"rgb_array"` or `"human"` |
+    | `**rod_overrides`    | RodConfig fields        |                   | e.g. `n_elements=20`, `gravity=True`, `damping_model="uniform"` |
+
+    Why 1000 N*m/m: the paper's tip target [0.1, 0.2, 0.3] lies 0.37 m from the base,
+    so the arm must curl through about 250 degrees. Its closest steady state is 6.3 cm
+    away at a 600 N*m/m bound and exact from 800 N*m/m; 1000 leaves margin. The letter
+    references need at most 600 N*m/m (``data/letters.json``). Large torques are stable at
+    dt = 1e-4 up to about 1500 N*m/m.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
+
+    def __init__(
+        self,
+        target: str | NDArray[np.floating] = "tip",
+        tip_target: tuple[float, float, float] = PAPER_TIP_TARGET_M,
+        max_torque_density: float = DEFAULT_MAX_TORQUE_DENSITY,
+        ctrl_cost_weight: float = 1e-4,
+        success_threshold_m: float = 0.01,
+        random_target_scale: float = 0.3,
+        rod_config: RodConfig | None = None,
+        render_mode: RenderMode | None = None,
+        **rod_overrides: Any,
+    ) -> None:
+        self.rod_config = _rod_config(rod_config, rod_overrides)
+        _check_positive("max_torque_density", max_torque_density)
+        _check_non_negative("ctrl_cost_weight", ctrl_cost_weight)
+        _check_positive("success_threshold_m", success_threshold_m)
+        _check_positive("random_target_scale", random_target_scale)
+        if random_target_scale > 1.0:
+            raise ValueError(f"random_target_scale must be <= 1, got {random_target_scale}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.max_torque_density = float(max_torque_density)
+        self.ctrl_cost_weight = float(ctrl_cost_weight)
+        self.success_threshold_m = float(success_threshold_m)
+        self.random_target_scale = float(random_target_scale)
+        self.render_mode = render_mode
+        self.target_spec = _parse_target(target)
+        self._tip_target = tip_target
+        self.target = self._make_target(np.random.default_rng(0))
+
+        self._sim = ArmSimulator(self.rod_config)
+        self._torque_map = SplineTorqueMap(
+            self.rod_config.n_elements, self.rod_config.length_m, self.max_torque_density
+        )
+        self._substeps = self.rod_config.substeps_per_control
+        self._tracked = np.array(self.target.tracked_indices)
+        goal_dim = 3 * len(self._tracked)
+        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(-np.inf, np.inf, (OBSERVATION_LAYOUT.size,), np.float32),
+                "achieved_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),
+                "desired_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),
+            }
+        )
+        self._previous_action = np.zeros(ACTION_DIM)
+        self._last_obs: dict[str, NDArray[np.float32]] | None = None
+        self._renderer: Any = None
+
+    # -- task ---------------------------------------------------------------------------
+
+    def _make_target(self, rng: np.random.Generator) -> Target:
+        spec = self.target_spec
+        if isinstance(spec, np.ndarray):
+            return custom_target(spec)
+        if spec == "tip":
+            return tip_target(self._tip_target)
+        if spec in LETTERS:
+            return letter_target(spec, self.rod_config, self.max_torque_density)
+        return random_target(
+            self.rod_config, self.max_torque_density, rng, self.random_target_scale
+        )
+
+    # -- gymnasium API ------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
+        super().reset(seed=seed)
+        if isinstance(self.target_spec, str) and self.target_spec == "random":
+            self.target = self._make_target(self.np_random)
+        self._sim.reset()
+        self._previous_action = np.zeros(ACTION_DIM)
+        observation = self._observation()
+        self._last_obs = observation
+        info = self._info(observation, reward_ctrl=0.0, diverged=False)
+        if self.render_mode == "human":
+            self.render()
+        return _copy_obs(observation), info
+
+    def step(
+        self, action: NDArray[np.floating]
+    ) -> tuple[dict[str, NDArray[np.float32]], float, bool, bool, dict[str, Any]]:
+        if self._last_obs is None:
+            raise RuntimeError("call reset() before step()")
+        clipped = self._check_action(action)
+        self._torque_map.element_torques(clipped, self._sim.element_torques)
+        self._sim.advance(self._substeps)
+        self._previous_action = clipped
+        reward_ctrl = -self.ctrl_cost_weight * float(clipped @ clipped)
+        diverged = self._sim.is_diverged()
+        if diverged:
+            observation = self._last_obs  # never hand NaN to the agent
+        else:
+            observation = self._observation()
+            self._last_obs = observation
+        info = self._info(observation, reward_ctrl, diverged)
+        reward = float(
+            self.compute_reward(observation["achieved_goal"], observation["desired_goal"], info)
+        )
+        if self.render_mode == "human":
+            self.render()
+        return _copy_obs(observation), reward, diverged, False, info
+
+    def compute_reward(
+        self,
+        achieved_goal: NDArray[np.floating],
+        desired_goal: NDArray[np.floating],
+        info: dict[str, Any] | list[dict[str, Any]] | NDArray[Any] | None,
+    ) -> NDArray[np.float64] | float:
+        """Reward for (a batch of) goals: equals ``step``'s reward for the same transition.
+
+        Args:
+            achieved_goal: (..., goal_dim) tracked points [m].
+            desired_goal: (..., goal_dim) targets [m].
+            info: the step's info, a sequence of infos (one per batch row), or None
+                (no control term).
+        """
+        tracking = _tracking_reward(np.asarray(achieved_goal), np.asarray(desired_goal))
+        if info is None:
+            return tracking
+        if isinstance(info, dict):
+            ctrl: Any = info["reward_ctrl"]
+        else:
+            ctrl = np.array([item["reward_ctrl"] for item in info], dtype=np.float64)
+        return tracking + ctrl
+
+    def render(self) -> NDArray[np.uint8] | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        from soft_shape_envs.render import ArmRenderer
+
+        if self._renderer is None:
+            self._renderer = ArmRenderer(
+                self.rod_config.length_m, human=self.render_mode == "human"
+            )
+        frame: NDArray[np.uint8] = self._renderer.draw(
+            centreline_m=self._sim.rod.position_collection.T,
+            tracking_m=self._sim.tracking()[0],
+            target_m=self.target.points_m,
+            time_s=self._sim.time_s,
+        )
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- helpers -----------------------------------------------------------------------
+
+    def _check_action(self, action: NDArray[np.floating]) -> NDArray[np.float64]:
+        array = np.asarray(action, dtype=np.float64)
+        if array.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},), got {array.shape}")
+        if not np.isfinite(array).all():
+            raise ValueError(f"action must be finite, got {array.tolist()}")
+        return np.clip(array, -1.0, 1.0)
+
+    def _observation(self) -> dict[str, NDArray[np.float32]]:
+        positions, orientations, velocities, omegas = self._sim.tracking()
+        flat = OBSERVATION_LAYOUT.pack(
+            positions, orientations, velocities, omegas, self._previous_action
+        )
+        return {
+            "observation": flat,
+            "achieved_goal": positions[self._tracked].reshape(-1).astype(np.float32),
+            "desired_goal": self.target.goal,
+        }
+
+    def _info(
+        self, observation: dict[str, NDArray[np.float32]], reward_ctrl: float, diverged: bool
+    ) -> dict[str, Any]:
+        achieved, desired = observation["achieved_goal"], observation["desired_goal"]
+        errors = np.linalg.norm(
+            achieved.reshape(-1, 3).astype(np.float64) - desired.reshape(-1, 3), axis=1
+        )
+        tracking_error = float(errors.mean())
+        return {
+            "reward_tracking": float(_tracking_reward(achieved, desired)),
+            "reward_ctrl": reward_ctrl,
+            "tracking_error_m": tracking_error,
+            "point_errors_m": errors,
+            "is_success": bool(tracking_error < self.success_threshold_m),
+            "diverged": diverged,
+            "time_s": self._sim.time_s,
+        }
+
+
+def _tracking_reward(
+    achieved_goal: NDArray[np.floating], desired_goal: NDArray[np.floating]
+) -> NDArray[np.float64] | float:
+    squared = (np.asarray(achieved_goal, np.float64) - np.asarray(desired_goal, np.float64)) ** 2
+    total = -np.sum(squared, axis=-1)
+    return float(total) if np.ndim(total) == 0 else total
+
+
+def _copy_obs(observation: dict[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
+    return {key: value.copy() for key, value in observation.items()}
+
+
+def _parse_target(target: Any) -> str | NDArray[np.float64]:
+    if isinstance(target, str):
+        if target not in NAMED_TARGETS:
+            raise ValueError(
+                f"target must be one of {NAMED_TARGETS} or a (5, 3) array, got {target!r}"
+            )
+        return target
+    return custom_target(np.asarray(target, dtype=np.float64)).points_m
+
+
+def _rod_config(base: RodConfig | None, overrides: dict[str, Any]) -> RodConfig:
+    config = base if base is not None else RodConfig()
+    if not overrides:
+        return config
+    known = {f.name for f in fields(RodConfig)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(
+            f"unknown argument(s) {unknown}: not an env argument nor a RodConfig field "
+            f"({sorted(known)})"
+        )
+    return replace(config, **overrides)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+def _check_non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")

@@ -1,0 +1,114 @@
+"""Task targets: the tip set point, the letters C / S / U, custom and random shapes.
+
+Shape targets are the 5 non-base tracking points (5, 3) [m]; the tip target is one
+point (3,) [m]. The letters are *physics steady states*: a shooting method
+(``soft_shape_envs.shapes``) found the constant action whose static equilibrium best
+matches each letter curve; ``data/letters.json`` ships that action, the curve it was
+fitted to and the fit residual. At construction the env recomputes the steady state of
+the shipped action on its own rod (closed-form statics, milliseconds), so a letter is
+reachable by construction on every rod configuration, not only the default one.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from soft_shape_envs.config import RodConfig
+from soft_shape_envs.statics import steady_tracking_points
+
+TaskKind = Literal["tip", "shape"]
+LETTERS = ("C", "S", "U")
+NAMED_TARGETS = ("tip", *LETTERS, "random")
+PAPER_TIP_TARGET_M = (0.1, 0.2, 0.3)
+LETTERS_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Target:
+    """A task's goal.
+
+    Attributes:
+        name: ``"tip"``, ``"C"``, ``"S"``, ``"U"``, ``"custom"`` or ``"random"``.
+        kind: ``"tip"`` tracks the tip only; ``"shape"`` tracks points 1..5.
+        points_m: (1, 3) for the tip task, (5, 3) for shape tasks [m].
+        action: the constant action whose steady state is the target, if known.
+    """
+
+    name: str
+    kind: TaskKind
+    points_m: NDArray[np.float64]
+    action: NDArray[np.float64] | None = None
+
+    @property
+    def tracked_indices(self) -> list[int]:
+        """Tracking-point indices the task scores (0 is the fixed base)."""
+        return [5] if self.kind == "tip" else [1, 2, 3, 4, 5]
+
+    @property
+    def goal(self) -> NDArray[np.float32]:
+        """The flat ``desired_goal`` vector."""
+        return self.points_m.reshape(-1).astype(np.float32)
+
+
+@lru_cache(maxsize=1)
+def letter_library() -> dict[str, Any]:
+    """The shipped letter references (``soft_shape_envs/data/letters.json``)."""
+    text = resources.files("soft_shape_envs").joinpath("data/letters.json").read_text()
+    data: dict[str, Any] = json.loads(text)
+    if data.get("format_version") != LETTERS_FORMAT_VERSION:
+        raise ValueError(
+            f"letters.json format_version {data.get('format_version')}, "
+            f"expected {LETTERS_FORMAT_VERSION}"
+        )
+    return data
+
+
+def letter_target(letter: str, config: RodConfig, max_torque_density: float) -> Target:
+    """The steady state, on ``config``, of the action shipped for ``letter``."""
+    entry = letter_library()["letters"][letter]
+    torque_densities = np.asarray(entry["torque_densities_n_m_per_m"], dtype=np.float64)
+    action = torque_densities / max_torque_density
+    if np.abs(action).max() > 1.0 + 1e-9:
+        raise ValueError(
+            f"target {letter!r} needs control-point torques up to "
+            f"{np.abs(torque_densities).max():.0f} N*m/m, above max_torque_density="
+            f"{max_torque_density:g}"
+        )
+    points = steady_tracking_points(config, action, max_torque_density)[1:]
+    return Target(name=letter, kind="shape", points_m=points, action=action)
+
+
+def random_target(
+    config: RodConfig,
+    max_torque_density: float,
+    rng: np.random.Generator,
+    action_scale: float,
+) -> Target:
+    """Steady state of a random constant action, uniform in [-scale, scale]^10."""
+    action = rng.uniform(-action_scale, action_scale, size=10)
+    points = steady_tracking_points(config, action, max_torque_density)[1:]
+    return Target(name="random", kind="shape", points_m=points, action=action)
+
+
+def tip_target(point_m: NDArray[np.floating] | tuple[float, float, float]) -> Target:
+    point = np.asarray(point_m, dtype=np.float64)
+    if point.shape != (3,) or not np.isfinite(point).all():
+        raise ValueError(f"tip_target must be 3 finite coordinates [m], got {point_m!r}")
+    return Target(name="tip", kind="tip", points_m=point.reshape(1, 3))
+
+
+def custom_target(points_m: NDArray[np.floating]) -> Target:
+    points = np.asarray(points_m, dtype=np.float64)
+    if points.shape != (5, 3) or not np.isfinite(points).all():
+        raise ValueError(
+            "target array must be (5, 3) finite positions [m] of tracking points 1..5, "
+            f"got shape {points.shape}"
+        )
+    return Target(name="custom", kind="shape", points_m=points)

@@ -1,0 +1,136 @@
+"""Synthetic plants and observations for the agents tests (no PyElastica)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from agents.koopman.edmd import KoopmanModel
+from soft_shape_envs.layout import OBSERVATION_LAYOUT
+
+FloatArray = NDArray[np.float64]
+N_Y, N_U = 18, 10
+
+
+@dataclass(frozen=True)
+class DelayPlant:
+    """``y_{k+1} = A1 y_k + A2 y_{k-1} + B1 u_k + B2 u_{k-1} + c``, at rest before k = 0."""
+
+    A1: FloatArray
+    A2: FloatArray
+    B1: FloatArray
+    B2: FloatArray
+    c: FloatArray
+    y_rest: FloatArray
+
+    def simulate(self, inputs: FloatArray, y_init: FloatArray | None = None) -> FloatArray:
+        """Outputs ``(T + 1, n_y)`` for inputs ``(T, m)``, starting from y_init at rest."""
+        y = self.y_rest if y_init is None else y_init
+        outputs = np.empty((inputs.shape[0] + 1, y.size))
+        outputs[0] = y
+        y_prev, u_prev = y, np.zeros(inputs.shape[1])
+        for k, u in enumerate(inputs):
+            y_next = self.A1 @ y + self.A2 @ y_prev + self.B1 @ u + self.B2 @ u_prev + self.c
+            y_prev, y, u_prev = y, y_next, u
+            outputs[k + 1] = y
+        return outputs
+
+    def step(self, y: FloatArray, y_prev: FloatArray, u: FloatArray, u_prev: FloatArray) -> FloatArray:
+        return self.A1 @ y + self.A2 @ y_prev + self.B1 @ u + self.B2 @ u_prev + self.c
+
+
+def random_delay_plant(rng: np.random.Generator) -> DelayPlant:
+    """A generic stable plant with output and input delays, exactly in the d = 1 lift."""
+    A1 = rng.normal(size=(N_Y, N_Y)) * 0.35 / np.sqrt(N_Y)
+    A2 = rng.normal(size=(N_Y, N_Y)) * 0.2 / np.sqrt(N_Y)
+    B1 = rng.normal(size=(N_Y, N_U)) * 1e-3
+    B2 = rng.normal(size=(N_Y, N_U)) * 5e-4
+    c = rng.normal(size=N_Y) * 0.1
+    y_rest = np.linalg.solve(np.eye(N_Y) - A1 - A2, c)
+    return DelayPlant(A1, A2, B1, B2, c, y_rest)
+
+
+def arm_like_plant(rng: np.random.Generator, max_torque_density: float) -> DelayPlant:
+    """A damped second-order plant shaped like the arm: base fixed, straight rest shape.
+
+    Steady state ``y = y_rest + G u`` with u in N*m/m; a unit action moves points by
+    a few centimetres.
+    """
+    y_rest = np.zeros(N_Y)
+    y_rest[2::3] = np.linspace(0.0, 1.0, 6)
+    gain = rng.normal(size=(N_Y, N_U)) * 0.03 / max_torque_density
+    gain[:3] = 0.0  # the clamped base never moves
+    a, b = 0.1, 0.4  # poles 0.5 and 0.8 per control step
+    eye = np.eye(N_Y)
+    return DelayPlant(
+        A1=(1 - a + b) * eye,
+        A2=-b * eye,
+        B1=a * gain,
+        B2=np.zeros((N_Y, N_U)),
+        c=a * y_rest,
+        y_rest=y_rest,
+    )
+
+
+def piecewise_constant_inputs(
+    rng: np.random.Generator, n_steps: int, hold: int, amplitude: float
+) -> FloatArray:
+    """Random inputs ``(n_steps, 10)`` re-drawn every ``hold`` steps in [-amplitude, amplitude]."""
+    n_blocks = -(-n_steps // hold)
+    return np.repeat(rng.uniform(-amplitude, amplitude, size=(n_blocks, N_U)), hold, axis=0)[
+        :n_steps
+    ]
+
+
+def make_observation(
+    y: FloatArray, previous_action: FloatArray, desired_goal: FloatArray
+) -> dict[str, NDArray[np.float32]]:
+    """An env-like Dict observation for tracking-point outputs ``y`` (18,) [m]."""
+    positions = np.asarray(y).reshape(6, 3)
+    flat = OBSERVATION_LAYOUT.pack(
+        positions=positions,
+        orientations=np.tile(np.eye(3), (6, 1, 1)),
+        velocities=np.zeros((6, 3)),
+        angular_velocities=np.zeros((6, 3)),
+        previous_action=previous_action,
+    )
+    goal = np.asarray(desired_goal, dtype=np.float32)
+    achieved = positions[5] if goal.size == 3 else positions[1:].ravel()
+    return {
+        "observation": flat,
+        "achieved_goal": np.asarray(achieved, dtype=np.float32),
+        "desired_goal": goal,
+    }
+
+
+MAX_TORQUE = 200.0
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def arm_plant() -> DelayPlant:
+    return arm_like_plant(np.random.default_rng(7), MAX_TORQUE)
+
+
+@pytest.fixture
+def arm_model(arm_plant: DelayPlant) -> KoopmanModel:
+    """Koopman model fitted to the arm-like plant (exact in the lift), inputs in N*m/m."""
+    data_rng = np.random.default_rng(8)
+    data = []
+    for _ in range(4):
+        inputs = piecewise_constant_inputs(data_rng, 300, 30, MAX_TORQUE)
+        data.append((arm_plant.simulate(inputs), inputs))
+    return KoopmanModel().fit(data, max_torque_density=MAX_TORQUE)
+
+
+@pytest.fixture
+def observation_factory() -> Callable[..., dict[str, NDArray[np.float32]]]:
+    return make_observation

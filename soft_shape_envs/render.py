@@ -72,3 +72,41 @@ class ArmRenderer:
     def close(self) -> None:
         if self._human:
             self._plt.close(self._figure)
+
+
+def plot_letters(document: dict[str, Any], path: Any) -> None:
+    """Figure of the letter references: the steady shape, its tracking points, the curve."""
+    from matplotlib.figure import Figure
+
+    from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.shapes import LETTER_CURVES, curve_points
+    from soft_shape_envs.statics import equilibrium_from_element_torques
+    from soft_shape_envs.actuation import SplineTorqueMap
+
+    config = RodConfig.from_dict(document["rod_config"])
+    letters = document["letters"]
+    figure = Figure(figsize=(4 * len(letters), 4.2), dpi=100)
+    for k, (name, entry) in enumerate(letters.items()):
+        ax = figure.add_subplot(1, len(letters), k + 1)
+        torques = np.zeros((3, config.n_elements))
+        SplineTorqueMap(config.n_elements, config.length_m, 1.0).element_torques(
+            np.asarray(entry["torque_densities_n_m_per_m"]), torques
+        )
+        nodes, _ = equilibrium_from_element_torques(config, torques)
+        curve = curve_points(LETTER_CURVES[name], config)
+        points = np.asarray(entry["tracking_points_m"])
+        ax.plot(curve[:, 0], curve[:, 2], "--", color="gray", label="letter curve")
+        ax.plot(nodes[0], nodes[2], color="tab:green", linewidth=4, label="steady state")
+        ax.scatter(points[:, 0], points[:, 2], color="gold", edgecolor="k", zorder=3,
+                   label="tracking points")
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}: residual {entry['mean_residual_tracking_points_m'] * 100:.1f} cm")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("z [m]")
+        if k == 0:
+            ax.legend(fontsize=7)
+    from pathlib import Path
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
+    figure.savefig(path)

@@ -134,3 +134,13 @@ def arm_model(arm_plant: DelayPlant) -> KoopmanModel:
 @pytest.fixture
 def observation_factory() -> Callable[..., dict[str, NDArray[np.float32]]]:
     return make_observation
+
+
+@pytest.fixture
+def delay_plant(rng: np.random.Generator) -> DelayPlant:
+    return random_delay_plant(rng)
+
+
+@pytest.fixture
+def input_factory() -> Callable[..., FloatArray]:
+    return piecewise_constant_inputs

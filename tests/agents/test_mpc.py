@@ -1,0 +1,371 @@
+"""Condensed QP, settings, fallback, and the Koopman-MPC agent's predictor contract."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agents import KoopmanMPCAgent, KoopmanModel, Predictor
+from agents.mpc.agent import SHAPE_OUTPUTS, TIP_OUTPUTS
+from agents.mpc.qp import (
+    CondensedMPC,
+    MPCController,
+    OSQPSolver,
+    QPResult,
+    QpsolversSolver,
+    make_solver,
+)
+from agents.mpc.settings import MPCSettings
+
+SCALE = 200.0  # conftest.MAX_TORQUE
+TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True, "max_iter": 200000}
+
+
+def _problem(model: KoopmanModel, tracked: tuple[int, ...], **kwargs: Any) -> CondensedMPC:
+    settings = MPCSettings(max_torque_density=SCALE, **kwargs)
+    assert model.A_ is not None and model.B_ is not None and model.C_ is not None
+    return CondensedMPC(model.A_, model.B_, model.C_, tracked, settings, SCALE)
+
+
+def _state(model: KoopmanModel, plant: Any) -> np.ndarray:
+    return model.lift_initial(np.stack([plant.y_rest, plant.y_rest]), np.zeros(10))
+
+
+# ----------------------------------------------------------------------- settings
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("horizon", 0),
+        ("horizon", 2.5),
+        ("tracking_weight", 0.0),
+        ("input_weight", -1e-6),
+        ("input_rate_weight", float("nan")),
+        ("terminal_weight_factor", float("inf")),
+        ("solver", ""),
+        ("max_torque_density", 0.0),
+        ("eps_abs", 0.0),
+        ("max_iter", 0),
+        ("check_termination", 0),
+        ("polish", 1),
+    ],
+)
+def test_bad_settings_raise_value_error_naming_the_field(field: str, value: Any) -> None:
+    with pytest.raises(ValueError, match=field):
+        MPCSettings(**{field: value})
+
+
+def test_settings_overrides_reject_unknown_fields() -> None:
+    assert MPCSettings().with_overrides(horizon=10).horizon == 10
+    with pytest.raises(ValueError, match="horizn"):
+        MPCSettings().with_overrides(horizn=10)
+
+
+# ---------------------------------------------------------------------- condensed QP
+
+
+def test_condensed_predictions_equal_model_rollout(arm_model: KoopmanModel, arm_plant: Any) -> None:
+    problem = _problem(arm_model, SHAPE_OUTPUTS, horizon=8)
+    rng = np.random.default_rng(0)
+    z0 = _state(arm_model, arm_plant) + rng.normal(size=47) * 1e-2
+    plan = rng.uniform(-1, 1, size=(8, 10))
+    rollout = arm_model.rollout(z0, plan * SCALE)[1:, list(SHAPE_OUTPUTS)]
+    np.testing.assert_allclose(problem.predict_tracked(z0, plan.ravel()), rollout, atol=1e-12)
+
+
+def _least_squares_plan(
+    model: KoopmanModel,
+    z0: np.ndarray,
+    reference: np.ndarray,
+    v_last: np.ndarray,
+    tracked: tuple[int, ...],
+    settings: MPCSettings,
+    null_projector: np.ndarray,
+) -> np.ndarray:
+    """The MPC cost written as one big least-squares problem, built from rollouts."""
+    nh, m = settings.horizon, 10
+    n = nh * m
+    base = model.rollout(z0, np.zeros((nh, m)))[1:, list(tracked)].ravel()
+    columns = []
+    for j in range(n):
+        plan = np.zeros(n)
+        plan[j] = 1.0
+        response = model.rollout(z0, plan.reshape(nh, m) * SCALE)[1:, list(tracked)].ravel()
+        columns.append(response - base)
+    theta = np.array(columns).T
+    weights = np.full(nh, settings.tracking_weight)
+    weights[-1] *= settings.terminal_weight_factor
+    sqrt_w = np.sqrt(np.repeat(weights, len(tracked)))
+    diff = np.eye(n) - np.eye(n, k=-m)
+    anchor = np.zeros(n)
+    anchor[:m] = v_last
+    rows = [
+        sqrt_w[:, None] * theta,
+        np.sqrt(settings.input_weight) * np.eye(n),
+        np.sqrt(settings.input_rate_weight) * diff,
+        np.sqrt(settings.null_input_weight) * np.kron(np.eye(nh), null_projector),
+    ]
+    rhs = [
+        sqrt_w * (np.tile(reference, nh) - base),
+        np.zeros(n),
+        np.sqrt(settings.input_rate_weight) * anchor,
+        np.zeros(n),
+    ]
+    plan, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
+    return plan
+
+
+@pytest.mark.parametrize("tracked", [SHAPE_OUTPUTS, TIP_OUTPUTS])
+def test_unconstrained_solution_equals_direct_least_squares(
+    arm_model: KoopmanModel, arm_plant: Any, tracked: tuple[int, ...]
+) -> None:
+    settings = MPCSettings(
+        horizon=6, max_torque_density=SCALE, terminal_weight_factor=3.0, null_input_weight=1e-3
+    )
+    problem = _problem(arm_model, tracked, **{
+        k: getattr(settings, k)
+        for k in ("horizon", "terminal_weight_factor", "null_input_weight")
+    })
+    rng = np.random.default_rng(1)
+    z0 = _state(arm_model, arm_plant)
+    reference = arm_plant.y_rest[list(tracked)] + rng.normal(size=len(tracked)) * 1e-3
+    v_last = rng.uniform(-0.1, 0.1, size=10)
+    q = problem.linear_term(z0, reference, v_last)
+    plan = problem.unconstrained_solution(q)
+    expected = _least_squares_plan(
+        arm_model, z0, reference, v_last, tracked, settings, problem.null_projector
+    )
+    np.testing.assert_allclose(plan, expected, atol=1e-7 * max(1.0, np.abs(expected).max()))
+    # the tip task leaves 7 input directions without effect on the tip: regularised
+    assert np.trace(problem.null_projector) == pytest.approx(10 - min(10, len(tracked)))
+
+
+def test_osqp_equals_unconstrained_solution_when_bounds_inactive(
+    arm_model: KoopmanModel, arm_plant: Any
+) -> None:
+    problem = _problem(arm_model, SHAPE_OUTPUTS, **TIGHT)
+    z0 = _state(arm_model, arm_plant)
+    reference = arm_plant.y_rest[list(SHAPE_OUTPUTS)] + 2e-3
+    q = problem.linear_term(z0, reference, np.zeros(10))
+    unconstrained = problem.unconstrained_solution(q)
+    assert 0.05 < np.abs(unconstrained).max() < 0.9  # informative and inside the box
+    result = OSQPSolver(problem, problem.settings).solve(q)
+    assert result.success and result.x is not None
+    np.testing.assert_allclose(result.x, unconstrained, atol=1e-6)
+
+
+def test_osqp_respects_active_bounds_and_beats_clipping(
+    arm_model: KoopmanModel, arm_plant: Any
+) -> None:
+    problem = _problem(arm_model, SHAPE_OUTPUTS, **TIGHT)
+    z0 = _state(arm_model, arm_plant)
+    reference = arm_plant.y_rest[list(SHAPE_OUTPUTS)] + np.tile([0.15, -0.1, 0.0], 5)
+    q = problem.linear_term(z0, reference, np.zeros(10))
+    unconstrained = problem.unconstrained_solution(q)
+    assert np.abs(unconstrained).max() > 1.5  # bounds matter
+    result = OSQPSolver(problem, problem.settings).solve(q)
+    assert result.success and result.x is not None
+    x = result.x
+    assert np.all(np.abs(x) <= 1 + 1e-7)
+    assert np.sum(np.abs(x) > 1 - 1e-6) >= 10  # some bounds are active
+    # KKT: gradient vanishes on free variables and points outward on active ones
+    gradient = problem.H @ x + q
+    free = np.abs(x) < 1 - 1e-6
+    assert np.abs(gradient[free]).max() < 1e-6 * np.abs(gradient).max()
+    assert np.all(gradient[x > 1 - 1e-6] <= 1e-9) and np.all(gradient[x < -1 + 1e-6] >= -1e-9)
+    clipped = np.clip(unconstrained, -1, 1)
+    v_last = np.zeros(10)
+    assert problem.cost(z0, reference, v_last, x) < 0.98 * problem.cost(
+        z0, reference, v_last, clipped
+    )
+    # the scaled QP objective and the MPC cost differ by a constant and a positive factor
+    delta_qp = problem.objective(clipped, q) - problem.objective(x, q)
+    delta_cost = problem.cost(z0, reference, v_last, clipped) - problem.cost(
+        z0, reference, v_last, x
+    )
+    assert delta_qp == pytest.approx(delta_cost * problem.cost_scale, rel=1e-6)
+
+
+def test_qpsolvers_backend_matches_osqp(arm_model: KoopmanModel, arm_plant: Any) -> None:
+    qpsolvers = pytest.importorskip("qpsolvers")
+    if "osqp" not in qpsolvers.available_solvers:
+        pytest.skip("qpsolvers has no osqp backend")
+    problem = _problem(arm_model, TIP_OUTPUTS, horizon=10)
+    z0 = _state(arm_model, arm_plant)
+    q = problem.linear_term(z0, arm_plant.y_rest[15:] + [0.1, 0.0, -0.02], np.zeros(10))
+    result = QpsolversSolver(problem, problem.settings).solve(q)
+    direct = OSQPSolver(problem, problem.settings).solve(q)
+    assert result.success and result.x is not None and direct.x is not None
+    assert problem.objective(result.x, q) == pytest.approx(
+        problem.objective(direct.x, q), rel=1e-3, abs=1e-6
+    )
+    with pytest.raises(ValueError, match="not installed"):
+        make_solver(problem, MPCSettings(solver="no-such-solver"))
+
+
+# ------------------------------------------------------------------------ fallback
+
+
+class _FailingSolver:
+    def __init__(self, error: bool) -> None:
+        self.error = error
+
+    def solve(self, q: np.ndarray) -> QPResult:
+        if self.error:
+            raise RuntimeError("backend crashed")
+        return QPResult(x=None, success=False, status="primal infeasible", iterations=3)
+
+
+@pytest.mark.parametrize("error", [False, True])
+def test_controller_falls_back_to_previous_input(
+    arm_model: KoopmanModel, arm_plant: Any, error: bool
+) -> None:
+    problem = _problem(arm_model, TIP_OUTPUTS)
+    controller = MPCController(problem, _FailingSolver(error))
+    v_last = np.linspace(-0.5, 0.5, 10)
+    z0 = _state(arm_model, arm_plant)
+    action = controller.step(z0, arm_plant.y_rest[15:] + 0.05, v_last)
+    np.testing.assert_array_equal(action, v_last)
+    assert (controller.n_solves, controller.n_failures) == (1, 1)
+
+
+def test_max_iter_one_counts_as_failure(arm_model: KoopmanModel, arm_plant: Any) -> None:
+    problem = _problem(arm_model, TIP_OUTPUTS, max_iter=1, check_termination=1)
+    controller = MPCController(problem, make_solver(problem, problem.settings))
+    v_last = np.full(10, 0.25)
+    action = controller.step(_state(arm_model, arm_plant), arm_plant.y_rest[15:] + 0.1, v_last)
+    np.testing.assert_array_equal(action, v_last)
+    assert controller.n_failures == 1 and "max" in controller.last_status.lower()
+
+
+# --------------------------------------------------------------------------- agent
+
+
+def _agent(model: KoopmanModel, **overrides: Any) -> KoopmanMPCAgent:
+    return KoopmanMPCAgent(model, MPCSettings(max_torque_density=SCALE).with_overrides(**overrides))
+
+
+def test_agent_single_observation_contract(
+    arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
+) -> None:
+    agent = _agent(arm_model)
+    assert isinstance(agent, Predictor)
+    obs = observation_factory(arm_plant.y_rest, np.zeros(10), arm_plant.y_rest[15:] + 0.2)
+    sentinel = (np.zeros(3),)
+    action, state = agent.predict(obs, state=sentinel, episode_start=np.array([True]))
+    assert state is sentinel
+    assert action.shape == (10,) and action.dtype == np.float32
+    assert np.all(np.abs(action) <= 1.0) and np.abs(action).max() > 0.1
+    action2, state2 = agent.predict(obs)
+    assert state2 is None and action2.shape == (10,)
+    assert agent.stats["n_solves"] == 2 and agent.stats["n_failures"] == 0
+    assert agent.stats["median_solve_ms"] > 0 and len(agent.solve_times_s) == 2
+
+
+def test_agent_batched_observations_one_controller_per_env(
+    arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
+) -> None:
+    agent = _agent(arm_model)
+    rng = np.random.default_rng(2)
+    singles = [
+        observation_factory(
+            arm_plant.y_rest + rng.normal(size=18) * 1e-3 * (np.arange(18) >= 3),
+            rng.uniform(-0.2, 0.2, 10),
+            arm_plant.y_rest[3:] + rng.normal(size=15) * 0.02,
+        )
+        for _ in range(3)
+    ]
+    batch = {key: np.stack([o[key] for o in singles]) for key in singles[0]}
+    actions, state = agent.predict(batch, episode_start=np.ones(3, dtype=bool))
+    assert actions.shape == (3, 10) and actions.dtype == np.float32 and state is None
+    assert np.all(np.abs(actions) <= 1.0)
+    assert len(agent._controllers) == 3
+    # env i of the batch gets the same action as a fresh agent on env i alone
+    for i, single in enumerate(singles):
+        alone, _ = _agent(arm_model).predict(single, episode_start=np.array([True]))
+        np.testing.assert_allclose(actions[i], alone, atol=1e-5)
+
+
+def test_episode_start_resets_the_delay_history(
+    arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
+) -> None:
+    agent = _agent(arm_model)
+    goal = arm_plant.y_rest[15:]
+    first = arm_plant.y_rest + 0.01 * (np.arange(18) >= 3)
+    agent.predict(observation_factory(first, np.zeros(10), goal))
+    agent.predict(observation_factory(arm_plant.y_rest, np.full(10, 0.5), goal))
+    history = agent._histories[0]
+    np.testing.assert_allclose(history.outputs, np.stack([first, arm_plant.y_rest]), atol=1e-7)
+    np.testing.assert_allclose(history.inputs, [np.full(10, 0.5 * SCALE)])
+    agent.predict(observation_factory(first, np.full(10, 0.1), goal), episode_start=[True])
+    np.testing.assert_allclose(agent._histories[0].outputs, np.stack([first, first]), atol=1e-7)
+    np.testing.assert_allclose(agent._histories[0].inputs, [np.full(10, 0.1 * SCALE)], rtol=1e-6)
+
+
+def test_agent_falls_back_and_counts_failures(
+    arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
+) -> None:
+    agent = _agent(arm_model, max_iter=1, check_termination=1)
+    previous = np.linspace(-0.3, 0.3, 10)
+    obs = observation_factory(arm_plant.y_rest, previous, arm_plant.y_rest[15:] + 0.1)
+    action, _ = agent.predict(obs)
+    np.testing.assert_allclose(action, previous, atol=1e-7)
+    assert agent.stats["n_failures"] == 1
+
+
+def test_agent_needs_the_action_scale(arm_model: KoopmanModel, tmp_path: Path) -> None:
+    arm_model.metadata["max_torque_density_n_m_per_m"] = None
+    with pytest.raises(ValueError, match="max_torque_density"):
+        KoopmanMPCAgent(arm_model)
+    arm_model.metadata["max_torque_density_n_m_per_m"] = SCALE
+    path = tmp_path / "koopman.npz"
+    arm_model.save(path)
+    agent = KoopmanMPCAgent.load(path, horizon=10)
+    assert agent.max_torque_density == SCALE and agent.settings.horizon == 10
+    with pytest.raises(ValueError, match="desired_goal"):
+        agent.predict({"observation": np.zeros(118), "desired_goal": np.zeros(4)})
+    with pytest.raises(TypeError, match="Dict observation"):
+        agent.predict(np.zeros(118))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("tracked", [TIP_OUTPUTS, SHAPE_OUTPUTS])
+def test_closed_loop_on_linear_plant_reaches_reachable_target(
+    arm_model: KoopmanModel,
+    arm_plant: Any,
+    observation_factory: Callable,
+    tracked: tuple[int, ...],
+) -> None:
+    rng = np.random.default_rng(3)
+    target_action = rng.uniform(-0.7, 0.7, 10)
+    target = arm_plant.y_rest + arm_plant.B1 @ (target_action * SCALE) / 0.1  # steady state
+    reference = target[list(tracked)]
+    agent = _agent(arm_model)
+    y_prev = y = arm_plant.y_rest.copy()
+    u_prev = np.zeros(10)
+    initial_error = np.abs(y[list(tracked)] - reference).max()
+    for k in range(150):
+        obs = observation_factory(y, u_prev / SCALE, reference)
+        action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+        u = action.astype(np.float64) * SCALE
+        y_prev, y, u_prev = y, arm_plant.step(y, y_prev, u, u_prev), u
+    final_error = np.abs(y[list(tracked)] - reference).max()
+    assert initial_error > 0.02
+    assert final_error < 1e-4  # float32 observations limit the attainable precision
+    assert agent.stats["n_failures"] == 0
+
+
+def test_agents_never_import_pyelastica() -> None:
+    code = (
+        "import sys, agents, agents.mpc.agent, agents.koopman.edmd; "
+        "bad = [m for m in sys.modules if m.split('.')[0] == 'elastica']; "
+        "assert not bad, bad"
+    )
+    root = Path(__file__).resolve().parents[2]
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=root)

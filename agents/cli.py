@@ -73,7 +73,7 @@ def cmd_shapes(args: argparse.Namespace) -> int:
     for name, entry in document["letters"].items():
         print(
             f"{name}: max |torque| {max(map(abs, entry['torque_densities_n_m_per_m'])):.0f} "
-            f"N*m/m, mean residual to the letter {entry['mean_residual_tracking_points_m']*100:.2f}"
+            f"N*m/m, mean residual to the letter {entry['mean_residual_tracking_points_m'] * 100:.2f}"
             " cm (tracking points)"
         )
     if args.figure:
@@ -125,10 +125,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
             _write_json(Path(args.json), {"bench": "env", "rows": rows})
         return 0
     if args.what == "koopman":
-        from agents.koopman.bench import bench_koopman
+        from agents.commands import cmd_bench_koopman
 
-        print(bench_koopman(Path(args.model), repeats=args.repeats, json_path=args.json))
-        return 0
+        if not args.model:
+            raise ValueError("softarm bench koopman needs --model MODEL")
+        return cmd_bench_koopman(args)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 

@@ -50,9 +50,7 @@ def bench_env(
                 "env_us_spread": float((env_step.max() - env_step.min()) / substeps * 1e6),
                 "bare_us_per_substep": float(np.median(bare_step) / substeps * 1e6),
                 "bare_us_spread": float((bare_step.max() - bare_step.min()) / substeps * 1e6),
-                "overhead_pct": float(
-                    (np.median(env_step / bare_step) - 1.0) * 100.0
-                ),
+                "overhead_pct": float((np.median(env_step / bare_step) - 1.0) * 100.0),
             }
         )
         del bare_loop
@@ -73,3 +71,22 @@ def format_env_table(rows: list[dict[str, float]]) -> str:
             f"{row['overhead_pct']:+.1f} % |"
         )
     return "\n".join(lines)
+
+
+def time_physics_substeps(config: RodConfig, n_substeps: int, repeats: int) -> list[float]:
+    """Wall times [s] of ``n_substeps`` PositionVerlet steps of the env's arm, per repeat
+    (a fresh rest state each time, a constant small torque)."""
+    from soft_shape_envs.actuation import SplineTorqueMap
+    from soft_shape_envs.physics import ArmSimulator
+
+    sim = ArmSimulator(config)
+    torque_map = SplineTorqueMap(config.n_elements, config.length_m, 40.0)
+    sim.advance(1)  # warm up
+    times = []
+    for _ in range(repeats):
+        sim.reset()
+        torque_map.element_torques(np.full(10, 0.5), sim.element_torques)
+        start = time.perf_counter()
+        sim.advance(n_substeps)
+        times.append(time.perf_counter() - start)
+    return times

@@ -201,18 +201,14 @@ class KoopmanModel:
 
         regressors = np.concatenate([z_now, u_now], axis=1)
         targets = z_next[:, regressed]
-        coef = _standardised_lstsq(
-            regressors, targets, ridge, _constant_columns(shifts)
-        )
+        coef = _standardised_lstsq(regressors, targets, ridge, _constant_columns(shifts))
         A[regressed] = coef[:, :nb]
         B[regressed] = coef[:, nb:]
 
         residual = targets - regressors @ coef.T
         out_idx = obs.output_indices
         if out_idx is None:
-            raise ValueError(
-                "the observable must contain the current outputs y_k (Eq. 7)"
-            )
+            raise ValueError("the observable must contain the current outputs y_k (Eq. 7)")
         C = np.zeros((obs.n_outputs, nb))
         C[np.arange(obs.n_outputs), list(out_idx)] = 1.0
 
@@ -260,11 +256,7 @@ class KoopmanModel:
         y_hist = np.asarray(y_hist, dtype=np.float64)
         u_prev = np.asarray(u_prev, dtype=np.float64)
         if u_prev.ndim == 1:
-            u_prev = (
-                u_prev.reshape(-1, obs.n_inputs)
-                if u_prev.size
-                else u_prev.reshape(0, -1)
-            )
+            u_prev = u_prev.reshape(-1, obs.n_inputs) if u_prev.size else u_prev.reshape(0, -1)
         if y_hist.shape != (obs.output_delays + 1, obs.n_outputs):
             raise ValueError(
                 f"y_hist must be ({obs.output_delays + 1}, {obs.n_outputs}), got {y_hist.shape}"
@@ -275,9 +267,7 @@ class KoopmanModel:
             )
         batch_extras = None
         if extras is not None:
-            batch_extras = {
-                key: np.asarray(value)[None] for key, value in extras.items()
-            }
+            batch_extras = {key: np.asarray(value)[None] for key, value in extras.items()}
         if u_prev.shape[0] == 0:
             u_prev = np.zeros((0, obs.n_inputs))
         return obs.lift(y_hist[None], u_prev[None], batch_extras)[0]
@@ -310,18 +300,14 @@ class KoopmanModel:
             if z.ndim == 1:
                 z = np.broadcast_to(z, (inputs.shape[0], z.shape[0]))
             if z.shape != (inputs.shape[0], A.shape[0]):
-                raise ValueError(
-                    f"z0 must be ({inputs.shape[0]}, {A.shape[0]}), got {z.shape}"
-                )
+                raise ValueError(f"z0 must be ({inputs.shape[0]}, {A.shape[0]}), got {z.shape}")
         elif inputs.ndim != 2 or z.shape != (A.shape[0],):
             raise ValueError(
                 f"expected z0 ({A.shape[0]},) and inputs (n_steps, m), got "
                 f"{z.shape} and {inputs.shape}"
             )
         if inputs.shape[-1] != B.shape[1]:
-            raise ValueError(
-                f"inputs must have {B.shape[1]} columns, got {inputs.shape[-1]}"
-            )
+            raise ValueError(f"inputs must have {B.shape[1]} columns, got {inputs.shape[-1]}")
         n_steps = inputs.shape[-2]
         # B u for all steps at once; then the recursion is one matmul per step.
         bu = inputs @ B.T
@@ -333,9 +319,7 @@ class KoopmanModel:
             states[..., k + 1, :] = z
         return states @ C.T
 
-    def validation_errors(
-        self, trajectory: TrainingData, length_m: float = 1.0
-    ) -> FloatArray:
+    def validation_errors(self, trajectory: TrainingData, length_m: float = 1.0) -> FloatArray:
         """Paper Eq. 11 along an open-loop rollout driven by the recorded inputs only.
 
         ``Err(t_i) = (1 / L) sqrt(mean_j (x_j(t_i) - x_j_ref(t_i))^2)`` over the n_y = 18
@@ -360,7 +344,7 @@ class KoopmanModel:
         metadata = dict(self.metadata)
         metadata["format"] = MODEL_FORMAT
         metadata["observable"] = self.observable.to_config()
-        arrays = {
+        arrays: dict[str, Any] = {
             "format_version": np.array(MODEL_FORMAT_VERSION),
             "A": A,
             "B": B,
@@ -409,9 +393,7 @@ class KoopmanModel:
             if not isinstance(metadata, dict):
                 raise TypeError("metadata is not a JSON object")
             if metadata.get("format") != MODEL_FORMAT:
-                raise ValueError(
-                    f"format {metadata.get('format')!r} is not {MODEL_FORMAT!r}"
-                )
+                raise ValueError(f"format {metadata.get('format')!r} is not {MODEL_FORMAT!r}")
             observable = observable_from_config(metadata["observable"])
         except (ValueError, KeyError, TypeError) as error:
             raise ModelFileError(f"{path}: bad metadata_json ({error})") from error
@@ -441,9 +423,7 @@ class KoopmanModel:
 def _constant_columns(shifts: Sequence[Any]) -> list[int]:
     """Features whose shift maps them onto themselves (constants)."""
     return [
-        i
-        for i, s in enumerate(shifts)
-        if s is not None and s.kind == "state" and s.source == i
+        i for i, s in enumerate(shifts) if s is not None and s.kind == "state" and s.source == i
     ]
 
 

@@ -148,9 +148,7 @@ class Observable(ABC):
         k0 = self.first_index
         n_samples = outputs.shape[0]
         if n_samples <= k0:
-            raise ValueError(
-                f"trajectory has {n_samples} samples, needs more than {k0}"
-            )
+            raise ValueError(f"trajectory has {n_samples} samples, needs more than {k0}")
         ks = np.arange(k0, n_samples)
         d, du = self.output_delays, self.input_delays
         out_idx = ks[:, None] + np.arange(-d, 1)[None, :]
@@ -167,22 +165,14 @@ class Observable(ABC):
 
 def _check_windows(obs: Observable, outputs: FloatArray, inputs: FloatArray) -> None:
     d, du = obs.output_delays, obs.input_delays
-    if (
-        outputs.ndim != 3
-        or outputs.shape[1] < d + 1
-        or outputs.shape[2] != obs.n_outputs
-    ):
+    if outputs.ndim != 3 or outputs.shape[1] < d + 1 or outputs.shape[2] != obs.n_outputs:
         raise ValueError(
             f"outputs window must be (N, >= {d + 1}, {obs.n_outputs}), got {outputs.shape}"
         )
     if inputs.ndim != 3 or inputs.shape[1] < du or inputs.shape[2] != obs.n_inputs:
-        raise ValueError(
-            f"inputs window must be (N, >= {du}, {obs.n_inputs}), got {inputs.shape}"
-        )
+        raise ValueError(f"inputs window must be (N, >= {du}, {obs.n_inputs}), got {inputs.shape}")
     if inputs.shape[0] != outputs.shape[0]:
-        raise ValueError(
-            f"{outputs.shape[0]} output windows but {inputs.shape[0]} input windows"
-        )
+        raise ValueError(f"{outputs.shape[0]} output windows but {inputs.shape[0]} input windows")
 
 
 class DelayLift(Observable):
@@ -215,11 +205,7 @@ class DelayLift(Observable):
             ("delays", delays, 0),
             ("input_delays", input_delays, 0),
         ):
-            if (
-                not isinstance(value, (int, np.integer))
-                or isinstance(value, bool)
-                or value < low
-            ):
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
         self.n_outputs = int(n_outputs)
         self.n_inputs = int(n_inputs)
@@ -244,9 +230,7 @@ class DelayLift(Observable):
         ny, nu = self.n_outputs, self.n_inputs
         out = [f"y[k][{i}]" for i in range(ny)]
         out += [f"y[k-{j}][{i}]" for j in range(1, self.delays + 1) for i in range(ny)]
-        out += [
-            f"u[k-{j}][{i}]" for j in range(1, self.input_delays + 1) for i in range(nu)
-        ]
+        out += [f"u[k-{j}][{i}]" for j in range(1, self.input_delays + 1) for i in range(nu)]
         if self.constant:
             out.append("1")
         return tuple(out)
@@ -349,9 +333,7 @@ class FeatureObservable(Observable):
         self.source = source
         self.n_outputs = n_outputs
         self.n_inputs = n_inputs
-        self.name = (
-            name if name is not None else getattr(function, "__name__", "feature")
-        )
+        self.name = name if name is not None else getattr(function, "__name__", "feature")
         self._n_features = int(n_features)
 
     @property
@@ -381,12 +363,8 @@ class FeatureObservable(Observable):
         extras: Mapping[str, FloatArray] | None = None,
     ) -> FloatArray:
         if extras is None or self.source not in extras:
-            raise ValueError(
-                f"observable {self.name!r} needs the per-sample array {self.source!r}"
-            )
-        values = np.asarray(
-            self.function(np.asarray(extras[self.source])), dtype=np.float64
-        )
+            raise ValueError(f"observable {self.name!r} needs the per-sample array {self.source!r}")
+        values = np.asarray(self.function(np.asarray(extras[self.source])), dtype=np.float64)
         if values.shape != (outputs.shape[0], self._n_features):
             raise ValueError(
                 f"feature function {self.name!r} returned {values.shape}, expected "
@@ -448,9 +426,7 @@ class ConcatObservable(Observable):
 
     @property
     def extra_sources(self) -> tuple[ExtraSource, ...]:
-        return tuple(
-            dict.fromkeys(s for part in self.parts for s in part.extra_sources)
-        )
+        return tuple(dict.fromkeys(s for part in self.parts for s in part.extra_sources))
 
     @property
     def output_indices(self) -> tuple[int, ...] | None:
@@ -467,9 +443,7 @@ class ConcatObservable(Observable):
         inputs: FloatArray,
         extras: Mapping[str, FloatArray] | None = None,
     ) -> FloatArray:
-        return np.concatenate(
-            [part.lift(outputs, inputs, extras) for part in self.parts], axis=1
-        )
+        return np.concatenate([part.lift(outputs, inputs, extras) for part in self.parts], axis=1)
 
     def to_config(self) -> dict[str, Any]:
         return {"type": "concat", "parts": [part.to_config() for part in self.parts]}
@@ -499,7 +473,5 @@ def observable_from_config(config: Mapping[str, Any]) -> Observable:
             n_inputs=int(config["n_inputs"]),
         )
     if kind == "concat":
-        return ConcatObservable(
-            [observable_from_config(part) for part in config["parts"]]
-        )
+        return ConcatObservable([observable_from_config(part) for part in config["parts"]])
     raise ValueError(f"unknown observable type {kind!r}")

@@ -63,9 +63,7 @@ class KoopmanMPCAgent:
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
     """
 
-    def __init__(
-        self, model: KoopmanModel, settings: MPCSettings | None = None
-    ) -> None:
+    def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         if not model.is_fitted:
             raise ValueError("model is not fitted: call fit() or KoopmanModel.load()")
         if model.n_inputs != ACTION_DIM or model.n_outputs != 3 * N_TRACKING_POINTS:
@@ -142,17 +140,13 @@ class KoopmanMPCAgent:
             )
         starts = np.zeros(n_envs, dtype=bool)
         if episode_start is not None:
-            starts = np.broadcast_to(
-                np.asarray(episode_start, dtype=bool).ravel(), (n_envs,)
-            )
+            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).ravel(), (n_envs,))
 
         positions = OBSERVATION_LAYOUT.positions(flat).reshape(n_envs, -1)
         previous = OBSERVATION_LAYOUT.previous_action(flat)
         actions = np.empty((n_envs, ACTION_DIM), dtype=np.float32)
         for i in range(n_envs):
-            history = self._update_history(
-                i, positions[i], previous[i], bool(starts[i])
-            )
+            history = self._update_history(i, positions[i], previous[i], bool(starts[i]))
             extras = self._extras(flat[i])
             z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
             controller = self._controller(i, tracked_outputs_for_goal(goal.shape[1]))
@@ -184,9 +178,7 @@ class KoopmanMPCAgent:
         layout = OBSERVATION_LAYOUT
         available = {
             "orientations": lambda: layout.orientations(flat),
-            "velocities": lambda: flat[layout.slices["velocities"]].reshape(
-                layout.n_points, 3
-            ),
+            "velocities": lambda: flat[layout.slices["velocities"]].reshape(layout.n_points, 3),
         }
         return {name: available[name]() for name in sources}
 
@@ -202,9 +194,7 @@ class KoopmanMPCAgent:
         if problem is None:
             A, B, C = self.model.A_, self.model.B_, self.model.C_
             assert A is not None and B is not None and C is not None
-            problem = CondensedMPC(
-                A, B, C, tracked, self.settings, self.max_torque_density
-            )
+            problem = CondensedMPC(A, B, C, tracked, self.settings, self.max_torque_density)
             self._problems[tracked] = problem
         controller = MPCController(problem, make_solver(problem, self.settings))
         self._controllers[env_index] = controller
@@ -224,21 +214,13 @@ class KoopmanMPCAgent:
     def stats(self) -> dict[str, float | int]:
         """Solve count, solver failures (fallback to the previous action), times [ms]."""
         times = np.asarray(self.solve_times_s)
-        n_solves = self._retired_counts[0] + sum(
-            c.n_solves for c in self._controllers.values()
-        )
-        n_failures = self._retired_counts[1] + sum(
-            c.n_failures for c in self._controllers.values()
-        )
+        n_solves = self._retired_counts[0] + sum(c.n_solves for c in self._controllers.values())
+        n_failures = self._retired_counts[1] + sum(c.n_failures for c in self._controllers.values())
         return {
             "n_solves": int(n_solves),
             "n_failures": int(n_failures),
-            "median_solve_ms": float(np.median(times) * 1e3)
-            if times.size
-            else float("nan"),
-            "p95_solve_ms": float(np.percentile(times, 95) * 1e3)
-            if times.size
-            else float("nan"),
+            "median_solve_ms": float(np.median(times) * 1e3) if times.size else float("nan"),
+            "p95_solve_ms": float(np.percentile(times, 95) * 1e3) if times.size else float("nan"),
         }
 
     def reset_stats(self) -> None:

@@ -61,13 +61,9 @@ class CondensedMPC:
         A, B, C = (np.asarray(x, dtype=np.float64) for x in (A, B, C))
         nb, m = B.shape
         if A.shape != (nb, nb):
-            raise ValueError(
-                f"A matrix is the wrong shape: {A.shape}, expected {(nb, nb)}"
-            )
+            raise ValueError(f"A matrix is the wrong shape: {A.shape}, expected {(nb, nb)}")
         if C.ndim != 2 or C.shape[1] != nb:
-            raise ValueError(
-                f"C matrix is the wrong shape: {C.shape}, expected (n_y, {nb})"
-            )
+            raise ValueError(f"C matrix is the wrong shape: {C.shape}, expected (n_y, {nb})")
         tracked = np.asarray(tracked_outputs, dtype=int)
         if (
             tracked.ndim != 1
@@ -75,13 +71,9 @@ class CondensedMPC:
             or tracked.min() < 0
             or tracked.max() >= C.shape[0]
         ):
-            raise ValueError(
-                f"tracked_outputs must index rows of C (0..{C.shape[0] - 1})"
-            )
+            raise ValueError(f"tracked_outputs must index rows of C (0..{C.shape[0] - 1})")
         if not max_torque_density > 0:
-            raise ValueError(
-                f"max_torque_density must be > 0, got {max_torque_density}"
-            )
+            raise ValueError(f"max_torque_density must be > 0, got {max_torque_density}")
         self.settings = settings
         self.max_torque_density = float(max_torque_density)
         self.tracked_outputs = tuple(int(i) for i in tracked)
@@ -141,10 +133,14 @@ class CondensedMPC:
         self.lower_bound = -np.ones(n)
         self.upper_bound = np.ones(n)
 
-    def linear_term(
-        self, z0: FloatArray, reference: FloatArray, v_last: FloatArray
-    ) -> FloatArray:
-        """q for lifted state z0 ``(n_b,)``, reference ``(n_tracked,)`` [m], last action ``(m,)``."""
+    def linear_term(self, z0: FloatArray, reference: FloatArray, v_last: FloatArray) -> FloatArray:
+        """Linear term q of the QP.
+
+        Args:
+            z0: ``(n_b,)`` lifted state.
+            reference: ``(n_tracked,)`` target of the tracked outputs [m].
+            v_last: ``(m,)`` last applied normalised action.
+        """
         x = np.concatenate([np.ravel(z0), np.ravel(reference), np.ravel(v_last)])
         if x.size != self.F.shape[1]:
             raise ValueError(
@@ -241,9 +237,7 @@ class OSQPSolver:
         result = self.solver.solve(raise_error=False)
         status = result.info.status_val
         x = np.asarray(result.x, dtype=np.float64)
-        success = status in (self._solved, self._inaccurate) and bool(
-            np.all(np.isfinite(x))
-        )
+        success = status in (self._solved, self._inaccurate) and bool(np.all(np.isfinite(x)))
         if success:
             self._x = x.copy()
             self._y = np.asarray(result.y, dtype=np.float64).copy()
@@ -280,9 +274,7 @@ class QpsolversSolver:
         )
         solution = self._qpsolvers.solve_problem(qp, solver=self.name, initvals=self._x)
         x = solution.x
-        success = (
-            bool(solution.found) and x is not None and bool(np.all(np.isfinite(x)))
-        )
+        success = bool(solution.found) and x is not None and bool(np.all(np.isfinite(x)))
         if success:
             self._x = np.asarray(x, dtype=np.float64)
         return QPResult(
@@ -316,9 +308,7 @@ class MPCController:
         self.last_status = ""
         self.last_plan: FloatArray | None = None
 
-    def step(
-        self, z0: FloatArray, reference: FloatArray, v_last: FloatArray
-    ) -> FloatArray:
+    def step(self, z0: FloatArray, reference: FloatArray, v_last: FloatArray) -> FloatArray:
         """First action of the optimal plan ``(m,)`` in [-1, 1] (normalised units).
 
         Args:
@@ -330,10 +320,8 @@ class MPCController:
         q = self.problem.linear_term(z0, reference, v_last)
         try:
             result = self.solver.solve(q)
-        except Exception as error:  # noqa: BLE001 (a backend error must not crash the loop)
-            result = QPResult(
-                x=None, success=False, status=f"error: {error}", iterations=-1
-            )
+        except Exception as error:  # a backend error must not crash the control loop
+            result = QPResult(x=None, success=False, status=f"error: {error}", iterations=-1)
         self.solve_times_s.append(time.perf_counter() - start)
         self.n_solves += 1
         self.last_status = result.status

@@ -81,25 +81,19 @@ class MPCSettings:
         for name in ("eps_abs", "eps_rel"):
             _check_float(name, getattr(self, name), strictly_positive=True)
         if self.max_torque_density is not None:
-            _check_float(
-                "max_torque_density", self.max_torque_density, strictly_positive=True
-            )
+            _check_float("max_torque_density", self.max_torque_density, strictly_positive=True)
         if not isinstance(self.solver, str) or not self.solver:
-            raise ValueError(
-                f"solver must be a non-empty solver name, got {self.solver!r}"
-            )
+            raise ValueError(f"solver must be a non-empty solver name, got {self.solver!r}")
         for name in ("polish", "warm_start"):
             if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")  # noqa: TRY004 (contract: ValueError naming the field)
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
     def with_overrides(self, **overrides: Any) -> MPCSettings:
         """Copy with some fields replaced; unknown names raise ``ValueError``."""
         known = {f.name for f in fields(self)}
         unknown = sorted(set(overrides) - known)
         if unknown:
-            raise ValueError(
-                f"unknown MPCSettings fields {unknown}; known: {sorted(known)}"
-            )
+            raise ValueError(f"unknown MPCSettings fields {unknown}; known: {sorted(known)}")
         return replace(self, **overrides)
 
 
@@ -110,7 +104,7 @@ def _check_int(name: str, value: Any, low: int) -> None:
 
 def _check_float(name: str, value: Any, strictly_positive: bool) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number, got {value!r}")  # noqa: TRY004
+        raise ValueError(f"{name} must be a number, got {value!r}")
     if not math.isfinite(value) or value < 0 or (strictly_positive and value == 0):
         bound = "> 0" if strictly_positive else ">= 0"
         raise ValueError(f"{name} must be finite and {bound}, got {value!r}")

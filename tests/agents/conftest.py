@@ -39,7 +39,9 @@ class DelayPlant:
             outputs[k + 1] = y
         return outputs
 
-    def step(self, y: FloatArray, y_prev: FloatArray, u: FloatArray, u_prev: FloatArray) -> FloatArray:
+    def step(
+        self, y: FloatArray, y_prev: FloatArray, u: FloatArray, u_prev: FloatArray
+    ) -> FloatArray:
         return self.A1 @ y + self.A2 @ y_prev + self.B1 @ u + self.B2 @ u_prev + self.c
 
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from agents import KoopmanMPCAgent, KoopmanModel, Predictor
+from agents import KoopmanModel, KoopmanMPCAgent, Predictor
 from agents.mpc.agent import SHAPE_OUTPUTS, TIP_OUTPUTS
 from agents.mpc.qp import (
     CondensedMPC,
@@ -129,10 +129,14 @@ def test_unconstrained_solution_equals_direct_least_squares(
     settings = MPCSettings(
         horizon=6, max_torque_density=SCALE, terminal_weight_factor=3.0, null_input_weight=1e-3
     )
-    problem = _problem(arm_model, tracked, **{
-        k: getattr(settings, k)
-        for k in ("horizon", "terminal_weight_factor", "null_input_weight")
-    })
+    problem = _problem(
+        arm_model,
+        tracked,
+        **{
+            k: getattr(settings, k)
+            for k in ("horizon", "terminal_weight_factor", "null_input_weight")
+        },
+    )
     rng = np.random.default_rng(1)
     z0 = _state(arm_model, arm_plant)
     reference = arm_plant.y_rest[list(tracked)] + rng.normal(size=len(tracked)) * 1e-3
@@ -193,6 +197,7 @@ def test_osqp_respects_active_bounds_and_beats_clipping(
     assert delta_qp == pytest.approx(delta_cost * problem.cost_scale, rel=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")  # inside qpsolvers' osqp call
 def test_qpsolvers_backend_matches_osqp(arm_model: KoopmanModel, arm_plant: Any) -> None:
     qpsolvers = pytest.importorskip("qpsolvers")
     if "osqp" not in qpsolvers.available_solvers:
@@ -304,7 +309,9 @@ def test_episode_start_resets_the_delay_history(
     history = agent._histories[0]
     np.testing.assert_allclose(history.outputs, np.stack([first, arm_plant.y_rest]), atol=1e-7)
     np.testing.assert_allclose(history.inputs, [np.full(10, 0.5 * SCALE)])
-    agent.predict(observation_factory(first, np.full(10, 0.1), goal), episode_start=[True])
+    agent.predict(
+        observation_factory(first, np.full(10, 0.1), goal), episode_start=np.array([True])
+    )
     np.testing.assert_allclose(agent._histories[0].outputs, np.stack([first, first]), atol=1e-7)
     np.testing.assert_allclose(agent._histories[0].inputs, [np.full(10, 0.1 * SCALE)], rtol=1e-6)
 

@@ -14,15 +14,17 @@ $(STAMP): pyproject.toml constraints.txt
 run: $(STAMP)  ## the main job: an episode on each task, with its animation
 	$(BIN)/softarm demo --out results/demo
 
+# small BLAS problems: threads only add contention on 2 shared cores
 test: $(STAMP)  ## the fast test suite
-	$(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
 	$(BIN)/ruff check soft_shape_envs agents tests examples
 	$(BIN)/ruff format --check soft_shape_envs agents tests examples
+	$(BIN)/mypy soft_shape_envs agents
 
 format: $(STAMP)
 	$(BIN)/ruff format soft_shape_envs agents tests examples

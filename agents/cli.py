@@ -44,8 +44,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for target in ("C", "S", "U", "random"):
         env = SoftArmShapeEnv(target=target, render_mode="rgb_array", damping_model="uniform")
         env.reset(seed=args.seed)
+        assert env.target.action is not None  # letters and random targets know theirs
         action = env.target.action.astype(np.float32)
-        frames = [env.render()]
+        frames: list[Any] = [env.render()]
         for step in range(args.steps):
             _, _, terminated, _, info = env.step(action)
             if step % 5 == 4:
@@ -71,10 +72,11 @@ def cmd_shapes(args: argparse.Namespace) -> int:
     document = generate_letters(RodConfig(), args.bound, n_starts=args.starts)
     atomic_write_text(Path(args.out), dumps(document))
     for name, entry in document["letters"].items():
+        torque = max(map(abs, entry["torque_densities_n_m_per_m"]))
+        residual_cm = entry["mean_residual_tracking_points_m"] * 100
         print(
-            f"{name}: max |torque| {max(map(abs, entry['torque_densities_n_m_per_m'])):.0f} "
-            f"N*m/m, mean residual to the letter {entry['mean_residual_tracking_points_m'] * 100:.2f}"
-            " cm (tracking points)"
+            f"{name}: max |torque| {torque:.0f} N*m/m, mean residual to the letter "
+            f"{residual_cm:.2f} cm (tracking points)"
         )
     if args.figure:
         from soft_shape_envs.render import plot_letters

@@ -49,9 +49,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
         },
     )
     model.save(Path(args.out))
-    eigen = float(np.abs(np.linalg.eigvals(model.A_)).max())
+    eigen = model.metadata.get("spectral_radius", float("nan"))
     print(
-        f"fitted {model.A_.shape[0]}-dim model on {len(trajectories)} trajectories in "
+        f"fitted {model.n_features}-dim model on {len(trajectories)} trajectories in "
         f"{time.perf_counter() - start:.2f} s; spectral radius of A {eigen:.6f} -> {args.out}"
     )
     return 0
@@ -121,7 +121,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.max_steps:
         kwargs["max_episode_steps"] = args.max_steps
     env = gym.make("SoftArmShape-v0", **kwargs)
-    agent = make_agent(args.agent, args.model, env.unwrapped.max_torque_density)
+    agent = make_agent(args.agent, args.model, env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
     records = evaluate(agent, env, seeds=[args.seed + i for i in range(args.episodes)])
     summary = summarise(records)
     stats = getattr(agent, "stats", None)

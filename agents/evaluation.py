@@ -95,7 +95,7 @@ def run_episode(
 ) -> EpisodeRecord:
     """One episode from ``env.reset(seed=seed)`` until termination or truncation."""
     obs, info = env.reset(seed=seed)
-    dt_s = float(env.unwrapped.rod_config.control_period_s)
+    dt_s = float(env.unwrapped.rod_config.control_period_s)  # type: ignore[attr-defined]
     errors = [info["tracking_error_m"]]
     control_s: list[float] = []
     total_reward = 0.0

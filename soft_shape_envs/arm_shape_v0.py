@@ -172,7 +172,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self._tracked = np.array(self.target.tracked_indices)
         goal_dim = 3 * len(self._tracked)
         self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
-        self.observation_space = spaces.Dict(
+        self.observation_space = spaces.Dict(  # type: ignore[assignment]
             {
                 "observation": spaces.Box(-np.inf, np.inf, (OBSERVATION_LAYOUT.size,), np.float32),
                 "achieved_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),

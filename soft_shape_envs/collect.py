@@ -156,7 +156,7 @@ def simulate_trajectory(
         "versions": _package_versions(),
     }
     return Trajectory(
-        times_s=np.arange(n) * config.control_period_s,
+        times_s=np.arange(n, dtype=np.float64) * config.control_period_s,
         positions_m=positions,
         orientations=orientations,
         velocities_m_per_s=velocities,
@@ -208,14 +208,15 @@ def collect(
         DatasetError: ``out_dir`` holds a dataset of another config, protocol or seed.
     """
     out_dir = Path(out_dir)
-    manifest = {
+    splits = {"train": protocol.n_train, "val": protocol.n_val}
+    manifest: dict[str, Any] = {
         "format": DATASET_FORMAT,
         "format_version": DATASET_FORMAT_VERSION,
         "rod_config": config.to_dict(),
         "protocol": asdict(protocol),
         "seed": seed,
         "max_torque_density_n_m_per_m": max_torque_density,
-        "splits": {"train": protocol.n_train, "val": protocol.n_val},
+        "splits": splits,
     }
     manifest_path = out_dir / "manifest.json"
     if manifest_path.exists():
@@ -232,7 +233,7 @@ def collect(
         atomic_write_text(manifest_path, json.dumps(manifest, indent=2, sort_keys=True))
     jobs = []
     for split in SPLITS:
-        for index in range(manifest["splits"][split]):
+        for index in range(splits[split]):
             path = out_dir / split / f"traj_{index:05d}.npz"
             if not path.exists():  # atomic writes: an existing file is complete
                 jobs.append(

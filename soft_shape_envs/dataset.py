@@ -103,7 +103,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 def save_trajectory(path: Path, trajectory: Trajectory) -> None:
     """Write one trajectory atomically; a crash never leaves a partial file."""
-    arrays = {
+    arrays: dict[str, Any] = {
         "format_version": np.array(DATASET_FORMAT_VERSION),
         "times_s": trajectory.times_s,
         "positions_m": trajectory.positions_m,

@@ -64,7 +64,7 @@ class ArmRenderer:
         ax.legend(loc="upper left", fontsize=7)
         canvas = self._figure.canvas
         canvas.draw()
-        frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        frame = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]
         if self._human:
             self._plt.pause(0.001)
         return frame
@@ -78,10 +78,10 @@ def plot_letters(document: dict[str, Any], path: Any) -> None:
     """Figure of the letter references: the steady shape, its tracking points, the curve."""
     from matplotlib.figure import Figure
 
+    from soft_shape_envs.actuation import SplineTorqueMap
     from soft_shape_envs.config import RodConfig
     from soft_shape_envs.shapes import LETTER_CURVES, curve_points
     from soft_shape_envs.statics import equilibrium_from_element_torques
-    from soft_shape_envs.actuation import SplineTorqueMap
 
     config = RodConfig.from_dict(document["rod_config"])
     letters = document["letters"]
@@ -97,8 +97,14 @@ def plot_letters(document: dict[str, Any], path: Any) -> None:
         points = np.asarray(entry["tracking_points_m"])
         ax.plot(curve[:, 0], curve[:, 2], "--", color="gray", label="letter curve")
         ax.plot(nodes[0], nodes[2], color="tab:green", linewidth=4, label="steady state")
-        ax.scatter(points[:, 0], points[:, 2], color="gold", edgecolor="k", zorder=3,
-                   label="tracking points")
+        ax.scatter(
+            points[:, 0],
+            points[:, 2],
+            color="gold",
+            edgecolor="k",
+            zorder=3,
+            label="tracking points",
+        )
         ax.set_aspect("equal")
         ax.set_title(f"{name}: residual {entry['mean_residual_tracking_points_m'] * 100:.1f} cm")
         ax.set_xlabel("x [m]")

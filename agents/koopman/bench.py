@@ -15,7 +15,7 @@ def time_koopman_steps(
     """Wall times [s] of an ``n_steps`` open-loop rollout (``batch`` initial states at
     once if given), per repeat."""
     rng = np.random.default_rng(0)
-    n_b = model.A_.shape[0]
+    n_b = model.n_features
     shape = (n_steps, model.n_inputs) if batch is None else (batch, n_steps, model.n_inputs)
     inputs = rng.uniform(-40.0, 40.0, shape)
     z0 = np.zeros(n_b) if batch is None else np.zeros((batch, n_b))

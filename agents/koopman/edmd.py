@@ -228,7 +228,8 @@ class KoopmanModel:
             "n_snapshot_pairs": int(n_samples),
             "fit_residual_rms_m": float(np.sqrt(np.mean(residual**2))),
             "fit_residual_max_m": float(np.max(np.abs(residual))),
-            "spectral_radius": float(np.max(np.abs(np.linalg.eigvals(A)))),
+            # without the constant feature, whose eigenvalue is exactly 1
+            "spectral_radius": _spectral_radius(A, _constant_columns(shifts)),
             "dataset": dict(dataset_info) if dataset_info is not None else {},
         }
         return self
@@ -425,6 +426,11 @@ def _constant_columns(shifts: Sequence[Any]) -> list[int]:
     return [
         i for i, s in enumerate(shifts) if s is not None and s.kind == "state" and s.source == i
     ]
+
+
+def _spectral_radius(A: FloatArray, constant_columns: list[int]) -> float:
+    keep = np.setdiff1d(np.arange(A.shape[0]), constant_columns)
+    return float(np.max(np.abs(np.linalg.eigvals(A[np.ix_(keep, keep)])))) if keep.size else 0.0
 
 
 def _standardised_lstsq(

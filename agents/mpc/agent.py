@@ -218,9 +218,9 @@ class KoopmanMPCAgent:
         n_failures = self._retired_counts[1] + sum(c.n_failures for c in self._controllers.values())
         return {
             "n_solves": int(n_solves),
-            "n_failures": int(n_failures),
-            "median_solve_ms": float(np.median(times) * 1e3) if times.size else float("nan"),
-            "p95_solve_ms": float(np.percentile(times, 95) * 1e3) if times.size else float("nan"),
+            "failures": int(n_failures),
+            "solve_ms_median": float(np.median(times) * 1e3) if times.size else float("nan"),
+            "solve_ms_p95": float(np.percentile(times, 95) * 1e3) if times.size else float("nan"),
         }
 
     def reset_stats(self) -> None:

@@ -23,6 +23,7 @@ diag(H) so solver tolerances see an O(1) problem; the minimiser is unchanged.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -272,7 +273,11 @@ class QpsolversSolver:
             lb=self.problem.lower_bound,
             ub=self.problem.upper_bound,
         )
-        solution = self._qpsolvers.solve_problem(qp, solver=self.name, initvals=self._x)
+        with warnings.catch_warnings():
+            # sparse backends convert the dense H on every call: this path's known cost
+            warnings.simplefilter("ignore", self._qpsolvers.warnings.SparseConversionWarning)
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            solution = self._qpsolvers.solve_problem(qp, solver=self.name, initvals=self._x)
         x = solution.x
         success = bool(solution.found) and x is not None and bool(np.all(np.isfinite(x)))
         if success:

@@ -29,7 +29,10 @@ class MPCSettings:
         tracking_weight: Q [1/m^2], scalar, same for every tracked coordinate.
         input_weight: R on normalised actions; keep tiny (large R leaves offsets).
         input_rate_weight: penalty on action changes, including the change from the
-            last applied action; stops bang-bang chatter once converged.
+            last applied action; stops bang-bang chatter once converged. Weights are
+            per normalised action, so their effect scales with max_torque_density^2;
+            0.1 was tuned at 1000 N*m/m on the 10-element arm (1e-4 and 1e-3 let the
+            loop go unstable or chatter after about 0.4 s; 0.1 holds 0.1 mm).
         null_input_weight: penalty on the input components that do not affect the
             tracked points (see above).
         terminal_weight_factor: multiplies the tracking weight at step Nh.
@@ -37,7 +40,10 @@ class MPCSettings:
             ``qpsolvers`` solver name such as ``"proxqp"``, ``"quadprog"``, ``"daqp"``.
         max_torque_density: action scale [N*m/m]; ``None`` takes it from the model's
             metadata (recorded at fit time) and fails if that is missing too.
-        eps_abs: OSQP absolute tolerance (on the cost normalised to unit Hessian diagonal).
+        eps_abs: OSQP absolute tolerance, on the cost normalised to unit mean Hessian
+            diagonal. With the shifted warm start the iterations carry over between
+            steps, so 1e-3 reaches the same closed-loop error as 1e-4 at a third of
+            the time (about 5 instead of 20 iterations per step).
         eps_rel: OSQP relative tolerance.
         max_iter: OSQP iteration limit; hitting it counts as a solver failure.
         check_termination: OSQP checks convergence every this many iterations (its
@@ -50,13 +56,13 @@ class MPCSettings:
     horizon: int = 25
     tracking_weight: float = 1.0
     input_weight: float = 1e-6
-    input_rate_weight: float = 1e-4
-    null_input_weight: float = 1e-4
+    input_rate_weight: float = 0.1
+    null_input_weight: float = 1e-2
     terminal_weight_factor: float = 1.0
     solver: str = "osqp"
     max_torque_density: float | None = None
-    eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
+    eps_abs: float = 1e-3
+    eps_rel: float = 1e-3
     max_iter: int = 4000
     check_termination: int = 5
     polish: bool = False

@@ -42,6 +42,9 @@ def test_fit_recovers_known_delay_system(delay_plant: Any, input_factory: Callab
     np.testing.assert_array_equal(A[46], np.eye(47)[46])
     np.testing.assert_array_equal(C, np.eye(18, 47))
     assert model.metadata["fit_residual_rms_m"] < 1e-10
+    true_companion = np.block([[delay_plant.A1, delay_plant.A2], [np.eye(18), np.zeros((18, 18))]])
+    true_radius = np.max(np.abs(np.linalg.eigvals(true_companion)))
+    assert model.metadata["spectral_radius"] == pytest.approx(true_radius, abs=1e-7)
 
 
 def test_one_step_and_rollout_match_held_out_data(

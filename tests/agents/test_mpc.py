@@ -197,7 +197,6 @@ def test_osqp_respects_active_bounds_and_beats_clipping(
     assert delta_qp == pytest.approx(delta_cost * problem.cost_scale, rel=1e-6)
 
 
-@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")  # inside qpsolvers' osqp call
 def test_qpsolvers_backend_matches_osqp(arm_model: KoopmanModel, arm_plant: Any) -> None:
     qpsolvers = pytest.importorskip("qpsolvers")
     if "osqp" not in qpsolvers.available_solvers:
@@ -270,8 +269,8 @@ def test_agent_single_observation_contract(
     assert np.all(np.abs(action) <= 1.0) and np.abs(action).max() > 0.1
     action2, state2 = agent.predict(obs)
     assert state2 is None and action2.shape == (10,)
-    assert agent.stats["n_solves"] == 2 and agent.stats["n_failures"] == 0
-    assert agent.stats["median_solve_ms"] > 0 and len(agent.solve_times_s) == 2
+    assert agent.stats["n_solves"] == 2 and agent.stats["failures"] == 0
+    assert agent.stats["solve_ms_median"] > 0 and len(agent.solve_times_s) == 2
 
 
 def test_agent_batched_observations_one_controller_per_env(
@@ -324,7 +323,7 @@ def test_agent_falls_back_and_counts_failures(
     obs = observation_factory(arm_plant.y_rest, previous, arm_plant.y_rest[15:] + 0.1)
     action, _ = agent.predict(obs)
     np.testing.assert_allclose(action, previous, atol=1e-7)
-    assert agent.stats["n_failures"] == 1
+    assert agent.stats["failures"] == 1
 
 
 def test_agent_needs_the_action_scale(arm_model: KoopmanModel, tmp_path: Path) -> None:
@@ -365,7 +364,7 @@ def test_closed_loop_on_linear_plant_reaches_reachable_target(
     final_error = np.abs(y[list(tracked)] - reference).max()
     assert initial_error > 0.02
     assert final_error < 1e-4  # float32 observations limit the attainable precision
-    assert agent.stats["n_failures"] == 0
+    assert agent.stats["failures"] == 0
 
 
 def test_agents_never_import_pyelastica() -> None:

@@ -11,8 +11,8 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-run: $(STAMP)  ## the main job: an episode on each task, with its animation
-	$(BIN)/softarm demo --out results/demo
+run: $(STAMP)  ## the main job: the paper reproduced end to end (results/reproduce.md)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/softarm reproduce --out results
 
 # small BLAS problems: threads only add contention on 2 shared cores
 test: $(STAMP)  ## the fast test suite

@@ -236,6 +236,14 @@ def _fmt(seconds: float) -> str:
     return f"{seconds * 1e6:.1f} us"
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from agents.reproduce import reproduce
+
+    reproduce(Path(args.out), Path(args.data), Path(args.model), bench=not args.skip_bench)
+    print(f"report -> {Path(args.out) / 'reproduce.md'}")
+    return 0
+
+
 def register(sub: Any) -> None:
     """Add the model subcommands to the ``softarm`` parser."""
     fit = sub.add_parser("fit", help="fit a Koopman model (EDMD) to a collected dataset")
@@ -264,3 +272,10 @@ def register(sub: Any) -> None:
     ev.add_argument("--max-steps", type=int, help="episode length (default 300)")
     ev.add_argument("--json")
     ev.set_defaults(func=cmd_evaluate)
+
+    rep = sub.add_parser("reproduce", help="the paper end to end: data, fit, validate, control")
+    rep.add_argument("--out", default="results")
+    rep.add_argument("--data", default="data/step_a40")
+    rep.add_argument("--model", default="models/koopman.npz")
+    rep.add_argument("--skip-bench", action="store_true")
+    rep.set_defaults(func=cmd_reproduce)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -194,7 +194,10 @@ class KoopmanMPCAgent:
         if problem is None:
             A, B, C = self.model.A_, self.model.B_, self.model.C_
             assert A is not None and B is not None and C is not None
-            problem = CondensedMPC(A, B, C, tracked, self.settings, self.max_torque_density)
+            settings = self.settings
+            if tracked == TIP_OUTPUTS:
+                settings = replace(settings, input_weight=settings.tip_input_weight)
+            problem = CondensedMPC(A, B, C, tracked, settings, self.max_torque_density)
             self._problems[tracked] = problem
         controller = MPCController(problem, make_solver(problem, self.settings))
         self._controllers[env_index] = controller

@@ -28,6 +28,11 @@ class MPCSettings:
         horizon: prediction horizon Nh [control steps].
         tracking_weight: Q [1/m^2], scalar, same for every tracked coordinate.
         input_weight: R on normalised actions; keep tiny (large R leaves offsets).
+        tip_input_weight: R used instead when only the tip is tracked: 3 tracked
+            coordinates leave 7 input directions free, and a 26 cm tip target drifted
+            7 cm away at 1e-6 as the free directions wandered where the position model
+            is wrong; 1e-4 kept every reachable tip target within 4 mm (at the cost of
+            that small offset).
         input_rate_weight: penalty on action changes, including the change from the
             last applied action; stops bang-bang chatter once converged. Weights are
             per normalised action, so their effect scales with max_torque_density^2;
@@ -57,7 +62,8 @@ class MPCSettings:
     tracking_weight: float = 1.0
     input_weight: float = 1e-6
     input_rate_weight: float = 0.1
-    null_input_weight: float = 1e-2
+    tip_input_weight: float = 1e-4
+    null_input_weight: float = 1.0
     terminal_weight_factor: float = 1.0
     solver: str = "osqp"
     max_torque_density: float | None = None
@@ -75,6 +81,7 @@ class MPCSettings:
         _check_float("tracking_weight", self.tracking_weight, strictly_positive=True)
         for name in (
             "input_weight",
+            "tip_input_weight",
             "input_rate_weight",
             "null_input_weight",
             "terminal_weight_factor",

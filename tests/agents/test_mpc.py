@@ -352,7 +352,8 @@ def test_closed_loop_on_linear_plant_reaches_reachable_target(
     target_action = rng.uniform(-0.7, 0.7, 10)
     target = arm_plant.y_rest + arm_plant.B1 @ (target_action * SCALE) / 0.1  # steady state
     reference = target[list(tracked)]
-    agent = _agent(arm_model)
+    # the model is exact here: no need for the tip task's robustness regularisation
+    agent = _agent(arm_model, tip_input_weight=1e-6)
     y_prev = y = arm_plant.y_rest.copy()
     u_prev = np.zeros(10)
     initial_error = np.abs(y[list(tracked)] - reference).max()

@@ -1,0 +1,286 @@
+"""``softarm reproduce``: the paper's pipeline end to end, with its figures and tables.
+
+collect (or reuse) the default-protocol data -> fit the paper's lift by EDMD ->
+validate (Eq. 11, Fig. 2) -> Koopman-MPC on the paper's tip target, C, S, U, reachable
+shapes and reachable tip targets (Figs. 3-5) -> Table II timing -> ``reproduce.md``.
+
+The simulator side (``soft_shape_envs``) is imported inside the functions: importing
+``agents`` never loads PyElastica.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation import EpisodeRecord, evaluate
+from agents.koopman.edmd import KoopmanModel
+from agents.koopman.lifting import DelayLift
+from agents.koopman.validation import plot_validation, validate
+from agents.mpc.agent import KoopmanMPCAgent
+
+PAPER = {
+    "min_mean_rmse_m": 6.78e-4,
+    "max_mean_rmse_m": 35e-4,
+    "speedup": 12.0,
+    "tip_time_s": 0.5,
+    "shape_error_m": 0.05,
+}
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def reachable_targets(n_shapes: int, n_tips: int, seed: int) -> dict[str, Any]:
+    """Shapes whose tip moved 5-15 cm and tip set points 5-30 cm from rest, each the
+    steady state of a random constant action (reachable by construction)."""
+    from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.statics import steady_tracking_points
+
+    config = RodConfig()
+    rng = np.random.default_rng(seed)
+    shapes: list[np.ndarray] = []
+    tips: list[np.ndarray] = []
+    while len(shapes) < n_shapes or len(tips) < n_tips:
+        action = rng.uniform(-0.1, 0.1, 10)
+        points = steady_tracking_points(config, action, 1000.0)
+        moved = float(np.linalg.norm(points[-1] - [0.0, 0.0, 1.0]))
+        if 0.05 <= moved <= 0.15 and len(shapes) < n_shapes:
+            shapes.append(points[1:])
+        elif 0.05 <= moved <= 0.30 and len(tips) < n_tips:
+            tips.append(points[-1])
+    return {"shapes": shapes, "tips": tips}
+
+
+def _run(agent: KoopmanMPCAgent, **env_kwargs: Any) -> tuple[EpisodeRecord, dict[str, Any]]:
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401
+
+    env = gym.make("SoftArmShape-v0", **env_kwargs)
+    agent.reset_stats()
+    [record] = evaluate(agent, env, seeds=[0])
+    env.close()
+    return record, dict(agent.stats)
+
+
+def run_tasks(model_path: Path, n_reachable: int = 3) -> list[dict[str, Any]]:
+    """Koopman-MPC on every task of the paper plus reachable shapes and tip targets."""
+    agent = KoopmanMPCAgent.load(model_path, max_torque_density=1000.0)
+    rows: list[dict[str, Any]] = []
+    cases: list[tuple[str, str, dict[str, Any]]] = [
+        ("tip [0.1, 0.2, 0.3]", "tip", {"target": "tip"}),
+        ("C", "shape", {"target": "C"}),
+        ("S", "shape", {"target": "S"}),
+        ("U", "shape", {"target": "U"}),
+    ]
+    reachable = reachable_targets(n_reachable, n_reachable, seed=1)
+    for k, points in enumerate(reachable["shapes"]):
+        cases.append((f"reachable shape {k + 1}", "shape", {"target": points}))
+    for k, tip in enumerate(reachable["tips"]):
+        cases.append((f"reachable tip {k + 1}", "tip", {"target": "tip", "tip_target": tuple(tip)}))
+    for name, kind, kwargs in cases:
+        start = time.perf_counter()
+        record, stats = _run(agent, **kwargs)
+        rows.append(
+            {
+                "task": name,
+                "kind": kind,
+                "distance_from_rest_m": _distance_from_rest(record),
+                **record.to_dict(),
+                "solve_ms_median": stats["solve_ms_median"],
+                "solve_ms_p95": stats["solve_ms_p95"],
+                "solver_failures": stats["failures"],
+                "wall_s": time.perf_counter() - start,
+            }
+        )
+        print(
+            f"  {name}: final {record.final_error_m * 100:.3f} cm, at 0.5 s "
+            f"{record.error_at_0p5s_m * 100:.2f} cm, solve {stats['solve_ms_median']:.2f} ms"
+        )
+    return rows
+
+
+def _distance_from_rest(record: EpisodeRecord) -> float:
+    desired = np.asarray(record.desired_m)
+    rest = np.array([[0.0, 0.0, 0.2 * (i + 1)] for i in range(5)])
+    rest = rest[-len(desired) :]
+    return float(np.linalg.norm(desired[-1] - rest[-1]))
+
+
+def plot_figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+    """Figs. 3 (tip distance over time), 4 (final shapes vs references), 5 (S errors)."""
+    from matplotlib.figure import Figure
+
+    paths = []
+    figure = Figure(figsize=(6, 3.5), dpi=100)
+    ax = figure.add_subplot()
+    for row in rows:
+        if row["kind"] == "tip":
+            times = np.arange(len(row["errors_m"])) * 0.01
+            ax.plot(times, row["errors_m"], label=row["task"])
+    ax.axvline(0.5, color="gray", linestyle=":")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tip distance to set point [m]")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    figure.tight_layout()
+    paths.append(out_dir / "fig3_tip.png")
+    figure.savefig(paths[-1])
+
+    letters = [row for row in rows if row["task"] in ("C", "S", "U")]
+    figure = Figure(figsize=(4 * len(letters), 4), dpi=100)
+    for k, row in enumerate(letters):
+        ax = figure.add_subplot(1, len(letters), k + 1, projection="3d")
+        final = np.vstack([[0.0, 0.0, 0.0], row["final_achieved_m"]])
+        reference = np.vstack([[0.0, 0.0, 0.0], row["desired_m"]])
+        ax.plot(*reference.T, "o--", color="gray", label="reference")
+        ax.plot(*final.T, "o-", color="tab:green", linewidth=3, label="Koopman-MPC")
+        ax.set_title(f"{row['task']}: final error {row['final_error_m'] * 100:.1f} cm")
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
+        ax.set_zlabel("z")
+        ax.legend(fontsize=7)
+    figure.tight_layout()
+    paths.append(out_dir / "fig4_shapes.png")
+    figure.savefig(paths[-1])
+
+    [s_row] = [row for row in rows if row["task"] == "S"]
+    figure = Figure(figsize=(6, 3.5), dpi=100)
+    ax = figure.add_subplot()
+    errors = np.asarray(s_row["final_point_abs_xyz_m"])
+    width = 0.25
+    for axis, name in enumerate("xyz"):
+        ax.bar(np.arange(2, 7) + (axis - 1) * width, errors[:, axis], width, label=name)
+    ax.set_xlabel("tracking point")
+    ax.set_ylabel("|final error| [m]")
+    ax.set_title("S shape: per-point error (Fig. 5)")
+    ax.legend()
+    figure.tight_layout()
+    paths.append(out_dir / "fig5_s_errors.png")
+    figure.savefig(paths[-1])
+    return paths
+
+
+def write_report(document: dict[str, Any], path: Path) -> None:
+    """``reproduce.md``: the paper's figures beside ours (generated, never hand-edited)."""
+    from soft_shape_envs.dataset import atomic_write_text
+
+    val = document["validation"]
+    lines = [
+        "# Reproduction of Singh, Sun & Zhao (ACC 2023)",
+        "",
+        f"Generated by `softarm reproduce` at commit `{document['commit']}` "
+        f"({document['wall_s'] / 60:.1f} min on this machine). Model: the paper's lift "
+        "(d = 1, 47 observables) fitted on the paper's protocol (30 + 6 step trajectories, "
+        f"{document['protocol']['amplitude_n_m_per_m']:g} N*m/m, 20 s each); default rod "
+        "(50 elements, AnalyticalLinearDamper 10); Koopman-MPC with Nh = 25.",
+        "",
+        "| figure | paper | ours |",
+        "|---|---|---|",
+        f"| validation min mean RMSE (Eq. 11) | 6.78e-4 m | {val['min_mean_rmse_m']:.2e} m |",
+        f"| validation max mean RMSE (Eq. 11) | 35e-4 m | {val['max_mean_rmse_m']:.2e} m |",
+        f"| RMSE at the 25-step horizon | - | {val['horizon_rmse_m']:.2e} m |",
+    ]
+    for row in document["tasks"]:
+        t1 = row["time_to_1cm_s"]
+        paper = {
+            "tip [0.1, 0.2, 0.3]": "reached within 0.5 s",
+            "C": "< 5 cm",
+            "S": "< 5 cm",
+            "U": "< 5 cm",
+        }.get(row["task"], "-")
+        lines.append(
+            f"| {row['task']} (target {row['distance_from_rest_m'] * 100:.0f} cm from rest): "
+            f"error at 0.5 s / final / time to 1 cm | {paper} | "
+            f"{row['error_at_0p5s_m'] * 100:.2f} cm / {row['final_error_m'] * 100:.3f} cm / "
+            f"{'never' if t1 is None else f'{t1:.2f} s'} |"
+        )
+    solve = [row["solve_ms_median"] for row in document["tasks"]]
+    p95 = [row["solve_ms_p95"] for row in document["tasks"]]
+    lines.append(
+        f"| MPC solve per step (median / p95, worst task) | - | {max(solve):.2f} ms / "
+        f"{max(p95):.2f} ms |"
+    )
+    if document.get("bench"):
+        lines += ["", "## Speed (Table II)", "", document["bench"]]
+    lines += [
+        "",
+        "Figures: `fig2_validation.png`, `fig3_tip.png`, `fig4_shapes.png`, `fig5_s_errors.png`.",
+    ]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def reproduce(
+    out_dir: Path, data_dir: Path, model_path: Path, bench: bool = True
+) -> dict[str, Any]:
+    """Run the whole pipeline; returns the JSON document also written to ``out_dir``."""
+    from soft_shape_envs.collect import CollectionProtocol, collect
+    from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.dataset import atomic_write_text, load_split
+
+    start = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    protocol = CollectionProtocol()
+    print(f"1/5 data: {data_dir} (collected if missing, resumed if partial)")
+    collect(data_dir, RodConfig(), protocol, seed=0)
+    print(f"2/5 fit: {model_path}")
+    model = KoopmanModel(DelayLift(n_outputs=18, n_inputs=10, delays=1))
+    model.fit(
+        load_split(data_dir, "train"),
+        dataset_info={
+            "path": str(data_dir),
+            "rod_config": RodConfig().to_dict(),
+            "protocol": protocol.__dict__,
+        },
+    )
+    model.save(model_path)
+    print("3/5 validate")
+    report = validate(model, load_split(data_dir, "val"))
+    plot_validation(report, out_dir / "fig2_validation.png")
+    print("4/5 control")
+    rows = run_tasks(model_path)
+    plot_figures(rows, out_dir)
+    table = ""
+    if bench:
+        print("5/5 Table II timing")
+        import argparse
+        import contextlib
+        import io
+
+        from agents.commands import cmd_bench_koopman
+
+        buffer = io.StringIO()
+        with contextlib.redirect_stdout(buffer):
+            cmd_bench_koopman(
+                argparse.Namespace(
+                    model=str(model_path), repeats=7, json=str(out_dir / "bench_koopman.json")
+                )
+            )
+        table = buffer.getvalue()
+        print(table)
+    document = {
+        "commit": _commit(),
+        "protocol": protocol.__dict__,
+        "validation": {k: v for k, v in report.items() if k != "trajectories"},
+        "validation_per_trajectory_mean_rmse_m": [t["mean_rmse_m"] for t in report["trajectories"]],
+        "tasks": rows,
+        "bench": table,
+        "wall_s": time.perf_counter() - start,
+    }
+    atomic_write_text(
+        out_dir / "reproduce.json", json.dumps(document, indent=1, default=float) + "\n"
+    )
+    write_report(document, out_dir / "reproduce.md")
+    return document

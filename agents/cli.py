@@ -180,6 +180,9 @@ def _add_model_commands(sub: Any) -> None:
     from agents import commands
 
     commands.register(sub)
+    from agents import ppo_commands
+
+    ppo_commands.register(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,37 +21,58 @@ def _write_json(path: Path, document: dict[str, Any]) -> None:
     atomic_write_text(Path(path), json.dumps(document, indent=2, default=float) + "\n")
 
 
-def _lift(name: str, delays: int) -> Any:
-    from agents.koopman.lifting import DelayLift
-
-    if name == "paper":
-        return DelayLift(n_outputs=18, n_inputs=10, delays=delays)
-    raise ValueError(f"unknown lift {name!r}; available: 'paper'")
+LIFTS = ("paper", "strain")
 
 
-def cmd_fit(args: argparse.Namespace) -> int:
+def fit_model(
+    data_dirs: list[Path], lift: str = "paper", delays: int = 1, ridge: float = 0.0
+) -> Any:
+    """EDMD fit of the named lift on the training splits of one or more datasets.
+
+    ``"paper"``: z = [y_k, y_{k-1}, u_{k-1}, 1] on the 18 tracking-point coordinates.
+    ``"strain"``: the same delay lift on y = [positions (18), segment strains (15)].
+    """
     from agents.koopman.edmd import KoopmanModel
-    from soft_shape_envs.dataset import load_split, read_manifest
+    from agents.koopman.lifting import DelayLift
+    from agents.koopman.strain import N_STRAIN_MODEL_OUTPUTS, strain_training_data
+    from soft_shape_envs.dataset import DatasetError, load_split, read_manifest
 
-    manifest = read_manifest(Path(args.data))
-    trajectories = load_split(Path(args.data), "train")
-    start = time.perf_counter()
-    model = KoopmanModel(_lift(args.lift, args.delays)).fit(
-        trajectories,
-        ridge=args.ridge,
+    if lift not in LIFTS:
+        raise ValueError(f"unknown lift {lift!r}; available: {LIFTS}")
+    manifests = [read_manifest(Path(d)) for d in data_dirs]
+    rods = {json.dumps(m["rod_config"], sort_keys=True) for m in manifests}
+    scales = {m["max_torque_density_n_m_per_m"] for m in manifests}
+    if len(rods) > 1 or len(scales) > 1:
+        raise DatasetError("datasets to fit together must share the rod config and action scale")
+    trajectories = [t for d in data_dirs for t in load_split(Path(d), "train")]
+    n_outputs = 18 if lift == "paper" else N_STRAIN_MODEL_OUTPUTS
+    data = trajectories if lift == "paper" else strain_training_data(trajectories)
+    model = KoopmanModel(DelayLift(n_outputs=n_outputs, n_inputs=10, delays=delays))
+    model.fit(
+        data,
+        ridge=ridge,
+        max_torque_density=float(scales.pop()),
         dataset_info={
-            "path": str(args.data),
-            "protocol": manifest["protocol"],
-            "rod_config": manifest["rod_config"],
-            "seed": manifest["seed"],
+            "paths": [str(d) for d in data_dirs],
+            "protocols": [m["protocol"] for m in manifests],
+            "seeds": [m["seed"] for m in manifests],
+            "rod_config": manifests[0]["rod_config"],
             "n_train": len(trajectories),
             "samples": int(sum(t.n_steps for t in trajectories)),
         },
     )
+    model.metadata["lift"] = lift
+    return model
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    model = fit_model([Path(d) for d in args.data], args.lift, args.delays, args.ridge)
+    trajectories = model.metadata["dataset"]["n_train"]
     model.save(Path(args.out))
     eigen = model.metadata.get("spectral_radius", float("nan"))
     print(
-        f"fitted {model.n_features}-dim model on {len(trajectories)} trajectories in "
+        f"fitted {model.n_features}-dim {args.lift} model on {trajectories} trajectories in "
         f"{time.perf_counter() - start:.2f} s; spectral radius of A {eigen:.6f} -> {args.out}"
     )
     return 0
@@ -247,9 +268,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     """Add the model subcommands to the ``softarm`` parser."""
     fit = sub.add_parser("fit", help="fit a Koopman model (EDMD) to a collected dataset")
-    fit.add_argument("data")
+    fit.add_argument("data", nargs="+", help="one or more dataset folders")
     fit.add_argument("--out", required=True)
-    fit.add_argument("--lift", default="paper", choices=["paper"])
+    fit.add_argument("--lift", default="paper", choices=list(LIFTS))
     fit.add_argument("--delays", type=int, default=1)
     fit.add_argument("--ridge", type=float, default=0.0)
     fit.set_defaults(func=cmd_fit)

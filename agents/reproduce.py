@@ -19,8 +19,6 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation import EpisodeRecord, evaluate
-from agents.koopman.edmd import KoopmanModel
-from agents.koopman.lifting import DelayLift
 from agents.koopman.validation import plot_validation, validate
 from agents.mpc.agent import KoopmanMPCAgent
 
@@ -119,7 +117,7 @@ def _distance_from_rest(record: EpisodeRecord) -> float:
     return float(np.linalg.norm(desired[-1] - rest[-1]))
 
 
-def plot_figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+def plot_figures(rows: list[dict[str, Any]], out_dir: Path, suffix: str = "") -> list[Path]:
     """Figs. 3 (tip distance over time), 4 (final shapes vs references), 5 (S errors)."""
     from matplotlib.figure import Figure
 
@@ -136,7 +134,7 @@ def plot_figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     ax.set_yscale("log")
     ax.legend(fontsize=7)
     figure.tight_layout()
-    paths.append(out_dir / "fig3_tip.png")
+    paths.append(out_dir / f"fig3_tip{suffix}.png")
     figure.savefig(paths[-1])
 
     letters = [row for row in rows if row["task"] in ("C", "S", "U")]
@@ -148,12 +146,16 @@ def plot_figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
         ax.plot(*reference.T, "o--", color="gray", label="reference")
         ax.plot(*final.T, "o-", color="tab:green", linewidth=3, label="Koopman-MPC")
         ax.set_title(f"{row['task']}: final error {row['final_error_m'] * 100:.1f} cm")
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        ax.set_zlabel("z")
+        ax.set_xlim(-0.8, 0.8)
+        ax.set_ylim(-0.8, 0.8)
+        ax.set_zlim(0.0, 1.0)
+        ax.view_init(elev=10, azim=-90)  # the letters lie in the x-z plane
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
         ax.legend(fontsize=7)
     figure.tight_layout()
-    paths.append(out_dir / "fig4_shapes.png")
+    paths.append(out_dir / f"fig4_shapes{suffix}.png")
     figure.savefig(paths[-1])
 
     [s_row] = [row for row in rows if row["task"] == "S"]
@@ -168,7 +170,7 @@ def plot_figures(rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     ax.set_title("S shape: per-point error (Fig. 5)")
     ax.legend()
     figure.tight_layout()
-    paths.append(out_dir / "fig5_s_errors.png")
+    paths.append(out_dir / f"fig5_s_errors{suffix}.png")
     figure.savefig(paths[-1])
     return paths
 
@@ -187,32 +189,32 @@ def write_report(document: dict[str, Any], path: Path) -> None:
         f"{document['protocol']['amplitude_n_m_per_m']:g} N*m/m, 20 s each); default rod "
         "(50 elements, AnalyticalLinearDamper 10); Koopman-MPC with Nh = 25.",
         "",
-        "| figure | paper | ours |",
-        "|---|---|---|",
-        f"| validation min mean RMSE (Eq. 11) | 6.78e-4 m | {val['min_mean_rmse_m']:.2e} m |",
-        f"| validation max mean RMSE (Eq. 11) | 35e-4 m | {val['max_mean_rmse_m']:.2e} m |",
-        f"| RMSE at the 25-step horizon | - | {val['horizon_rmse_m']:.2e} m |",
+        "| figure | paper | ours: paper's lift | ours: strain lift |",
+        "|---|---|---|---|",
+        f"| validation min mean RMSE (Eq. 11) | 6.78e-4 m | {val['min_mean_rmse_m']:.2e} m | |",
+        f"| validation max mean RMSE (Eq. 11) | 35e-4 m | {val['max_mean_rmse_m']:.2e} m | |",
+        f"| RMSE at the 25-step horizon | - | {val['horizon_rmse_m']:.2e} m | |",
     ]
+    strain = {row["task"]: row for row in document.get("strain_tasks", [])}
     for row in document["tasks"]:
-        t1 = row["time_to_1cm_s"]
         paper = {
             "tip [0.1, 0.2, 0.3]": "reached within 0.5 s",
             "C": "< 5 cm",
             "S": "< 5 cm",
             "U": "< 5 cm",
         }.get(row["task"], "-")
+        other = strain.get(row["task"])
         lines.append(
-            f"| {row['task']} (target {row['distance_from_rest_m'] * 100:.0f} cm from rest): "
-            f"error at 0.5 s / final / time to 1 cm | {paper} | "
-            f"{row['error_at_0p5s_m'] * 100:.2f} cm / {row['final_error_m'] * 100:.3f} cm / "
-            f"{'never' if t1 is None else f'{t1:.2f} s'} |"
+            f"| {row['task']} (tip of the target {row['distance_from_rest_m'] * 100:.0f} cm "
+            f"from rest): error at 0.5 s / final / time to 1 cm | {paper} | {_cell(row)} | "
+            f"{_cell(other) if other else ''} |"
         )
-    solve = [row["solve_ms_median"] for row in document["tasks"]]
-    p95 = [row["solve_ms_p95"] for row in document["tasks"]]
-    lines.append(
-        f"| MPC solve per step (median / p95, worst task) | - | {max(solve):.2f} ms / "
-        f"{max(p95):.2f} ms |"
-    )
+    cells = []
+    for rows in (document["tasks"], document.get("strain_tasks", [])):
+        solve = [row["solve_ms_median"] for row in rows] or [float("nan")]
+        p95 = [row["solve_ms_p95"] for row in rows] or [float("nan")]
+        cells.append(f"{max(solve):.2f} ms / {max(p95):.2f} ms")
+    lines.append(f"| MPC solve per step (median / p95, worst task) | - | {cells[0]} | {cells[1]} |")
     if document.get("bench"):
         lines += ["", "## Speed (Table II)", "", document["bench"]]
     lines += [
@@ -222,10 +224,24 @@ def write_report(document: dict[str, Any], path: Path) -> None:
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
+STRAIN_DATA = (("piecewise_a600", 600.0, 3), ("piecewise_a1000", 1000.0, 4))
+"""Identification data of the strain lift: piecewise-constant actions (10 x 10 s
+each) at the amplitudes the letters (600 N*m/m) and the paper's tip target need."""
+
+
+def _cell(row: dict[str, Any]) -> str:
+    t1 = row["time_to_1cm_s"]
+    return (
+        f"{row['error_at_0p5s_m'] * 100:.2f} cm / {row['final_error_m'] * 100:.3f} cm / "
+        f"{'never' if t1 is None else f'{t1:.2f} s'}"
+    )
+
+
 def reproduce(
     out_dir: Path, data_dir: Path, model_path: Path, bench: bool = True
 ) -> dict[str, Any]:
     """Run the whole pipeline; returns the JSON document also written to ``out_dir``."""
+    from agents.commands import fit_model
     from soft_shape_envs.collect import CollectionProtocol, collect
     from soft_shape_envs.config import RodConfig
     from soft_shape_envs.dataset import atomic_write_text, load_split
@@ -233,28 +249,37 @@ def reproduce(
     start = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = CollectionProtocol()
-    print(f"1/5 data: {data_dir} (collected if missing, resumed if partial)")
-    collect(data_dir, RodConfig(), protocol, seed=0)
-    print(f"2/5 fit: {model_path}")
-    model = KoopmanModel(DelayLift(n_outputs=18, n_inputs=10, delays=1))
-    model.fit(
-        load_split(data_dir, "train"),
-        dataset_info={
-            "path": str(data_dir),
-            "rod_config": RodConfig().to_dict(),
-            "protocol": protocol.__dict__,
-        },
-    )
+    print(f"1/6 data: {data_dir} (collected if missing, resumed if partial)")
+    collect(data_dir, RodConfig(), protocol, seed=0, progress=_progress)
+    print(f"2/6 fit the paper's lift: {model_path}")
+    model = fit_model([data_dir], "paper")
     model.save(model_path)
-    print("3/5 validate")
+    print("3/6 validate")
     report = validate(model, load_split(data_dir, "val"))
     plot_validation(report, out_dir / "fig2_validation.png")
-    print("4/5 control")
+    print("4/6 control with the paper's lift")
     rows = run_tasks(model_path)
     plot_figures(rows, out_dir)
+    print("5/6 beyond the paper: the strain lift")
+    strain_dirs = []
+    for name, amplitude, seed in STRAIN_DATA:
+        strain_dir = data_dir.parent / name
+        strain_protocol = CollectionProtocol(
+            kind="piecewise",
+            amplitude_n_m_per_m=amplitude,
+            duration_s=10.0,
+            n_train=10,
+            n_val=2,
+        )
+        collect(strain_dir, RodConfig(), strain_protocol, seed=seed, progress=_progress)
+        strain_dirs.append(strain_dir)
+    strain_model_path = model_path.with_name(model_path.stem + "_strain.npz")
+    fit_model(strain_dirs, "strain").save(strain_model_path)
+    strain_rows = run_tasks(strain_model_path)
+    plot_figures(strain_rows, out_dir, suffix="_strain")
     table = ""
     if bench:
-        print("5/5 Table II timing")
+        print("6/6 Table II timing")
         import argparse
         import contextlib
         import io
@@ -276,6 +301,7 @@ def reproduce(
         "validation": {k: v for k, v in report.items() if k != "trajectories"},
         "validation_per_trajectory_mean_rmse_m": [t["mean_rmse_m"] for t in report["trajectories"]],
         "tasks": rows,
+        "strain_tasks": strain_rows,
         "bench": table,
         "wall_s": time.perf_counter() - start,
     }
@@ -284,3 +310,7 @@ def reproduce(
     )
     write_report(document, out_dir / "reproduce.md")
     return document
+
+
+def _progress(done: int, total: int, eta_s: float) -> None:
+    print(f"  trajectories {done}/{total}, ETA {eta_s:.0f} s", flush=True)

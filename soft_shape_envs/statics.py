@@ -78,3 +78,18 @@ def steady_tracking_points(
     torque_map.element_torques(np.asarray(action, dtype=np.float64), torques)
     positions, _ = equilibrium_from_element_torques(config, torques)
     return positions[:, config.tracking_nodes()].T.copy()
+
+
+def steady_tracking_frames(
+    config: RodConfig, action: NDArray[np.floating], max_torque_density: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Steady tracking-point positions (6, 3) [m] and orientations (6, 3, 3) (columns
+    d1, d2, d3, as in the observation) for a constant action."""
+    torque_map = SplineTorqueMap(config.n_elements, config.length_m, max_torque_density)
+    torques = np.zeros((3, config.n_elements))
+    torque_map.element_torques(np.asarray(action, dtype=np.float64), torques)
+    positions, directors = equilibrium_from_element_torques(config, torques)
+    nodes = np.array(config.tracking_nodes())
+    elements = np.maximum(nodes - 1, 0)
+    orientations = np.transpose(directors[:, :, elements], (2, 1, 0))
+    return positions[:, nodes].T.copy(), orientations.copy()

@@ -1,7 +1,9 @@
 """Open-loop validation of a Koopman model (the paper's Eq. 11 and Fig. 2).
 
 The model runs from the first lifted state of each validation trajectory with the
-recorded inputs only; no measurement corrects it along the way.
+recorded inputs only; no measurement corrects it along the way. Eq. 11 is computed on
+the 18 tracking-point coordinates for every lift (a strain-lift model also predicts
+the positions: they are in its state).
 """
 
 from __future__ import annotations
@@ -12,32 +14,37 @@ from typing import Any
 
 import numpy as np
 
-from agents.koopman.edmd import KoopmanModel, trajectory_extras
+from agents.koopman.edmd import FloatArray, KoopmanModel
+from agents.koopman.strain import N_STRAIN_MODEL_OUTPUTS, POSITION_ROWS, strain_training_data
 from soft_shape_envs.dataset import Trajectory
 
 MPC_HORIZON_STEPS = 25
 
 
+def model_data(
+    model: KoopmanModel, trajectories: Sequence[Trajectory]
+) -> list[tuple[FloatArray, FloatArray]]:
+    """``(Y, U)`` pairs in the model's output space (positions, or positions + strains)."""
+    if model.n_outputs == N_STRAIN_MODEL_OUTPUTS:
+        return strain_training_data(trajectories)
+    return [(t.outputs(), t.torques_n_m_per_m) for t in trajectories]
+
+
 def horizon_rmse_m(
-    model: KoopmanModel, trajectory: Trajectory, horizon: int, stride: int = 10
+    model: KoopmanModel, outputs: FloatArray, inputs: FloatArray, horizon: int, stride: int = 10
 ) -> float:
-    """RMSE [m] of the 18 outputs ``horizon`` steps after every ``stride``-th sample,
+    """RMSE [m] of the 18 positions ``horizon`` steps after every ``stride``-th sample,
     each prediction started from the true lifted state there (as the MPC uses it)."""
-    outputs = trajectory.outputs()
-    inputs = trajectory.torques_n_m_per_m
     observable = model.observable
     k0 = observable.first_index
-    lifted = observable.lift_trajectory(outputs, inputs, _extras(model, trajectory))
+    lifted = observable.lift_trajectory(outputs, inputs)
     starts = np.arange(k0, outputs.shape[0] - horizon, stride)
     if len(starts) == 0:
         raise ValueError(f"trajectory too short for a {horizon}-step horizon")
     windows = inputs[starts[:, None] + np.arange(horizon)[None, :]]
     predicted = model.rollout(lifted[starts - k0], windows)[:, -1]
-    return float(np.sqrt(np.mean((predicted - outputs[starts + horizon]) ** 2)))
-
-
-def _extras(model: KoopmanModel, trajectory: Trajectory) -> Any:
-    return trajectory_extras(trajectory) if model.observable.extra_sources else None
+    rows = list(POSITION_ROWS)
+    return float(np.sqrt(np.mean((predicted[:, rows] - outputs[starts + horizon][:, rows]) ** 2)))
 
 
 def validate(
@@ -55,21 +62,21 @@ def validate(
         raise ValueError("no validation trajectories")
     per_trajectory = []
     squared_by_point = []
-    for trajectory in trajectories:
-        errors = model.validation_errors(trajectory, length_m=length_m)
-        outputs = trajectory.outputs()
-        k0 = model.observable.first_index
-        z = model.observable.lift_trajectory(
-            outputs, trajectory.torques_n_m_per_m, _extras(model, trajectory)
-        )
-        predicted = model.rollout(z[0], trajectory.torques_n_m_per_m[k0:])
-        diff = (predicted - outputs[k0:]).reshape(len(predicted), -1, 3)
-        squared_by_point.append(np.sum(diff**2, axis=2).mean(axis=0))
+    rows = list(POSITION_ROWS)
+    k0 = model.observable.first_index
+    for trajectory, (outputs, inputs) in zip(
+        trajectories, model_data(model, trajectories), strict=True
+    ):
+        z = model.observable.lift_trajectory(outputs, inputs)
+        predicted = model.rollout(z[0], inputs[k0:])[:, rows]
+        diff = predicted - outputs[k0:, rows]
+        errors = np.sqrt(np.mean(diff**2, axis=1)) / length_m  # Eq. 11
+        squared_by_point.append(np.sum(diff.reshape(len(diff), -1, 3) ** 2, axis=2).mean(axis=0))
         per_trajectory.append(
             {
                 "mean_rmse_m": float(errors.mean()),
                 "final_rmse_m": float(errors[-1]),
-                "horizon_rmse_m": horizon_rmse_m(model, trajectory, MPC_HORIZON_STEPS),
+                "horizon_rmse_m": horizon_rmse_m(model, outputs, inputs, MPC_HORIZON_STEPS),
                 "errors_m": errors.tolist(),
                 "times_s": trajectory.times_s[k0:].tolist(),
             }

@@ -63,13 +63,16 @@ class KoopmanMPCAgent:
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
     """
 
+    n_model_outputs = 3 * N_TRACKING_POINTS
+    """Outputs y the model must have (the tracking-point positions)."""
+
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         if not model.is_fitted:
             raise ValueError("model is not fitted: call fit() or KoopmanModel.load()")
-        if model.n_inputs != ACTION_DIM or model.n_outputs != 3 * N_TRACKING_POINTS:
+        if model.n_inputs != ACTION_DIM or model.n_outputs != self.n_model_outputs:
             raise ValueError(
-                f"model has {model.n_outputs} outputs and {model.n_inputs} inputs; the env "
-                f"needs {3 * N_TRACKING_POINTS} and {ACTION_DIM}"
+                f"model has {model.n_outputs} outputs and {model.n_inputs} inputs; "
+                f"{type(self).__name__} needs {self.n_model_outputs} and {ACTION_DIM}"
             )
         self.model = model
         self.settings = MPCSettings() if settings is None else settings
@@ -90,9 +93,18 @@ class KoopmanMPCAgent:
 
     @classmethod
     def load(cls, model_path: Path | str, **settings_overrides: Any) -> KoopmanMPCAgent:
-        """Load a model file and build the agent; keyword arguments override MPCSettings."""
+        """Load a model file and build the agent; keyword arguments override MPCSettings.
+
+        The model file selects the variant: a strain-lift model (``softarm fit --lift
+        strain``) gives a :class:`~agents.mpc.strain_agent.StrainKoopmanMPCAgent`.
+        """
         model = KoopmanModel.load(model_path)
-        return cls(model, MPCSettings().with_overrides(**settings_overrides))
+        settings = MPCSettings().with_overrides(**settings_overrides)
+        if cls is KoopmanMPCAgent and model.metadata.get("lift") == "strain":
+            from agents.mpc.strain_agent import StrainKoopmanMPCAgent
+
+            return StrainKoopmanMPCAgent(model, settings)
+        return cls(model, settings)
 
     # ------------------------------------------------------------------ control
 
@@ -142,16 +154,25 @@ class KoopmanMPCAgent:
         if episode_start is not None:
             starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).ravel(), (n_envs,))
 
-        positions = OBSERVATION_LAYOUT.positions(flat).reshape(n_envs, -1)
+        outputs = self._outputs(flat)
         previous = OBSERVATION_LAYOUT.previous_action(flat)
         actions = np.empty((n_envs, ACTION_DIM), dtype=np.float32)
         for i in range(n_envs):
-            history = self._update_history(i, positions[i], previous[i], bool(starts[i]))
+            history = self._update_history(i, outputs[i], previous[i], bool(starts[i]))
             extras = self._extras(flat[i])
             z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
-            controller = self._controller(i, tracked_outputs_for_goal(goal.shape[1]))
-            actions[i] = controller.step(z0, goal[i], previous[i])
+            tracked, reference = self._tracking(goal[i])
+            controller = self._controller(i, tracked)
+            actions[i] = controller.step(z0, reference, previous[i])
         return (actions[0] if single else actions), state
+
+    def _outputs(self, flat: FloatArray) -> FloatArray:
+        """Model outputs y_k from observations: (n_envs, 118) -> (n_envs, n_y)."""
+        return OBSERVATION_LAYOUT.positions(flat).reshape(flat.shape[0], -1)
+
+    def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
+        """Tracked rows of y and their reference for one env's ``desired_goal``."""
+        return tracked_outputs_for_goal(goal.shape[0]), goal
 
     def _update_history(
         self, env_index: int, y: FloatArray, previous_action: FloatArray, start: bool

@@ -1,0 +1,108 @@
+"""Koopman-MPC in strain space: tracks segment strains instead of positions.
+
+The QP stays the same condensed QP; only what it tracks changes. A target shape
+(tracking points 1..5, or the tip alone) becomes a target strain profile once per
+target: the bounded constant action whose closed-form steady state best matches the
+target (a 10-parameter least-squares fit, 0.1-1 s at 50 elements, cached per target),
+then that steady state's segment strains. The reference is therefore reachable by
+construction within the action bound, and the nonlinear kinematics never enter the
+per-step QP. The statics are the arm's closed-form equilibrium
+(``soft_shape_envs.statics``, pure numpy: no simulator is imported).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from agents.koopman.edmd import KoopmanModel
+from agents.koopman.strain import N_STRAIN_MODEL_OUTPUTS, STRAIN_ROWS, strain_outputs
+from agents.mpc.agent import FloatArray, KoopmanMPCAgent
+from agents.mpc.settings import MPCSettings
+from soft_shape_envs.config import RodConfig
+from soft_shape_envs.layout import OBSERVATION_LAYOUT
+from soft_shape_envs.statics import steady_tracking_frames
+
+TIP_ACTION_RIDGE = 1e-2
+"""Weight of ||a|| in the tip-target fit: 10 actions for 3 coordinates, so prefer the
+smallest bend that reaches the tip."""
+
+
+def fit_target_action(
+    config: RodConfig,
+    goal_m: FloatArray,
+    max_torque_density: float,
+    n_starts: int = 4,
+    seed: int = 0,
+) -> tuple[FloatArray, float]:
+    """Bounded constant action whose steady state best matches ``goal_m``.
+
+    Args:
+        config: the rod (as identified).
+        goal_m: (15,) tracking points 1..5 or (3,) the tip [m].
+        max_torque_density: action scale [N*m/m].
+
+    Returns:
+        The action (10,) in [-1, 1] and the mean Euclidean residual over the goal
+        points [m].
+    """
+    goal = np.asarray(goal_m, dtype=np.float64).reshape(-1, 3)
+    points = slice(1, 6) if goal.shape[0] == 5 else slice(5, 6)
+    ridge = 0.0 if goal.shape[0] == 5 else TIP_ACTION_RIDGE
+
+    def residual(action: FloatArray) -> FloatArray:
+        positions, _ = steady_tracking_frames(config, action, max_torque_density)
+        miss = (positions[points] - goal).ravel()
+        return np.concatenate([miss, ridge * action]) if ridge else miss
+
+    rng = np.random.default_rng(seed)
+    starts = [np.zeros(10)] + [rng.uniform(-0.5, 0.5, 10) for _ in range(n_starts - 1)]
+    best = min(
+        (least_squares(residual, start, bounds=(-1.0, 1.0)) for start in starts),
+        key=lambda result: result.cost,
+    )
+    positions, _ = steady_tracking_frames(config, best.x, max_torque_density)
+    error = float(np.linalg.norm(positions[points] - goal, axis=1).mean())
+    return best.x, error
+
+
+class StrainKoopmanMPCAgent(KoopmanMPCAgent):
+    """Koopman-MPC on a strain-lift model (``softarm fit --lift strain``).
+
+    Same predict contract as :class:`KoopmanMPCAgent`; the model's outputs are
+    ``[positions (18), strains (15)]`` and the QP tracks the 15 strains.
+
+    Attributes:
+        target_fits: per target (bytes of ``desired_goal``): the fitted action and the
+            residual of its steady state to the target [m].
+    """
+
+    n_model_outputs = N_STRAIN_MODEL_OUTPUTS
+
+    def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
+        super().__init__(model, settings)
+        rod = model.metadata.get("dataset", {}).get("rod_config")
+        if rod is None:
+            raise ValueError("strain model has no dataset.rod_config in its metadata")
+        self.rod_config = RodConfig.from_dict(rod)
+        self._references: dict[bytes, FloatArray] = {}
+        self.target_fits: dict[bytes, dict[str, Any]] = {}
+
+    def _outputs(self, flat: FloatArray) -> FloatArray:
+        layout = OBSERVATION_LAYOUT
+        return strain_outputs(layout.positions(flat), layout.orientations(flat))
+
+    def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
+        key = np.asarray(goal, dtype=np.float32).tobytes()
+        reference = self._references.get(key)
+        if reference is None:
+            action, residual = fit_target_action(self.rod_config, goal, self.max_torque_density)
+            positions, orientations = steady_tracking_frames(
+                self.rod_config, action, self.max_torque_density
+            )
+            reference = strain_outputs(positions, orientations)[list(STRAIN_ROWS)]
+            self._references[key] = reference
+            self.target_fits[key] = {"action": action, "residual_m": residual}
+        return STRAIN_ROWS, reference

@@ -1,0 +1,155 @@
+"""PPO subcommands of ``softarm``: train-ppo and leaderboard.
+
+Thin argparse shims over :func:`agents.ppo.train_ppo` and
+:func:`agents.leaderboard.run_leaderboard`; torch and SB3 are imported inside the
+commands so ``softarm --help`` stays instant.
+
+PPO run folders live at ``PPO_ROOT/<task>/seed_<seed>/`` (what ``softarm leaderboard``
+looks for and where it trains missing runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+PPO_TASKS = ("tip", "C", "S", "U", "random")
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {}
+    if args.n_elements:
+        kwargs["n_elements"] = args.n_elements
+    if args.max_steps:
+        kwargs["max_episode_steps"] = args.max_steps
+    return kwargs
+
+
+def _train_options(args: argparse.Namespace) -> dict[str, Any]:
+    from agents.ppo import HYPERPARAMS_PATH
+
+    return {
+        "hyperparams_path": Path(args.hyperparams) if args.hyperparams else HYPERPARAMS_PATH,
+        "progress_bar": not args.no_progress,
+        "eval_freq": args.eval_freq,
+        "checkpoint_freq": args.checkpoint_freq,
+    }
+
+
+def cmd_train_ppo(args: argparse.Namespace) -> int:
+    from agents.ppo import read_run, train_ppo
+
+    out = train_ppo(
+        args.target,
+        args.timesteps,
+        args.seed,
+        args.n_envs,
+        Path(args.out),
+        env_kwargs=_env_kwargs(args),
+        overwrite=args.overwrite,
+        **_train_options(args),
+    )
+    run = read_run(out)
+    final = run["final_evaluation"]
+    rate = run["env_steps_per_s"]
+    print(
+        f"PPO on {args.target}, seed {args.seed}: {run['budget']['env_steps']} env steps in "
+        f"{run['wall_clock_s']:.1f} s ({'n/a' if rate is None else f'{rate:.0f}'} env steps/s "
+        f"without evaluation); final error {final['final_error_m'] * 100:.2f} cm, success "
+        f"{final['success_rate']:.2f} -> {out}"
+    )
+    return 0
+
+
+def _parse_tasks(text: str) -> list[str]:
+    tasks = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in tasks if t not in PPO_TASKS]
+    if bad or not tasks:
+        raise ValueError(f"--tasks must be a comma-separated subset of {PPO_TASKS}, got {text!r}")
+    return tasks
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from agents.leaderboard import run_leaderboard
+    from agents.ppo import MODEL_FILE, run_dirs, train_ppo
+
+    tasks = _parse_tasks(args.tasks)
+    root = Path(args.ppo_root)
+    env_kwargs = _env_kwargs(args)
+    if args.timesteps:
+        for task in tasks:
+            for seed in range(args.ppo_seeds):
+                directory = root / task / f"seed_{seed}"
+                if (directory / MODEL_FILE).is_file():
+                    continue
+                print(f"training PPO {task} seed {seed} -> {directory}", file=sys.stderr)
+                train_ppo(
+                    task,
+                    args.timesteps,
+                    seed,
+                    args.n_envs,
+                    directory,
+                    env_kwargs=env_kwargs,
+                    **_train_options(args),
+                )
+    ppo_dirs = {task: run_dirs(root, task) for task in tasks}
+    for task, dirs in ppo_dirs.items():
+        if not dirs:
+            print(
+                f"note: no PPO runs under {root / task}; pass --timesteps to train them",
+                file=sys.stderr,
+            )
+    document = run_leaderboard(
+        Path(args.out),
+        Path(args.koopman_model) if args.koopman_model else None,
+        ppo_dirs,
+        tasks=tasks,
+        seeds=[args.seed + i for i in range(args.episodes)],
+        env_kwargs=env_kwargs,
+    )
+    for row in document["rows"]:
+        print(
+            f"{row['task']:>6} {row['agent']:<12} final error IQM "
+            f"{row['final_error_m_iqm'] * 100:7.2f} cm [{row['final_error_m_ci_low'] * 100:.2f}, "
+            f"{row['final_error_m_ci_high'] * 100:.2f}]  success {row['success_rate']:.2f}"
+        )
+    print(f"leaderboard -> {Path(args.out) / 'leaderboard.md'}")
+    return 0
+
+
+def _add_training_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv if > 1)"
+    )
+    parser.add_argument("--n-elements", type=int, help="rod elements (default 50)")
+    parser.add_argument("--max-steps", type=int, help="episode length (default 300)")
+    parser.add_argument("--hyperparams", help="YAML keyed by task (default hyperparams/ppo.yml)")
+    parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
+    parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="env steps")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(sub: Any) -> None:
+    """Add train-ppo and leaderboard to the ``softarm`` parser."""
+    train = sub.add_parser("train-ppo", help="train the SB3 PPO baseline on one task")
+    train.add_argument("--target", choices=PPO_TASKS, default="tip")
+    train.add_argument("--timesteps", type=int, required=True, help="env steps")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", required=True, help="run folder")
+    train.add_argument("--overwrite", action="store_true", help="replace a model in --out")
+    _add_training_options(train)
+    train.set_defaults(func=cmd_train_ppo)
+
+    board = sub.add_parser("leaderboard", help="rank Koopman-MPC, PPO, zero and random actions")
+    board.add_argument("--out", default="results/leaderboard")
+    board.add_argument("--koopman-model", help="fitted Koopman model (.npz); omit: no MPC rows")
+    board.add_argument("--ppo-root", default="runs/ppo", help="holds <task>/seed_<s>/ run folders")
+    board.add_argument("--tasks", default="tip,C,S,U", help="comma-separated")
+    board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")
+    board.add_argument("--seed", type=int, default=0, help="first evaluation reset seed")
+    board.add_argument("--timesteps", type=int, help="train missing PPO runs with this budget")
+    board.add_argument("--ppo-seeds", type=int, default=5, help="PPO training seeds per task")
+    _add_training_options(board)
+    board.set_defaults(func=cmd_leaderboard)

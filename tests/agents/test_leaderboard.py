@@ -1,0 +1,178 @@
+"""Leaderboard: IQM / bootstrap statistics, sample counts, a tiny end-to-end run."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents.cli import main
+from agents.koopman.edmd import KoopmanModel
+from agents.leaderboard import (
+    GENERATED_HEADER,
+    ROW_FIELDS,
+    RandomActionAgent,
+    bootstrap_ci,
+    interquartile_mean,
+    koopman_training_samples,
+    run_leaderboard,
+)
+from agents.ppo import train_ppo
+
+torch.set_num_threads(1)
+
+ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
+TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
+FIGURES = ("final_error.png", "learning_curves.png", "final_shapes.png")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+# -- statistics ----------------------------------------------------------------------------
+
+
+def test_interquartile_mean_of_known_numbers() -> None:
+    assert interquartile_mean([1, 2, 3, 4, 100]) == pytest.approx(3.0)  # drops 1 and 100
+    assert interquartile_mean(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert interquartile_mean([8, 1, 7, 2]) == pytest.approx(4.5)  # unsorted: mean of 2, 7
+    assert interquartile_mean([1, 2, 30]) == pytest.approx(11.0)  # n < 4: the mean
+    assert interquartile_mean([5.0]) == 5.0
+    with pytest.raises(ValueError):
+        interquartile_mean([])
+
+
+def test_bootstrap_ci_is_seeded_and_brackets_the_statistic() -> None:
+    assert bootstrap_ci([0.25]) == (0.25, 0.25)
+    assert bootstrap_ci([3.0] * 7) == (3.0, 3.0)
+    values = np.random.default_rng(1).normal(size=400)
+    low, high = bootstrap_ci(values, "mean", n_resamples=4000, seed=2)
+    assert bootstrap_ci(values, "mean", n_resamples=4000, seed=2) == (low, high)
+    # the mean's 95 % interval is about +- 1.96 sigma / sqrt(n) = +- 0.098 around it
+    assert low < values.mean() < high
+    assert (high - low) / 2 == pytest.approx(1.96 * values.std() / 20, rel=0.1)
+    iqm_low, iqm_high = bootstrap_ci(values, "iqm", seed=2)
+    assert iqm_low < interquartile_mean(values) < iqm_high
+    with pytest.raises(ValueError, match="confidence"):
+        bootstrap_ci(values, confidence=95)
+
+
+def test_koopman_training_samples_from_metadata() -> None:
+    assert koopman_training_samples({"dataset": {"samples": 60_000, "n_train": 3}}) == 60_000
+    assert koopman_training_samples({"dataset": {"n_train": 30}}) == 60_000
+    protocol = {"n_train": 4, "duration_s": 5.0}
+    assert koopman_training_samples({"dataset": {"protocol": protocol}}) == 2_000
+    assert koopman_training_samples({}) is None
+
+
+def test_random_action_agent_is_seeded_and_batched() -> None:
+    obs = {"observation": np.zeros((3, 118), np.float32)}
+    first, _ = RandomActionAgent(seed=4).predict(obs)
+    second, _ = RandomActionAgent(seed=4).predict(obs)
+    assert first.shape == (3, 10) and np.all(np.abs(first) <= 1.0)
+    np.testing.assert_array_equal(first, second)
+
+
+# -- end to end ----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def koopman_path(arm_model: KoopmanModel, tmp_path: Path) -> Path:
+    """The synthetic arm-like model of conftest.py, with the paper's dataset size."""
+    arm_model.metadata["dataset"] = {"n_train": 30, "samples": 60_000}
+    path = tmp_path / "koopman.npz"
+    arm_model.save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return train_ppo(
+        "C",
+        64,
+        0,
+        1,
+        tmp_path_factory.mktemp("ppo") / "C" / "seed_0",
+        hyperparams=TINY,
+        env_kwargs=ENV_KWARGS,
+        progress_bar=False,
+        eval_freq=32,
+    )
+
+
+def test_run_leaderboard_writes_tables_and_figures(
+    tmp_path: Path, koopman_path: Path, ppo_run: Path
+) -> None:
+    out = tmp_path / "board"
+    document = run_leaderboard(
+        out,
+        koopman_path,
+        {"C": [ppo_run]},
+        tasks=("tip", "C"),
+        seeds=(0,),
+        env_kwargs=ENV_KWARGS,
+        n_bootstrap=200,
+    )
+    pairs = [(row["task"], row["agent"]) for row in document["rows"]]
+    assert pairs == [
+        ("tip", "koopman-mpc"),
+        ("tip", "zero"),
+        ("tip", "random"),
+        ("C", "koopman-mpc"),
+        ("C", "ppo"),
+        ("C", "zero"),
+        ("C", "random"),
+    ]
+    rows = {(row["task"], row["agent"]): row for row in document["rows"]}
+    for row in rows.values():
+        assert set(ROW_FIELDS) <= set(row)
+        assert row["final_error_m_ci_low"] <= row["final_error_m_iqm"] <= row["final_error_m_ci_high"]
+        assert 0.0 <= row["success_rate"] <= 1.0
+    # the zero action leaves the arm straight: tip error is the distance to the tip target
+    tip_distance = float(np.linalg.norm(np.array([0.1, 0.2, 0.3]) - [0.0, 0.0, 1.0]))
+    assert rows["tip", "zero"]["final_error_m"] == pytest.approx(tip_distance, abs=1e-6)
+    assert rows["C", "koopman-mpc"]["training_samples"] == 60_000
+    assert rows["C", "ppo"]["training_samples"] == 64
+    assert rows["C", "ppo"]["training_wall_clock_s"] > 0
+    assert rows["C", "zero"]["training_samples"] == 0
+
+    saved = json.loads((out / "leaderboard.json").read_text())
+    assert saved["format"] == "softarm-leaderboard"
+    assert saved["generated_by"] == GENERATED_HEADER
+    assert saved["config"]["env_kwargs"] == ENV_KWARGS and saved["commit"]
+    assert saved["rows"] == json.loads(json.dumps(document["rows"]))
+    with open(out / "leaderboard.csv", newline="") as handle:
+        table = list(csv.DictReader(handle))
+    assert tuple(table[0]) == ROW_FIELDS and len(table) == 7
+    assert float(table[1]["final_error_m"]) == pytest.approx(rows["tip", "zero"]["final_error_m"])
+    markdown = (out / "leaderboard.md").read_text()
+    assert GENERATED_HEADER in markdown.splitlines()[0]
+    assert "| C | ppo |" in markdown and "60.0k" in markdown
+    for name in FIGURES:
+        assert (out / name).read_bytes().startswith(PNG_MAGIC), name
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
+
+
+def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_path: Path) -> None:
+    hyperparams = tmp_path / "tiny.yml"
+    hyperparams.write_text(json.dumps({"default": TINY}))
+    root, out = tmp_path / "ppo", tmp_path / "board"
+    argv = ["leaderboard", "--out", str(out), "--koopman-model", str(koopman_path)]
+    argv += ["--ppo-root", str(root), "--tasks", "U", "--episodes", "1", "--n-elements", "5"]
+    argv += ["--max-steps", "10", "--timesteps", "32", "--ppo-seeds", "2"]
+    argv += ["--hyperparams", str(hyperparams), "--eval-freq", "32", "--no-progress"]
+    assert main(argv) == 0
+    assert sorted(p.name for p in (root / "U").iterdir()) == ["seed_0", "seed_1"]
+    document = json.loads((out / "leaderboard.json").read_text())
+    ppo = [row for row in document["rows"] if row["agent"] == "ppo"]
+    assert len(ppo) == 1 and ppo[0]["runs"] == 2
+    assert all((out / name).is_file() for name in FIGURES)
+
+
+def test_leaderboard_rejects_a_ppo_run_of_another_task(
+    tmp_path: Path, koopman_path: Path, ppo_run: Path
+) -> None:
+    with pytest.raises(ValueError, match="trained on task 'C'"):
+        run_leaderboard(tmp_path, None, {"U": [ppo_run]}, tasks=("U",), env_kwargs=ENV_KWARGS)

@@ -1,0 +1,240 @@
+"""SB3 PPO baseline: training through the CLI, run folder, PPOAgent load/predict."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from agents.cli import main
+from agents.ppo import (
+    HYPERPARAMS_PATH,
+    MODEL_FILE,
+    RUN_FILE,
+    VECNORMALIZE_FILE,
+    PPOAgent,
+    PPOModelError,
+    load_hyperparams,
+    make_env,
+    train_ppo,
+)
+
+torch.set_num_threads(1)
+
+ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 16}
+TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
+
+
+def write_tiny_hyperparams(path: Path) -> Path:
+    path.write_text(json.dumps({"default": TINY}))  # JSON is YAML
+    return path
+
+
+def train_tiny(out: Path, seed: int = 0, target: str = "C", timesteps: int = 64) -> Path:
+    return train_ppo(
+        target,
+        timesteps,
+        seed,
+        1,
+        out,
+        hyperparams=TINY,
+        env_kwargs=ENV_KWARGS,
+        progress_bar=False,
+        eval_freq=32,
+        checkpoint_freq=64,
+    )
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return train_tiny(tmp_path_factory.mktemp("ppo") / "run")
+
+
+@pytest.fixture(scope="module")
+def observations() -> list[dict[str, np.ndarray]]:
+    """Three different observations of the C task (rest, after two actions)."""
+    env = make_env("C", ENV_KWARGS)
+    obs, _ = env.reset(seed=0)
+    collected = [obs]
+    for value in (0.5, -0.5):
+        obs, *_ = env.step(np.full(10, value, np.float32))
+        collected.append(obs)
+    env.close()
+    return collected
+
+
+def stack(observations: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+
+
+# -- training ------------------------------------------------------------------------------
+
+
+def test_train_ppo_cli_with_two_envs_writes_model_vecnormalize_and_run_json(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "run"
+    argv = ["train-ppo", "--target", "C", "--timesteps", "128", "--seed", "3"]
+    argv += ["--n-envs", "2", "--out", str(out), "--n-elements", "5", "--max-steps", "16"]
+    argv += ["--hyperparams", str(write_tiny_hyperparams(tmp_path / "tiny.yml"))]
+    argv += ["--eval-freq", "64", "--checkpoint-freq", "64", "--no-progress"]
+    assert main(argv) == 0
+
+    for name in (MODEL_FILE, VECNORMALIZE_FILE, RUN_FILE, "best/model.zip", "evaluations.npz"):
+        assert (out / name).is_file(), name
+    assert list((out / "tb").rglob("events.out.tfevents.*"))
+    assert list((out / "checkpoints").glob("ppo_*_steps.zip"))
+    run = json.loads((out / RUN_FILE).read_text())
+    assert run["format"] == "softarm-ppo-run" and run["status"] == "complete"
+    assert run["seed"] == 3
+    assert run["config"]["vec_env"] == "SubprocVecEnv" and run["config"]["n_envs"] == 2
+    assert run["config"]["env_kwargs"] == ENV_KWARGS
+    assert run["config"]["hyperparams"]["n_steps"] == 32
+    assert run["budget"] == {"timesteps": 128, "env_steps": 128}
+    assert run["wall_clock_s"] > 0 and run["env_steps_per_s"] > 0
+    assert {"python", "stable-baselines3", "torch", "gymnasium"} <= set(run["versions"])
+    assert run["commit"]
+    curve = run["learning_curve"]
+    assert [point["env_steps"] for point in curve] == [64, 128]
+    assert all(0.0 < point["final_error_m"] < 2.0 for point in curve)
+    # the final point of the curve is the project's evaluator on the saved model
+    assert curve[-1]["final"] is True
+    assert curve[-1]["final_error_m"] == run["final_evaluation"]["final_error_m"]
+
+
+def test_training_is_reproducible_from_its_seed(run_dir: Path, tmp_path: Path) -> None:
+    again = train_tiny(tmp_path / "again")
+    first, second = PPOAgent.load(run_dir), PPOAgent.load(again)
+    for a, b in zip(
+        first.model.policy.state_dict().values(),
+        second.model.policy.state_dict().values(),
+        strict=True,
+    ):
+        assert torch.equal(a, b)
+    curve = json.loads((run_dir / RUN_FILE).read_text())["learning_curve"]
+    assert json.loads((again / RUN_FILE).read_text())["learning_curve"] == curve
+
+
+def test_train_ppo_refuses_to_overwrite_a_model(run_dir: Path) -> None:
+    with pytest.raises(ValueError, match="already holds a trained model"):
+        train_tiny(run_dir)
+
+
+# -- hyperparameters -----------------------------------------------------------------------
+
+
+def test_shipped_hyperparams_are_the_measured_defaults() -> None:
+    for task in ("tip", "C", "S", "U", "random"):
+        params = load_hyperparams(task)
+        assert params["policy_kwargs"]["net_arch"] == {"pi": [256, 256], "vf": [256, 256]}
+        assert params["policy_kwargs"]["log_std_init"] == -1.0
+        assert (params["n_steps"], params["batch_size"], params["n_epochs"]) == (1024, 256, 10)
+        assert params["learning_rate"] == pytest.approx(3e-4)
+        assert params["gamma"] == pytest.approx(0.99)
+        assert params["normalize"]["norm_obs"] and params["normalize"]["norm_reward"]
+
+
+def test_overrides_merge_into_nested_hyperparams() -> None:
+    params = load_hyperparams("C", HYPERPARAMS_PATH, {"policy_kwargs": {"net_arch": [16]}})
+    assert params["policy_kwargs"] == {
+        "net_arch": [16],
+        "log_std_init": -1.0,
+        "activation_fn": "tanh",
+    }
+
+
+@pytest.mark.parametrize(
+    ("document", "match"),
+    [
+        ({"default": {"n_step": 10}}, "n_step"),
+        ({"default": {"learning_rate": "3e-4"}}, "learning_rate must be a number"),
+        ({"default": {"batch_size": 0}}, "batch_size must be >= 1"),
+        ({"default": {"policy_kwargs": {"activation_fn": "nn.ReLU"}}}, "activation_fn"),
+        ({"T": {}}, "unknown task"),
+    ],
+)
+def test_bad_hyperparams_raise_value_error_naming_them(
+    tmp_path: Path, document: dict[str, Any], match: str
+) -> None:
+    path = tmp_path / "bad.yml"
+    path.write_text(json.dumps(document))
+    with pytest.raises(ValueError, match=match):
+        load_hyperparams("C", path)
+
+
+# -- PPOAgent ------------------------------------------------------------------------------
+
+
+def test_save_load_round_trip_gives_identical_deterministic_actions(
+    run_dir: Path, tmp_path: Path, observations: list[dict[str, np.ndarray]]
+) -> None:
+    agent = PPOAgent.load(run_dir)
+    agent.save(tmp_path / "copy")
+    reloaded = PPOAgent.load(tmp_path / "copy")
+    for obs in observations:
+        a, _ = agent.predict(obs, deterministic=True)
+        b, _ = reloaded.predict(obs, deterministic=True)
+        np.testing.assert_array_equal(a, b)
+    # and the same as SB3's own pipeline: VecNormalize.normalize_obs, then model.predict
+    with open(run_dir / VECNORMALIZE_FILE, "rb") as handle:
+        normalizer = pickle.load(handle)
+    expected, _ = agent.model.predict(normalizer.normalize_obs(observations[1]), deterministic=True)
+    np.testing.assert_array_equal(agent.predict(observations[1], deterministic=True)[0], expected)
+
+
+def test_predict_single_and_batched_observations(
+    run_dir: Path, observations: list[dict[str, np.ndarray]]
+) -> None:
+    agent = PPOAgent.load(run_dir)
+    singles = [agent.predict(obs, deterministic=True)[0] for obs in observations]
+    assert singles[0].shape == (10,) and singles[0].dtype == np.float32
+    batched, state = agent.predict(
+        stack(observations), episode_start=np.ones(3, bool), deterministic=True
+    )
+    assert state is None
+    assert batched.shape == (3, 10)
+    np.testing.assert_allclose(batched, np.stack(singles), atol=1e-6)
+    assert not np.allclose(singles[0], singles[1])  # the normalised inputs differ
+    sampled, _ = agent.predict(stack(observations), deterministic=False)
+    assert sampled.shape == (3, 10) and np.all(np.abs(sampled) <= 1.0)
+
+
+def test_predict_rejects_observations_of_another_task(
+    run_dir: Path, observations: list[dict[str, np.ndarray]]
+) -> None:
+    agent = PPOAgent.load(run_dir)
+    tip_like = dict(observations[0], desired_goal=np.zeros(3, np.float32))
+    with pytest.raises(ValueError, match="desired_goal"):
+        agent.predict(tip_like)
+    with pytest.raises(TypeError, match="Dict observation"):
+        agent.predict(observations[0]["observation"])  # type: ignore[arg-type]
+
+
+def test_missing_or_corrupt_model_folder_raises_a_clear_error(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    with pytest.raises(PPOModelError, match="folder not found"):
+        PPOAgent.load(tmp_path / "nowhere")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(PPOModelError, match=r"model\.zip: missing"):
+        PPOAgent.load(empty)
+
+    corrupt_model = tmp_path / "corrupt_model"
+    PPOAgent.load(run_dir).save(corrupt_model)
+    data = (corrupt_model / MODEL_FILE).read_bytes()
+    (corrupt_model / MODEL_FILE).write_bytes(data[: len(data) // 2])
+    with pytest.raises(PPOModelError, match=r"model\.zip: corrupt"):
+        PPOAgent.load(corrupt_model)
+
+    corrupt_stats = tmp_path / "corrupt_stats"
+    PPOAgent.load(run_dir).save(corrupt_stats)
+    (corrupt_stats / VECNORMALIZE_FILE).write_bytes(b"not a pickle")
+    with pytest.raises(PPOModelError, match=r"vecnormalize\.pkl: corrupt"):
+        PPOAgent.load(corrupt_stats)
+    assert issubclass(PPOModelError, ValueError)

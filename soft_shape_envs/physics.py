@@ -46,6 +46,26 @@ class _AppliedLoads(ea.NoForces):
         system.external_torques += self._torques
 
 
+def _clamped_rod(collection: _ArmCollection, config: RodConfig) -> ea.CosseratRod:
+    """The Table I rod, appended to ``collection`` with its base clamped."""
+    rod = ea.CosseratRod.straight_rod(
+        n_elements=config.n_elements,
+        start=np.zeros(3),
+        direction=np.array([0.0, 0.0, 1.0]),
+        normal=np.array([1.0, 0.0, 0.0]),
+        base_length=config.length_m,
+        base_radius=config.radius_m,
+        density=config.density_kg_per_m3,
+        youngs_modulus=config.youngs_modulus_pa,
+        shear_modulus=config.shear_modulus_pa,  # 1.0.0 rejects poisson_ratio=
+    )
+    collection.append(rod)
+    collection.constrain(rod).using(
+        ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
+    )
+    return rod
+
+
 @dataclass(frozen=True)
 class RodState:
     """Full kinematic state of the rod (copies, lab frame unless stated).
@@ -77,21 +97,7 @@ class ArmSimulator:
         """Element torques (3, n_elements) [N*m], material frame; rewrite in place."""
         self._gravity_forces: NDArray[np.float64] | None = None
         self._collection = _ArmCollection()
-        self.rod = ea.CosseratRod.straight_rod(
-            n_elements=n,
-            start=np.zeros(3),
-            direction=np.array([0.0, 0.0, 1.0]),
-            normal=np.array([1.0, 0.0, 0.0]),
-            base_length=config.length_m,
-            base_radius=config.radius_m,
-            density=config.density_kg_per_m3,
-            youngs_modulus=config.youngs_modulus_pa,
-            shear_modulus=config.shear_modulus_pa,  # 1.0.0 rejects poisson_ratio=
-        )
-        self._collection.append(self.rod)
-        self._collection.constrain(self.rod).using(
-            ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
-        )
+        self.rod = _clamped_rod(self._collection, config)
         if config.damping_model == "analytical_linear":
             damping = {"damping_constant": config.damping_constant}
         else:
@@ -211,21 +217,7 @@ def bare_pyelastica_loop(config: RodConfig, n_substeps: int, torque: float = 1.0
     import time
 
     collection = _ArmCollection()
-    rod = ea.CosseratRod.straight_rod(
-        n_elements=config.n_elements,
-        start=np.zeros(3),
-        direction=np.array([0.0, 0.0, 1.0]),
-        normal=np.array([1.0, 0.0, 0.0]),
-        base_length=config.length_m,
-        base_radius=config.radius_m,
-        density=config.density_kg_per_m3,
-        youngs_modulus=config.youngs_modulus_pa,
-        shear_modulus=config.shear_modulus_pa,
-    )
-    collection.append(rod)
-    collection.constrain(rod).using(
-        ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
-    )
+    rod = _clamped_rod(collection, config)
     collection.dampen(rod).using(
         ea.AnalyticalLinearDamper,
         damping_constant=config.damping_constant,

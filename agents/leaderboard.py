@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import io
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,10 +41,10 @@ from agents.evaluation import ConstantAgent, EpisodeRecord, evaluate, summarise
 from agents.ppo import (
     ENV_ID,
     PPOAgent,
-    json_ready,
-    write_json,
     git_commit,
+    json_ready,
     package_versions,
+    write_json,
 )
 from soft_shape_envs.dataset import atomic_write_bytes, atomic_write_text
 
@@ -321,6 +322,18 @@ def _evaluate_task(
                 raise ValueError(
                     f"{directory}: PPO run trained on task {trained_on!r}, not {task!r}"
                 )
+            trained_kwargs = (info.get("config") or {}).get("env_kwargs") or {}
+            differing = sorted(
+                key
+                for key in (set(trained_kwargs) | set(env_kwargs)) - {"max_episode_steps"}
+                if trained_kwargs.get(key) != env_kwargs.get(key)
+            )
+            if differing:
+                warnings.warn(
+                    f"{directory}: PPO was trained with env kwargs {trained_kwargs}, evaluated "
+                    f"with {dict(env_kwargs)} (they differ in {differing})",
+                    stacklevel=2,
+                )
             runs.append(
                 AgentRun(
                     agent="ppo",
@@ -401,10 +414,12 @@ def run_leaderboard(
             group = [r for r in runs if r.task == task and r.agent == agent]
             if group:
                 rows.append(aggregate(group, n_bootstrap))
-    ppo_steps = sorted({r.training_samples for r in runs if r.agent == "ppo"} - {None})
-    koopman_samples = sorted(
-        {r.training_samples for r in runs if r.agent == "koopman-mpc"} - {None}
-    )
+
+    def sample_counts(agent: str) -> list[int]:
+        counts = {r.training_samples for r in runs if r.agent == agent}
+        return sorted(c for c in counts if c is not None)
+
+    ppo_steps, koopman_samples = sample_counts("ppo"), sample_counts("koopman-mpc")
     document: dict[str, Any] = {
         "format": LEADERBOARD_FORMAT,
         "format_version": LEADERBOARD_FORMAT_VERSION,
@@ -553,6 +568,18 @@ def _pyplot() -> Any:
     return plt
 
 
+def _plain_log_ticks(axis: Any) -> None:
+    """Log-scale tick labels as plain numbers (0.5, 2, 30), not powers of ten."""
+    from matplotlib.ticker import FuncFormatter
+
+    def minor(value: float, _: Any) -> str:
+        mantissa = value / 10 ** np.floor(np.log10(value)) if value > 0 else 0.0
+        return f"{value:g}" if round(mantissa) in (2, 5) else ""
+
+    axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    axis.set_minor_formatter(FuncFormatter(minor))
+
+
 def plot_final_errors(
     rows: Sequence[Mapping[str, Any]], runs: Sequence[AgentRun], path: Path
 ) -> None:
@@ -588,7 +615,8 @@ def plot_final_errors(
     axis.set_ylabel("final tracking error (cm)")
     axis.set_title("Final tracking error: IQM and 95 % bootstrap CI")
     axis.axhline(1.0, color="green", ls=":", lw=1, label="1 cm (success)")
-    axis.legend(fontsize=8, ncols=2)
+    _plain_log_ticks(axis.yaxis)
+    axis.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     _save_figure(figure, path)
 
 
@@ -631,8 +659,9 @@ def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
             axis.axhline(
                 run.final_error_m * 100, color=_COLOURS["zero"], ls="-.", lw=1, label="zero action"
             )
-        axis.set_xscale("symlog", linthresh=1000)
+        axis.set_xscale("log")
         axis.set_yscale("log")
+        _plain_log_ticks(axis.yaxis)
         axis.set_xlabel("training samples (env steps)")
         axis.set_title(task)
         axis.legend(fontsize=7)

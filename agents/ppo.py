@@ -134,7 +134,7 @@ def check_hyperparams(hyperparams: Mapping[str, Any], source: str = "hyperparams
     policy = hyperparams.get("policy_kwargs", {})
     if not isinstance(policy, Mapping):
         raise ValueError(f"{source}: policy_kwargs must be a mapping, got {policy!r}")
-    for key, value in policy.items():
+    for key in policy:
         if key not in _POLICY_KEYS:
             raise ValueError(
                 f"{source}: unknown policy_kwargs key {key!r}; known: {sorted(_POLICY_KEYS)}"

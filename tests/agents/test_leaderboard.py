@@ -128,7 +128,9 @@ def test_run_leaderboard_writes_tables_and_figures(
     rows = {(row["task"], row["agent"]): row for row in document["rows"]}
     for row in rows.values():
         assert set(ROW_FIELDS) <= set(row)
-        assert row["final_error_m_ci_low"] <= row["final_error_m_iqm"] <= row["final_error_m_ci_high"]
+        assert (
+            row["final_error_m_ci_low"] <= row["final_error_m_iqm"] <= row["final_error_m_ci_high"]
+        )
         assert 0.0 <= row["success_rate"] <= 1.0
     # the zero action leaves the arm straight: tip error is the distance to the tip target
     tip_distance = float(np.linalg.norm(np.array([0.1, 0.2, 0.3]) - [0.0, 0.0, 1.0]))
@@ -169,6 +171,20 @@ def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_
     ppo = [row for row in document["rows"] if row["agent"] == "ppo"]
     assert len(ppo) == 1 and ppo[0]["runs"] == 2
     assert all((out / name).is_file() for name in FIGURES)
+
+
+def test_leaderboard_warns_when_ppo_was_trained_on_another_arm(
+    tmp_path: Path, ppo_run: Path
+) -> None:
+    with pytest.warns(UserWarning, match=r"differ in \['n_elements'\]"):
+        run_leaderboard(
+            tmp_path,
+            None,
+            {"C": [ppo_run]},
+            tasks=("C",),
+            env_kwargs={"n_elements": 10, "max_episode_steps": 3},
+            plots=False,
+        )
 
 
 def test_leaderboard_rejects_a_ppo_run_of_another_task(

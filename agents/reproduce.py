@@ -41,24 +41,27 @@ def _commit() -> str:
 
 
 def reachable_targets(n_shapes: int, n_tips: int, seed: int) -> dict[str, Any]:
-    """Shapes whose tip moved 5-15 cm and tip set points 5-30 cm from rest, each the
-    steady state of a random constant action (reachable by construction)."""
+    """Steady states of random constant actions (reachable by construction): shapes
+    whose tip moved 5-15 cm, large shapes whose tip moved 35-45 cm, and tip set points
+    5-30 cm from rest."""
     from soft_shape_envs.config import RodConfig
     from soft_shape_envs.statics import steady_tracking_points
 
     config = RodConfig()
     rng = np.random.default_rng(seed)
-    shapes: list[np.ndarray] = []
-    tips: list[np.ndarray] = []
-    while len(shapes) < n_shapes or len(tips) < n_tips:
-        action = rng.uniform(-0.1, 0.1, 10)
-        points = steady_tracking_points(config, action, 1000.0)
+    found: dict[str, list[np.ndarray]] = {"shapes": [], "large_shapes": [], "tips": []}
+    wanted = {"shapes": n_shapes, "large_shapes": n_shapes, "tips": n_tips}
+    while any(len(found[k]) < wanted[k] for k in found):
+        scale = 0.1 if len(found["shapes"]) < n_shapes or len(found["tips"]) < n_tips else 0.4
+        points = steady_tracking_points(config, rng.uniform(-scale, scale, 10), 1000.0)
         moved = float(np.linalg.norm(points[-1] - [0.0, 0.0, 1.0]))
-        if 0.05 <= moved <= 0.15 and len(shapes) < n_shapes:
-            shapes.append(points[1:])
-        elif 0.05 <= moved <= 0.30 and len(tips) < n_tips:
-            tips.append(points[-1])
-    return {"shapes": shapes, "tips": tips}
+        if 0.05 <= moved <= 0.15 and len(found["shapes"]) < n_shapes:
+            found["shapes"].append(points[1:])
+        elif 0.05 <= moved <= 0.30 and len(found["tips"]) < n_tips:
+            found["tips"].append(points[-1])
+        elif 0.35 <= moved <= 0.45 and len(found["large_shapes"]) < n_shapes:
+            found["large_shapes"].append(points[1:])
+    return found
 
 
 def _run(agent: KoopmanMPCAgent, **env_kwargs: Any) -> tuple[EpisodeRecord, dict[str, Any]]:
@@ -86,6 +89,8 @@ def run_tasks(model_path: Path, n_reachable: int = 3) -> list[dict[str, Any]]:
     reachable = reachable_targets(n_reachable, n_reachable, seed=1)
     for k, points in enumerate(reachable["shapes"]):
         cases.append((f"reachable shape {k + 1}", "shape", {"target": points}))
+    for k, points in enumerate(reachable["large_shapes"]):
+        cases.append((f"large reachable shape {k + 1}", "shape", {"target": points}))
     for k, tip in enumerate(reachable["tips"]):
         cases.append((f"reachable tip {k + 1}", "tip", {"target": "tip", "tip_target": tuple(tip)}))
     for name, kind, kwargs in cases:

@@ -7,7 +7,6 @@ Heavy imports happen inside each command so ``softarm --help`` is instant.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -21,12 +20,6 @@ def _progress_printer(label: str) -> Any:
             print(file=sys.stderr)
 
     return report
-
-
-def _write_json(path: Path, document: dict[str, Any]) -> None:
-    from soft_shape_envs.dataset import atomic_write_text
-
-    atomic_write_text(Path(path), json.dumps(document, indent=2, sort_keys=True, default=float))
 
 
 # -- demo ------------------------------------------------------------------------------
@@ -124,7 +117,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         rows = bench_env(repeats=args.repeats)
         print(format_env_table(rows))
         if args.json:
-            _write_json(Path(args.json), {"bench": "env", "rows": rows})
+            from agents.commands import write_json
+
+            write_json(Path(args.json), {"bench": "env", "rows": rows})
         return 0
     if args.what == "koopman":
         from agents.commands import cmd_bench_koopman

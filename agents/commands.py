@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 
-def _write_json(path: Path, document: dict[str, Any]) -> None:
+def write_json(path: Path, document: dict[str, Any]) -> None:
+    """Write ``document`` as JSON, atomically (temporary file, then rename)."""
     from soft_shape_envs.dataset import atomic_write_text
 
     atomic_write_text(Path(path), json.dumps(document, indent=2, default=float) + "\n")
@@ -88,7 +89,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     report["model"] = str(args.model)
     report["data"] = str(args.data)
     if args.json:
-        _write_json(Path(args.json), report)
+        write_json(Path(args.json), report)
     if args.figure:
         plot_validation(report, Path(args.figure))
     print(
@@ -161,7 +162,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "episodes_detail": [r.to_dict() for r in records],
     }
     if args.json:
-        _write_json(Path(args.json), document)
+        write_json(Path(args.json), document)
     t1 = summary["time_to_1cm_s"]
     print(
         f"{args.agent} on {args.target}: final error {summary['final_error_m'] * 100:.3f} cm "
@@ -237,7 +238,7 @@ def cmd_bench_koopman(args: argparse.Namespace) -> int:
     table = "\n".join(lines)
     print(table)
     if args.json:
-        _write_json(
+        write_json(
             Path(args.json),
             {
                 "bench": "koopman",

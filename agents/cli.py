@@ -121,6 +121,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
             write_json(Path(args.json), {"bench": "env", "rows": rows})
         return 0
+    if args.what == "vector":
+        from soft_shape_envs.bench import bench_vector, format_vector_table
+
+        rows_vector = bench_vector(repeats=args.repeats)
+        print(format_vector_table(rows_vector))
+        if args.json:
+            from agents.commands import write_json
+
+            write_json(Path(args.json), {"bench": "vector", "rows": rows_vector})
+        return 0
     if args.what == "koopman":
         from agents.commands import cmd_bench_koopman
 
@@ -160,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     coll.set_defaults(func=cmd_collect)
 
     bench = sub.add_parser("bench", help="benchmarks that print tables")
-    bench.add_argument("what", choices=["env", "koopman"])
+    bench.add_argument("what", choices=["env", "vector", "koopman"])
     bench.add_argument("--model", help="(koopman) a fitted model file")
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")

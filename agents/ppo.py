@@ -27,7 +27,9 @@ trained yourself). The project's own formats never need pickle.
 from __future__ import annotations
 
 import copy
+import functools
 import json
+import os
 import pickle
 import platform
 import subprocess
@@ -35,7 +37,7 @@ import time
 from collections.abc import Mapping, Sequence
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -50,8 +52,14 @@ from stable_baselines3.common.callbacks import (
 )
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecNormalize,
+)
 
+from agents.vec_adapter import GymnasiumVecEnvAdapter, ProcessSplitVecEnv
 from soft_shape_envs.dataset import atomic_write_bytes, atomic_write_text
 
 RUN_FORMAT = "softarm-ppo-run"
@@ -299,15 +307,77 @@ def make_env(target: Any, env_kwargs: Mapping[str, Any] | None = None) -> gym.En
     return gym.make(ENV_ID, target=target, **dict(env_kwargs or {}))
 
 
-def _vec_env(target: str, env_kwargs: Mapping[str, Any] | None, n_envs: int, seed: int) -> VecEnv:
-    vec_cls: type[DummyVecEnv] | type[SubprocVecEnv] = SubprocVecEnv if n_envs > 1 else DummyVecEnv
-    return make_vec_env(
-        make_env,
-        n_envs=n_envs,
-        seed=seed,
-        env_kwargs={"target": target, "env_kwargs": dict(env_kwargs or {})},
-        vec_env_cls=vec_cls,
+VectorMode = Literal["native", "split", "subproc"]
+VECTOR_MODES: tuple[str, ...] = ("native", "split", "subproc")
+_VEC_ENV_NAMES = {
+    "native": "GymnasiumVecEnvAdapter(SoftArmShapeVectorEnv)",
+    "split": "ProcessSplitVecEnv(SoftArmShapeVectorEnv per core)",
+    "subproc": "SubprocVecEnv",
+}
+
+
+def make_native_vec_env(
+    target: Any, env_kwargs: Mapping[str, Any] | None, n_envs: int
+) -> GymnasiumVecEnvAdapter:
+    """``n_envs`` arms in one PyElastica memory block (``SoftArmShape-v0``'s native
+    vector env) as an SB3 ``VecEnv``; module level so worker processes can build it."""
+    import soft_shape_envs  # noqa: F401  (registers the env id in this process)
+
+    venv = gym.make_vec(
+        ENV_ID,
+        num_envs=n_envs,
+        vectorization_mode="vector_entry_point",
+        target=target,
+        **dict(env_kwargs or {}),
     )
+    return GymnasiumVecEnvAdapter(venv)
+
+
+def _split_sizes(n_envs: int, n_workers: int) -> list[int]:
+    base, extra = divmod(n_envs, n_workers)
+    return [base + (1 if i < extra else 0) for i in range(n_workers)]
+
+
+def _vec_env(
+    target: str,
+    env_kwargs: Mapping[str, Any] | None,
+    n_envs: int,
+    seed: int,
+    vector: str = "subproc",
+) -> VecEnv:
+    """The training envs; env ``i`` resets first with ``seed + i`` in every mode.
+
+    ``"native"``: one process, all arms in one memory block; ``"split"``: one native
+    batched env per core (``min(cpu_count, n_envs)`` worker processes, arms split
+    evenly); ``"subproc"``: ``SubprocVecEnv`` of single envs (``DummyVecEnv`` for one).
+    """
+    if vector not in VECTOR_MODES:
+        raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")
+    kwargs = dict(env_kwargs or {})
+    if vector == "subproc":
+        vec_cls: type[DummyVecEnv] | type[SubprocVecEnv] = (
+            SubprocVecEnv if n_envs > 1 else DummyVecEnv
+        )
+        return make_vec_env(
+            make_env,
+            n_envs=n_envs,
+            seed=seed,
+            env_kwargs={"target": target, "env_kwargs": kwargs},
+            vec_env_cls=vec_cls,
+        )
+    venv: VecEnv
+    if vector == "native":
+        venv = make_native_vec_env(target, kwargs, n_envs)
+    else:
+        workers = min(os.cpu_count() or 1, n_envs)
+        venv = ProcessSplitVecEnv(
+            [
+                functools.partial(make_native_vec_env, target, kwargs, size)
+                for size in _split_sizes(n_envs, workers)
+            ]
+        )
+    venv.seed(seed)
+    return venv
 
 
 def _detached(normalizer: VecNormalize) -> VecNormalize:
@@ -599,6 +669,7 @@ def train_ppo(
     overwrite: bool = False,
     torch_threads: int | None = 1,
     verbose: int = 0,
+    vector: VectorMode = "native",
 ) -> Path:
     """Train SB3 PPO on one task and write a run folder (see the module docstring).
 
@@ -612,7 +683,7 @@ def train_ppo(
         timesteps: training budget in env steps (rounded up to whole rollouts of
             ``n_steps * n_envs``).
         seed: the run's seed.
-        n_envs: parallel envs: ``SubprocVecEnv`` when > 1, else ``DummyVecEnv``.
+        n_envs: parallel envs (arms).
         out_dir: the run folder (created).
         hyperparams: overrides merged over the task's entry of ``hyperparams_path``.
         env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
@@ -625,12 +696,19 @@ def train_ppo(
         overwrite: replace a model already in ``out_dir`` (otherwise ``ValueError``).
         torch_threads: ``torch.set_num_threads`` for this process (None: leave it).
         verbose: SB3 verbosity.
+        vector: how the ``n_envs`` training envs run: ``"native"`` (default) all arms
+            in one PyElastica memory block in this process (the env's native vector
+            env); ``"split"`` one such batched env per core in worker processes;
+            ``"subproc"`` one single env per ``SubprocVecEnv`` worker (``DummyVecEnv``
+            when ``n_envs`` is 1). Every mode gives env ``i`` the same trajectory.
 
     Returns:
         ``out_dir``.
     """
     if target not in TASKS:
         raise ValueError(f"target must be one of {TASKS}, got {target!r}")
+    if vector not in VECTOR_MODES:
+        raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")
     for name, value in (("timesteps", timesteps), ("n_envs", n_envs)):
         if not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -655,7 +733,8 @@ def train_ppo(
         "env_kwargs": env_kwargs,
         "policy": "MultiInputPolicy",
         "n_envs": n_envs,
-        "vec_env": "SubprocVecEnv" if n_envs > 1 else "DummyVecEnv",
+        "vector": vector,
+        "vec_env": _VEC_ENV_NAMES[vector] if vector != "subproc" or n_envs > 1 else "DummyVecEnv",
         "hyperparams": resolved,
         "hyperparams_path": str(hyperparams_path),
         "eval_freq": eval_freq,
@@ -677,7 +756,7 @@ def train_ppo(
     }
 
     normalize = _normalize_kwargs(resolved)
-    train_env = VecNormalize(_vec_env(target, env_kwargs, n_envs, seed), **normalize)
+    train_env = VecNormalize(_vec_env(target, env_kwargs, n_envs, seed, vector), **normalize)
     eval_env = VecNormalize(
         _vec_env(target, env_kwargs, 1, seed + EVAL_SEED_OFFSET),
         **{**normalize, "norm_reward": False},

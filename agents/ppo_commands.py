@@ -35,6 +35,7 @@ def _train_options(args: argparse.Namespace) -> dict[str, Any]:
         "progress_bar": not args.no_progress,
         "eval_freq": args.eval_freq,
         "checkpoint_freq": args.checkpoint_freq,
+        "vector": args.vector,
     }
 
 
@@ -120,8 +121,13 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def _add_training_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (arms)")
     parser.add_argument(
-        "--n-envs", type=int, default=1, help="parallel envs (SubprocVecEnv if > 1)"
+        "--vector",
+        choices=["native", "split", "subproc"],
+        default="native",
+        help="native: all arms in one PyElastica memory block (default); split: one such "
+        "batched env per core; subproc: SubprocVecEnv of single envs",
     )
     parser.add_argument("--n-elements", type=int, help="rod elements (default 50)")
     parser.add_argument("--max-steps", type=int, help="episode length (default 300)")

@@ -19,5 +19,7 @@ if ENV_ID not in gym.registry:
     gym.register(
         id=ENV_ID,
         entry_point="soft_shape_envs.arm_shape_v0:SoftArmShapeEnv",
+        # gym.make_vec(ENV_ID, num_envs=K, vectorization_mode="vector_entry_point")
+        vector_entry_point="soft_shape_envs.vector:SoftArmShapeVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )

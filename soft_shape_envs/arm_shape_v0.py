@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -143,25 +143,27 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         render_mode: RenderMode | None = None,
         **rod_overrides: Any,
     ) -> None:
-        self.rod_config = _rod_config(rod_config, rod_overrides)
-        _check_positive("max_torque_density", max_torque_density)
-        _check_non_negative("ctrl_cost_weight", ctrl_cost_weight)
-        _check_positive("success_threshold_m", success_threshold_m)
-        _check_positive("random_target_scale", random_target_scale)
-        if random_target_scale > 1.0:
-            raise ValueError(f"random_target_scale must be <= 1, got {random_target_scale}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                f"got {render_mode!r}"
-            )
-        self.max_torque_density = float(max_torque_density)
-        self.ctrl_cost_weight = float(ctrl_cost_weight)
-        self.success_threshold_m = float(success_threshold_m)
-        self.random_target_scale = float(random_target_scale)
+        settings = task_settings(
+            target,
+            tip_target,
+            max_torque_density,
+            ctrl_cost_weight,
+            success_threshold_m,
+            random_target_scale,
+            rod_config,
+            render_mode,
+            self.metadata["render_modes"],
+            rod_overrides,
+        )
+        self._settings = settings
+        self.rod_config = settings.rod_config
+        self.max_torque_density = settings.max_torque_density
+        self.ctrl_cost_weight = settings.ctrl_cost_weight
+        self.success_threshold_m = settings.success_threshold_m
+        self.random_target_scale = settings.random_target_scale
         self.render_mode = render_mode
-        self.target_spec = _parse_target(target)
-        self._tip_target = tip_target
+        self.target_spec = settings.target_spec
+        self._tip_target = settings.tip_target
         self.target = self._make_target(np.random.default_rng(0))
 
         self._sim = ArmSimulator(self.rod_config)
@@ -170,15 +172,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         )
         self._substeps = self.rod_config.substeps_per_control
         self._tracked = np.array(self.target.tracked_indices)
-        goal_dim = 3 * len(self._tracked)
         self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
-        self.observation_space = spaces.Dict(  # type: ignore[assignment]
-            {
-                "observation": spaces.Box(-np.inf, np.inf, (OBSERVATION_LAYOUT.size,), np.float32),
-                "achieved_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),
-                "desired_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),
-            }
-        )
+        self.observation_space = observation_space(3 * len(self._tracked))  # type: ignore[assignment]
         self._previous_action = np.zeros(ACTION_DIM)
         self._last_obs: dict[str, NDArray[np.float32]] | None = None
         self._renderer: Any = None
@@ -186,16 +181,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     # -- task ---------------------------------------------------------------------------
 
     def _make_target(self, rng: np.random.Generator) -> Target:
-        spec = self.target_spec
-        if isinstance(spec, np.ndarray):
-            return custom_target(spec)
-        if spec == "tip":
-            return tip_target(self._tip_target)
-        if spec in LETTERS:
-            return letter_target(spec, self.rod_config, self.max_torque_density)
-        return random_target(
-            self.rod_config, self.max_torque_density, rng, self.random_target_scale
-        )
+        return self._settings.make_target(rng)
 
     # -- gymnasium API ------------------------------------------------------------------
 
@@ -252,14 +238,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             info: the step's info, a sequence of infos (one per batch row), or None
                 (no control term).
         """
-        tracking = _tracking_reward(np.asarray(achieved_goal), np.asarray(desired_goal))
-        if info is None:
-            return tracking
-        if isinstance(info, dict):
-            ctrl: Any = info["reward_ctrl"]
-        else:
-            ctrl = np.array([item["reward_ctrl"] for item in info], dtype=np.float64)
-        return tracking + ctrl
+        return compute_reward(achieved_goal, desired_goal, info)
 
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode is None:
@@ -309,19 +288,133 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self, observation: dict[str, NDArray[np.float32]], reward_ctrl: float, diverged: bool
     ) -> dict[str, Any]:
         achieved, desired = observation["achieved_goal"], observation["desired_goal"]
-        errors = np.linalg.norm(
-            achieved.reshape(-1, 3).astype(np.float64) - desired.reshape(-1, 3), axis=1
-        )
-        tracking_error = float(errors.mean())
+        reward_tracking, errors, tracking_error = goal_metrics(achieved, desired)
         return {
-            "reward_tracking": float(_tracking_reward(achieved, desired)),
+            "reward_tracking": float(reward_tracking),
             "reward_ctrl": reward_ctrl,
-            "tracking_error_m": tracking_error,
+            "tracking_error_m": float(tracking_error),
             "point_errors_m": errors,
             "is_success": bool(tracking_error < self.success_threshold_m),
             "diverged": diverged,
             "time_s": self._sim.time_s,
         }
+
+
+# -- task helpers shared with the vector env (soft_shape_envs.vector) ---------------------
+
+
+@dataclass(frozen=True)
+class TaskSettings:
+    """The validated task arguments of ``SoftArmShape-v0`` (see the env's Arguments)."""
+
+    rod_config: RodConfig
+    target_spec: str | NDArray[np.float64]
+    tip_target: tuple[float, float, float]
+    max_torque_density: float
+    ctrl_cost_weight: float
+    success_threshold_m: float
+    random_target_scale: float
+
+    @property
+    def random(self) -> bool:
+        """True if every reset draws a new target."""
+        return isinstance(self.target_spec, str) and self.target_spec == "random"
+
+    def make_target(self, rng: np.random.Generator) -> Target:
+        """The target of the spec; ``"random"`` draws from ``rng``."""
+        spec = self.target_spec
+        if isinstance(spec, np.ndarray):
+            return custom_target(spec)
+        if spec == "tip":
+            return tip_target(self.tip_target)
+        if spec in LETTERS:
+            return letter_target(spec, self.rod_config, self.max_torque_density)
+        return random_target(
+            self.rod_config, self.max_torque_density, rng, self.random_target_scale
+        )
+
+
+def task_settings(
+    target: Any,
+    tip_target: tuple[float, float, float],
+    max_torque_density: float,
+    ctrl_cost_weight: float,
+    success_threshold_m: float,
+    random_target_scale: float,
+    rod_config: RodConfig | None,
+    render_mode: str | None,
+    render_modes: list[str],
+    rod_overrides: dict[str, Any],
+) -> TaskSettings:
+    """Check the env arguments (``ValueError`` naming a bad one) and bundle them."""
+    config = _rod_config(rod_config, rod_overrides)
+    _check_positive("max_torque_density", max_torque_density)
+    _check_non_negative("ctrl_cost_weight", ctrl_cost_weight)
+    _check_positive("success_threshold_m", success_threshold_m)
+    _check_positive("random_target_scale", random_target_scale)
+    if random_target_scale > 1.0:
+        raise ValueError(f"random_target_scale must be <= 1, got {random_target_scale}")
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
+    return TaskSettings(
+        rod_config=config,
+        target_spec=_parse_target(target),
+        tip_target=tip_target,
+        max_torque_density=float(max_torque_density),
+        ctrl_cost_weight=float(ctrl_cost_weight),
+        success_threshold_m=float(success_threshold_m),
+        random_target_scale=float(random_target_scale),
+    )
+
+
+def observation_space(goal_dim: int) -> spaces.Dict:
+    """The Dict observation space of one env with a ``goal_dim``-value goal."""
+    return spaces.Dict(
+        {
+            "observation": spaces.Box(-np.inf, np.inf, (OBSERVATION_LAYOUT.size,), np.float32),
+            "achieved_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),
+            "desired_goal": spaces.Box(-np.inf, np.inf, (goal_dim,), np.float32),
+        }
+    )
+
+
+def goal_metrics(
+    achieved_goal: NDArray[np.floating], desired_goal: NDArray[np.floating]
+) -> tuple[Any, NDArray[np.float64], Any]:
+    """Tracking reward, per-point errors and mean error of (a batch of) goals.
+
+    Args:
+        achieved_goal: (..., 3 * n_points) tracked points [m].
+        desired_goal: same shape, the targets [m].
+
+    Returns:
+        ``reward_tracking`` (...), ``point_errors_m`` (..., n_points) [m] and
+        ``tracking_error_m`` (...) [m], the mean over the points.
+    """
+    achieved = np.asarray(achieved_goal)
+    desired = np.asarray(desired_goal)
+    lead = achieved.shape[:-1]
+    errors = np.linalg.norm(
+        achieved.reshape(*lead, -1, 3).astype(np.float64) - desired.reshape(*lead, -1, 3),
+        axis=-1,
+    )
+    return _tracking_reward(achieved, desired), errors, errors.mean(axis=-1)
+
+
+def compute_reward(
+    achieved_goal: NDArray[np.floating],
+    desired_goal: NDArray[np.floating],
+    info: dict[str, Any] | list[dict[str, Any]] | NDArray[Any] | None,
+) -> NDArray[np.float64] | float:
+    """``SoftArmShapeEnv.compute_reward`` (also for the vector env's dict-of-arrays info)."""
+    tracking = _tracking_reward(np.asarray(achieved_goal), np.asarray(desired_goal))
+    if info is None:
+        return tracking
+    if isinstance(info, dict):
+        ctrl: Any = info["reward_ctrl"]
+    else:
+        ctrl = np.array([item["reward_ctrl"] for item in info], dtype=np.float64)
+    return tracking + ctrl
 
 
 def _tracking_reward(

@@ -91,5 +91,20 @@ class ObservationLayout:
         parts = (positions, orientations, velocities, angular_velocities, previous_action)
         return np.concatenate([np.ravel(p) for p in parts]).astype(np.float32)
 
+    def pack_batch(
+        self,
+        positions: NDArray[np.floating],
+        orientations: NDArray[np.floating],
+        velocities: NDArray[np.floating],
+        angular_velocities: NDArray[np.floating],
+        previous_action: NDArray[np.floating],
+    ) -> NDArray[np.float32]:
+        """:meth:`pack` for a batch: each block has a leading (n_envs,) axis; returns
+        (n_envs, size) float32 (the same values row by row)."""
+        parts = (positions, orientations, velocities, angular_velocities, previous_action)
+        n_envs = np.shape(positions)[0]
+        flat = [np.reshape(p, (n_envs, -1)) for p in parts]
+        return np.concatenate(flat, axis=1).astype(np.float32)
+
 
 OBSERVATION_LAYOUT = ObservationLayout()

@@ -80,7 +80,8 @@ def test_train_ppo_cli_with_two_envs_writes_model_vecnormalize_and_run_json(
 ) -> None:
     out = tmp_path / "run"
     argv = ["train-ppo", "--target", "C", "--timesteps", "128", "--seed", "3"]
-    argv += ["--n-envs", "2", "--out", str(out), "--n-elements", "5", "--max-steps", "16"]
+    argv += ["--n-envs", "2", "--vector", "subproc", "--out", str(out)]
+    argv += ["--n-elements", "5", "--max-steps", "16"]
     argv += ["--hyperparams", str(write_tiny_hyperparams(tmp_path / "tiny.yml"))]
     argv += ["--eval-freq", "64", "--checkpoint-freq", "64", "--no-progress"]
     assert main(argv) == 0

@@ -102,6 +102,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_torque_density=args.max_torque_density,
         progress=_progress_printer("collect"),
+        arms_per_worker=args.arms_per_worker,
     )
     print(f"dataset -> {args.out} ({time.perf_counter() - start:.1f} s)")
     return 0
@@ -167,6 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     coll.add_argument("--n-val", type=int, default=6)
     coll.add_argument("--n-elements", type=int, default=50)
     coll.add_argument("--max-torque-density", type=float, default=1000.0)
+    coll.add_argument(
+        "--arms-per-worker",
+        type=int,
+        default=1,
+        help="trajectories simulated together in one native vector env per job",
+    )
     coll.set_defaults(func=cmd_collect)
 
     bench = sub.add_parser("bench", help="benchmarks that print tables")

@@ -109,6 +109,26 @@ def action_schedule(
     return torques
 
 
+def _inputs(
+    config: RodConfig,
+    protocol: CollectionProtocol,
+    seed: int,
+    split: str,
+    index: int,
+    max_torque_density: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Torques [N*m/m] and normalised actions (T, 10) of one case, from its own seed."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _SPLIT_IDS[split], index]))
+    torques = action_schedule(protocol, config.control_period_s, rng)
+    actions = torques / max_torque_density
+    if np.abs(actions).max() > 1.0:
+        raise ValueError(
+            f"amplitude {protocol.amplitude_n_m_per_m} N*m/m exceeds max_torque_density "
+            f"{max_torque_density} N*m/m"
+        )
+    return torques, actions
+
+
 def simulate_trajectory(
     config: RodConfig,
     protocol: CollectionProtocol,
@@ -120,64 +140,129 @@ def simulate_trajectory(
     """Simulate one trajectory of the protocol on the env's arm."""
     from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
 
-    rng = np.random.default_rng(np.random.SeedSequence([seed, _SPLIT_IDS[split], index]))
-    torques = action_schedule(protocol, config.control_period_s, rng)
-    actions = torques / max_torque_density
-    if np.abs(actions).max() > 1.0:
-        raise ValueError(
-            f"amplitude {protocol.amplitude_n_m_per_m} N*m/m exceeds max_torque_density "
-            f"{max_torque_density} N*m/m"
-        )
+    torques, actions = _inputs(config, protocol, seed, split, index, max_torque_density)
     env = SoftArmShapeEnv(rod_config=config, max_torque_density=max_torque_density)
-    n = len(actions) + 1
-    positions = np.empty((n, 6, 3))
-    orientations = np.empty((n, 6, 3, 3))
-    velocities = np.empty((n, 6, 3))
-    layout = OBSERVATION_LAYOUT
+    observations = np.empty((len(actions) + 1, OBSERVATION_LAYOUT.size), dtype=np.float32)
     obs, _ = env.reset(seed=seed)
-    for k in range(n):
-        flat = obs["observation"].astype(np.float64)
-        positions[k] = layout.positions(flat)
-        orientations[k] = layout.orientations(flat)
-        velocities[k] = flat[layout.slices["velocities"]].reshape(6, 3)
-        if k < len(actions):
-            obs, _, terminated, _, info = env.step(actions[k])
-            if terminated:
-                raise RuntimeError(f"trajectory {split}/{index} diverged at step {k}")
-    # the observation is float32; store the simulator's float64 state for the last sample
+    observations[0] = obs["observation"]
+    for k, action in enumerate(actions):
+        obs, _, terminated, _, _ = env.step(action)
+        if terminated:
+            raise RuntimeError(f"trajectory {split}/{index} diverged at step {k}")
+        observations[k + 1] = obs["observation"]
     env.close()
-    metadata_doc = {
-        "rod_config": config.to_dict(),
-        "protocol": asdict(protocol),
-        "seed": seed,
-        "split": split,
-        "index": index,
-        "max_torque_density_n_m_per_m": max_torque_density,
-        "versions": _package_versions(),
-    }
-    return Trajectory(
-        times_s=np.arange(n, dtype=np.float64) * config.control_period_s,
-        positions_m=positions,
-        orientations=orientations,
-        velocities_m_per_s=velocities,
-        actions=actions,
-        torques_n_m_per_m=torques,
-        metadata=metadata_doc,
-    )
-
-
-def _job(args: tuple[dict[str, Any], dict[str, Any], int, str, int, float, str]) -> str:
-    config_dict, protocol_dict, seed, split, index, max_torque, path = args
-    trajectory = simulate_trajectory(
-        RodConfig.from_dict(config_dict),
-        CollectionProtocol(**protocol_dict),
+    return _trajectory(
+        config,
+        protocol,
         seed,
         split,
         index,
-        max_torque,
+        max_torque_density,
+        observations.astype(np.float64),
+        actions,
+        torques,
     )
-    save_trajectory(Path(path), trajectory)
-    return path
+
+
+def simulate_trajectories_batched(
+    config: RodConfig,
+    protocol: CollectionProtocol,
+    seed: int,
+    cases: list[tuple[str, int]],
+    max_torque_density: float,
+) -> list[Trajectory]:
+    """Simulate several ``(split, index)`` trajectories at once in the native vector env
+    (all arms in one PyElastica memory block). Each equals ``simulate_trajectory`` of
+    the same case bit for bit (the vector env equals single envs exactly)."""
+    from soft_shape_envs.vector import SoftArmShapeVectorEnv
+
+    inputs = [_inputs(config, protocol, seed, s, i, max_torque_density) for s, i in cases]
+    torques = np.stack([t for t, _ in inputs])  # (K, T, 10)
+    actions = np.stack([a for _, a in inputs])
+    n_arms, n_steps = actions.shape[:2]
+    envs = SoftArmShapeVectorEnv(
+        num_envs=n_arms,
+        rod_config=config,
+        max_torque_density=max_torque_density,
+        max_episode_steps=n_steps + 1,
+    )
+    layout = OBSERVATION_LAYOUT
+    observations = np.empty((n_arms, n_steps + 1, layout.size), dtype=np.float32)
+    obs, _ = envs.reset(seed=seed)
+    observations[:, 0] = obs["observation"]
+    for k in range(n_steps):
+        obs, _, terminated, _, _ = envs.step(actions[:, k])
+        if terminated.any():
+            raise RuntimeError(f"trajectories {np.flatnonzero(terminated)} diverged at step {k}")
+        observations[:, k + 1] = obs["observation"]
+    envs.close()
+    flat = observations.astype(np.float64)
+    return [
+        _trajectory(
+            config,
+            protocol,
+            seed,
+            split,
+            index,
+            max_torque_density,
+            flat[i],
+            actions[i],
+            torques[i],
+        )
+        for i, (split, index) in enumerate(cases)
+    ]
+
+
+def _trajectory(
+    config: RodConfig,
+    protocol: CollectionProtocol,
+    seed: int,
+    split: str,
+    index: int,
+    max_torque_density: float,
+    observations: np.ndarray,
+    actions: np.ndarray,
+    torques: np.ndarray,
+) -> Trajectory:
+    """Package recorded observations (T + 1, 118) and inputs as a ``Trajectory``."""
+    layout = OBSERVATION_LAYOUT
+    n = observations.shape[0]
+    return Trajectory(
+        times_s=np.arange(n, dtype=np.float64) * config.control_period_s,
+        positions_m=layout.positions(observations),
+        orientations=layout.orientations(observations),
+        velocities_m_per_s=observations[:, layout.slices["velocities"]].reshape(n, 6, 3),
+        actions=actions,
+        torques_n_m_per_m=torques,
+        metadata={
+            "rod_config": config.to_dict(),
+            "protocol": asdict(protocol),
+            "seed": seed,
+            "split": split,
+            "index": index,
+            "max_torque_density_n_m_per_m": max_torque_density,
+            "versions": _package_versions(),
+        },
+    )
+
+
+Job = tuple[dict[str, Any], dict[str, Any], int, list[tuple[str, int, str]], float]
+
+
+def _job(args: Job) -> list[str]:
+    """Simulate and write one chunk of trajectories (one arm each in one batched env)."""
+    config_dict, protocol_dict, seed, cases, max_torque = args
+    config, protocol = RodConfig.from_dict(config_dict), CollectionProtocol(**protocol_dict)
+    if len(cases) == 1:
+        split, index, _ = cases[0]
+        trajectories = [simulate_trajectory(config, protocol, seed, split, index, max_torque)]
+    else:
+        trajectories = simulate_trajectories_batched(
+            config, protocol, seed, [(split, index) for split, index, _ in cases], max_torque
+        )
+    for (_, _, path), trajectory in zip(cases, trajectories, strict=True):
+        save_trajectory(Path(path), trajectory)
+    return [path for _, _, path in cases]
 
 
 def collect(
@@ -188,6 +273,7 @@ def collect(
     max_torque_density: float = 1000.0,
     executor: Executor | None = None,
     progress: Callable[[int, int, float], None] | None = None,
+    arms_per_worker: int = 1,
 ) -> dict[str, Any]:
     """Collect (or resume collecting) a dataset into ``out_dir``.
 
@@ -199,7 +285,10 @@ def collect(
         max_torque_density: the env's action scale [N*m/m], recorded with the data.
         executor: where trajectories run; default a process pool on every core. Any
             ``concurrent.futures.Executor`` works (a cluster engine can plug in here).
-        progress: called as ``progress(done, total, eta_s)`` after each trajectory.
+        progress: called as ``progress(done, total, eta_s)`` after each finished job.
+        arms_per_worker: trajectories simulated together in one native vector env
+            (one PyElastica memory block) per job; 1 simulates each alone. The files
+            are bit-identical either way.
 
     Returns:
         The manifest.
@@ -231,22 +320,25 @@ def collect(
     out_dir.mkdir(parents=True, exist_ok=True)
     if not manifest_path.exists():
         atomic_write_text(manifest_path, json.dumps(manifest, indent=2, sort_keys=True))
-    jobs = []
-    for split in SPLITS:
-        for index in range(splits[split]):
-            path = out_dir / split / f"traj_{index:05d}.npz"
-            if not path.exists():  # atomic writes: an existing file is complete
-                jobs.append(
-                    (
-                        config.to_dict(),
-                        asdict(protocol),
-                        seed,
-                        split,
-                        index,
-                        max_torque_density,
-                        str(path),
-                    )
-                )
+    if not isinstance(arms_per_worker, int) or arms_per_worker < 1:
+        raise ValueError(f"arms_per_worker must be a positive integer, got {arms_per_worker!r}")
+    missing = [
+        (split, index, str(out_dir / split / f"traj_{index:05d}.npz"))
+        for split in SPLITS
+        for index in range(splits[split])
+        # atomic writes: an existing file is complete
+        if not (out_dir / split / f"traj_{index:05d}.npz").exists()
+    ]
+    jobs: list[Job] = [
+        (
+            config.to_dict(),
+            asdict(protocol),
+            seed,
+            missing[i : i + arms_per_worker],
+            max_torque_density,
+        )
+        for i in range(0, len(missing), arms_per_worker)
+    ]
     total = len(jobs)
     own_executor = executor is None
     if executor is None:

@@ -43,6 +43,21 @@ def test_dataset_round_trip_has_the_documented_content(tmp_path):
     assert np.abs(trajectory.positions_m[-1, -1, :2]).max() > 1e-4
 
 
+def test_batched_collection_is_bit_identical_to_one_arm_at_a_time(tmp_path):
+    collect(tmp_path / "single", TINY_ROD, TINY, seed=9)
+    collect(tmp_path / "batched", TINY_ROD, TINY, seed=9, arms_per_worker=4)
+    for split in ("train", "val"):
+        singles = trajectory_paths(tmp_path / "single", split)
+        batched = trajectory_paths(tmp_path / "batched", split)
+        assert [p.name for p in singles] == [p.name for p in batched]
+        for a_path, b_path in zip(singles, batched, strict=True):
+            a, b = load_trajectory(a_path), load_trajectory(b_path)
+            np.testing.assert_array_equal(a.positions_m, b.positions_m)
+            np.testing.assert_array_equal(a.orientations, b.orientations)
+            np.testing.assert_array_equal(a.torques_n_m_per_m, b.torques_n_m_per_m)
+            assert a.metadata == b.metadata
+
+
 def test_step_protocol_holds_one_action_and_piecewise_redraws():
     rng = np.random.default_rng(0)
     step = action_schedule(CollectionProtocol(kind="step", duration_s=1.0), 0.01, rng)

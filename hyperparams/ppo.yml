@@ -32,7 +32,8 @@ default:
     clip_obs: 10.0
     clip_reward: 10.0
 
-# No task-specific tuning yet: every task uses the measured default.
+# No task-specific tuning yet: every task uses the measured default. For many arms in
+# the native vector env, keep the rollout size: hyperparams/ppo_native8.yml.
 tip: {}
 C: {}
 S: {}

@@ -18,16 +18,23 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from agents.koopman.edmd import KoopmanModel
-from agents.koopman.strain import N_STRAIN_MODEL_OUTPUTS, STRAIN_ROWS, strain_outputs
+from agents.koopman.strain import (
+    N_STRAIN_MODEL_OUTPUTS,
+    STRAIN_ROWS,
+    segment_strains,
+    strain_outputs,
+)
 from agents.mpc.agent import FloatArray, KoopmanMPCAgent
 from agents.mpc.settings import MPCSettings
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import OBSERVATION_LAYOUT
 from soft_shape_envs.statics import steady_tracking_frames
 
-TIP_ACTION_RIDGE = 1e-2
-"""Weight of ||a|| in the tip-target fit: 10 actions for 3 coordinates, so prefer the
-smallest bend that reaches the tip."""
+TIP_STRAIN_RIDGE = 1e-2
+"""Weight of the segment strains [rad] in the tip-target fit: 10 actions for 3
+coordinates, so prefer the least-bent shape that reaches the tip. (A penalty on the
+action norm instead picked a 316 deg curl for the paper's tip target; this one finds
+217 deg.)"""
 
 
 def fit_target_action(
@@ -50,15 +57,17 @@ def fit_target_action(
     """
     goal = np.asarray(goal_m, dtype=np.float64).reshape(-1, 3)
     points = slice(1, 6) if goal.shape[0] == 5 else slice(5, 6)
-    ridge = 0.0 if goal.shape[0] == 5 else TIP_ACTION_RIDGE
+    ridge = 0.0 if goal.shape[0] == 5 else TIP_STRAIN_RIDGE
 
     def residual(action: FloatArray) -> FloatArray:
-        positions, _ = steady_tracking_frames(config, action, max_torque_density)
+        positions, orientations = steady_tracking_frames(config, action, max_torque_density)
         miss = (positions[points] - goal).ravel()
-        return np.concatenate([miss, ridge * action]) if ridge else miss
+        if not ridge:
+            return miss
+        return np.concatenate([miss, ridge * segment_strains(orientations)])
 
     rng = np.random.default_rng(seed)
-    starts = [np.zeros(10)] + [rng.uniform(-0.5, 0.5, 10) for _ in range(n_starts - 1)]
+    starts = [np.zeros(10)] + [rng.uniform(-1.0, 1.0, 10) for _ in range(n_starts - 1)]
     best = min(
         (least_squares(residual, start, bounds=(-1.0, 1.0)) for start in starts),
         key=lambda result: result.cost,

@@ -104,7 +104,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
             )
     document = run_leaderboard(
         Path(args.out),
-        Path(args.koopman_model) if args.koopman_model else None,
+        [Path(m) for m in args.koopman_model] if args.koopman_model else None,
         ppo_dirs,
         tasks=tasks,
         seeds=[args.seed + i for i in range(args.episodes)],
@@ -150,7 +150,11 @@ def register(sub: Any) -> None:
 
     board = sub.add_parser("leaderboard", help="rank Koopman-MPC, PPO, zero and random actions")
     board.add_argument("--out", default="results/leaderboard")
-    board.add_argument("--koopman-model", help="fitted Koopman model (.npz); omit: no MPC rows")
+    board.add_argument(
+        "--koopman-model",
+        nargs="+",
+        help="fitted Koopman model(s) (.npz), one row per lift; omit: no MPC rows",
+    )
     board.add_argument("--ppo-root", default="runs/ppo", help="holds <task>/seed_<s>/ run folders")
     board.add_argument("--tasks", default="tip,C,S,U", help="comma-separated")
     board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")

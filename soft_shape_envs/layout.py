@@ -89,7 +89,7 @@ class ObservationLayout:
     ) -> NDArray[np.float32]:
         """Concatenate the blocks into one float32 observation vector."""
         parts = (positions, orientations, velocities, angular_velocities, previous_action)
-        return np.concatenate([np.ravel(p) for p in parts]).astype(np.float32)
+        return self.pack_batch(*(np.asarray(p)[None] for p in parts))[0]
 
     def pack_batch(
         self,

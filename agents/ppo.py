@@ -27,6 +27,7 @@ trained yourself). The project's own formats never need pickle.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import json
 import os
@@ -617,6 +618,21 @@ class _TrackingEvalCallback(EvalCallback):
         self.curve: list[dict[str, Any]] = []
         self.eval_time_s = 0.0
 
+    def restore(self, out: Path, curve: list[dict[str, Any]]) -> None:
+        """Continue the learning curve and ``evaluations.npz`` of a resumed run."""
+        self.curve = list(curve)
+        self.best_error_m = min((p["final_error_m"] for p in curve), default=float("inf"))
+        path = out / "evaluations.npz"
+        if not path.is_file() or not curve:
+            return
+        with np.load(path) as saved:
+            keep = saved["timesteps"] <= curve[-1]["env_steps"]
+            self.evaluations_timesteps = saved["timesteps"][keep].tolist()
+            self.evaluations_results = saved["results"][keep].tolist()
+            self.evaluations_length = saved["ep_lengths"][keep].tolist()
+            if "successes" in saved:
+                self.evaluations_successes = saved["successes"][keep].tolist()
+
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
         super()._log_success_callback(locals_, globals_)
         if locals_["done"]:
@@ -670,6 +686,7 @@ def train_ppo(
     torch_threads: int | None = 1,
     verbose: int = 0,
     vector: VectorMode = "native",
+    resume: bool = False,
 ) -> Path:
     """Train SB3 PPO on one task and write a run folder (see the module docstring).
 
@@ -701,6 +718,13 @@ def train_ppo(
             env); ``"split"`` one such batched env per core in worker processes;
             ``"subproc"`` one single env per ``SubprocVecEnv`` worker (``DummyVecEnv``
             when ``n_envs`` is 1). Every mode gives env ``i`` the same trajectory.
+        resume: continue the run in ``out_dir`` up to ``timesteps`` env steps in all,
+            from its newest state: the final model of a complete run or the newest
+            checkpoint of an interrupted one (weights, optimiser state and
+            normalisation statistics). The task, seed, envs and hyperparameters must
+            be the run's own. The envs restart their episodes, so a resumed run is
+            reproducible from its checkpoint but not bit-identical to an
+            uninterrupted run; ``run.json`` lists every resumption.
 
     Returns:
         ``out_dir``.
@@ -716,8 +740,13 @@ def train_ppo(
         if value < 1:
             raise ValueError(f"{name} must be >= 1 env steps, got {value}")
     out = Path(out_dir)
-    if (out / MODEL_FILE).exists() and not overwrite:
-        raise ValueError(f"{out} already holds a trained model; pass overwrite=True (--overwrite)")
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other: resume continues the run")
+    if (out / MODEL_FILE).exists() and not (overwrite or resume):
+        raise ValueError(
+            f"{out} already holds a trained model; pass overwrite=True (--overwrite) to "
+            f"replace it or resume=True (--resume) to train it further"
+        )
     resolved = load_hyperparams(target, hyperparams_path, hyperparams)
     env_kwargs = dict(env_kwargs or {})
     if n_eval_episodes is None:
@@ -754,29 +783,49 @@ def train_ppo(
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "learning_curve": [],
     }
+    point = _resume_point(out, config, seed, timesteps) if resume else None
+    if point is not None:
+        document = _resumed_document(point, config, timesteps)
 
     normalize = _normalize_kwargs(resolved)
-    train_env = VecNormalize(_vec_env(target, env_kwargs, n_envs, seed, vector), **normalize)
+    venv = _vec_env(target, env_kwargs, n_envs, seed, vector)
+    if point is None:
+        train_env = VecNormalize(venv, **normalize)
+    else:
+        train_env = VecNormalize.load(str(point.normalizer_path), venv)
+        train_env.training = True
     eval_env = VecNormalize(
         _vec_env(target, env_kwargs, 1, seed + EVAL_SEED_OFFSET),
         **{**normalize, "norm_reward": False},
         training=False,
     )
     start = time.perf_counter()
+    previous_wall_clock_s = point.wall_clock_s if point else 0.0
+    previous_eval_s = point.eval_wall_clock_s if point else 0.0
     try:
-        model = PPO(
-            "MultiInputPolicy",
-            train_env,
-            seed=seed,
-            tensorboard_log=str(out / "tb"),
-            verbose=verbose,
-            device="cpu",
-            **_ppo_kwargs(resolved),
-        )
+        if point is None:
+            model = PPO(
+                "MultiInputPolicy",
+                train_env,
+                seed=seed,
+                tensorboard_log=str(out / "tb"),
+                verbose=verbose,
+                device="cpu",
+                **_ppo_kwargs(resolved),
+            )
+        else:
+            model = PPO.load(
+                point.model_path,
+                env=train_env,
+                device="cpu",
+                tensorboard_log=str(out / "tb"),
+                verbose=verbose,
+            )
+        start_steps = int(model.num_timesteps)
 
         def write_progress() -> None:
             document["learning_curve"] = list(evaluation.curve)
-            document["wall_clock_s"] = time.perf_counter() - start
+            document["wall_clock_s"] = previous_wall_clock_s + time.perf_counter() - start
             write_json(out / RUN_FILE, document)
 
         evaluation = _TrackingEvalCallback(
@@ -787,6 +836,8 @@ def train_ppo(
             best_dir=out / "best",
             on_evaluation=write_progress,
         )
+        if point is not None:
+            evaluation.restore(out, point.curve)
         callbacks: list[BaseCallback] = [
             evaluation,
             CheckpointCallback(
@@ -798,7 +849,11 @@ def train_ppo(
         ]
         if progress_bar:
             callbacks.append(_ProgressBar(f"PPO {target} seed {seed}"))
-        model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks))
+        model.learn(
+            total_timesteps=timesteps - start_steps,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=point is None,
+        )
         wall_clock_s = time.perf_counter() - start
         PPOAgent(model, train_env).save(out)
     finally:
@@ -811,17 +866,116 @@ def train_ppo(
     curve = [p for p in evaluation.curve if p["env_steps"] != model.num_timesteps]
     curve.append({"env_steps": int(model.num_timesteps), **final["curve_point"], "final": True})
     train_s = wall_clock_s - evaluation.eval_time_s
+    trained_steps = model.num_timesteps - start_steps
     document.update(
         status="complete",
-        wall_clock_s=wall_clock_s,
-        eval_wall_clock_s=evaluation.eval_time_s,
-        env_steps_per_s=model.num_timesteps / train_s if train_s > 0 else None,
+        wall_clock_s=previous_wall_clock_s + wall_clock_s,
+        eval_wall_clock_s=previous_eval_s + evaluation.eval_time_s,
+        env_steps_per_s=trained_steps / train_s if train_s > 0 else None,
         learning_curve=curve,
         final_evaluation=final["summary"],
     )
     document["budget"]["env_steps"] = int(model.num_timesteps)
     write_json(out / RUN_FILE, document)
     return out
+
+
+_RESUME_KEYS = ("env_id", "target", "env_kwargs", "policy", "n_envs", "vector", "hyperparams")
+"""Config entries a resumed run must share with the run it continues."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _ResumePoint:
+    """The newest saved state of a run folder and the run's record up to it."""
+
+    env_steps: int
+    model_path: Path
+    normalizer_path: Path
+    document: dict[str, Any]
+    curve: list[dict[str, Any]]
+    wall_clock_s: float
+    eval_wall_clock_s: float
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON would give it back (tuples become lists, and so on)."""
+    return json.loads(json.dumps(json_ready(value)))
+
+
+def _resume_point(out: Path, config: Mapping[str, Any], seed: int, timesteps: int) -> _ResumePoint:
+    """Find what :func:`train_ppo` resumes from, checking that the call matches the run."""
+    previous = read_run(out)
+    if previous.get("seed") != seed:
+        raise ValueError(f"{out}: the run was trained with seed {previous.get('seed')}, not {seed}")
+    for key in _RESUME_KEYS:
+        theirs, ours = _plain(previous["config"].get(key)), _plain(config[key])
+        if theirs != ours:
+            raise ValueError(
+                f"{out}: cannot resume with another {key}: the run has {theirs!r}, "
+                f"this call {ours!r}"
+            )
+    candidates: list[tuple[int, Path, Path]] = []
+    if previous.get("status") == "complete":
+        model, normalizer = out / MODEL_FILE, out / VECNORMALIZE_FILE
+        if model.is_file() and normalizer.is_file():
+            candidates.append((int(previous["budget"]["env_steps"]), model, normalizer))
+    for model in (out / "checkpoints").glob("ppo_*_steps.zip"):
+        label = model.stem.split("_")[1]
+        normalizer = model.with_name(f"ppo_vecnormalize_{label}_steps.pkl")
+        if label.isdigit() and normalizer.is_file():
+            candidates.append((int(label), model, normalizer))
+    if not candidates:
+        raise PPOModelError(
+            f"{out}: nothing to resume from: no {MODEL_FILE} of a complete run and no "
+            f"checkpoints/ppo_<steps>_steps.zip with its ppo_vecnormalize_<steps>_steps.pkl"
+        )
+    steps, model, normalizer = max(candidates)
+    if steps >= timesteps:
+        raise ValueError(
+            f"{out}: already trained for {steps} env steps; pass more timesteps than that to "
+            f"train further"
+        )
+    curve = []
+    for entry in previous.get("learning_curve", []):
+        if entry["env_steps"] <= steps:
+            curve.append({k: v for k, v in entry.items() if k != "final"})
+    return _ResumePoint(
+        env_steps=steps,
+        model_path=model,
+        normalizer_path=normalizer,
+        document=previous,
+        curve=curve,
+        wall_clock_s=float(previous.get("wall_clock_s") or 0.0),
+        eval_wall_clock_s=float(previous.get("eval_wall_clock_s") or 0.0),
+    )
+
+
+def _resumed_document(
+    point: _ResumePoint, config: Mapping[str, Any], timesteps: int
+) -> dict[str, Any]:
+    """The run record of a resumed run: the previous one, marked running again."""
+    document = dict(point.document)
+    resumptions = list(document.get("resumed", []))
+    resumptions.append(
+        {
+            "from_env_steps": point.env_steps,
+            "from": point.model_path.name
+            if point.model_path.parent.name != "checkpoints"
+            else f"checkpoints/{point.model_path.name}",
+            "commit": git_commit(),
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
+    )
+    document.update(
+        status="running",
+        config={**document["config"], **config},
+        budget={"timesteps": timesteps},
+        learning_curve=list(point.curve),
+        resumed=resumptions,
+        versions=package_versions(),
+    )
+    document.pop("final_evaluation", None)
+    return document
 
 
 def _final_evaluation(

@@ -50,6 +50,7 @@ def cmd_train_ppo(args: argparse.Namespace) -> int:
         Path(args.out),
         env_kwargs=_env_kwargs(args),
         overwrite=args.overwrite,
+        resume=args.resume,
         **_train_options(args),
     )
     run = read_run(out)
@@ -145,6 +146,11 @@ def register(sub: Any) -> None:
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", required=True, help="run folder")
     train.add_argument("--overwrite", action="store_true", help="replace a model in --out")
+    train.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out (final model or newest checkpoint) up to --timesteps",
+    )
     _add_training_options(train)
     train.set_defaults(func=cmd_train_ppo)
 

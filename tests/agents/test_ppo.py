@@ -35,7 +35,9 @@ def write_tiny_hyperparams(path: Path) -> Path:
     return path
 
 
-def train_tiny(out: Path, seed: int = 0, target: str = "C", timesteps: int = 64) -> Path:
+def train_tiny(
+    out: Path, seed: int = 0, target: str = "C", timesteps: int = 64, **options: Any
+) -> Path:
     return train_ppo(
         target,
         timesteps,
@@ -45,8 +47,7 @@ def train_tiny(out: Path, seed: int = 0, target: str = "C", timesteps: int = 64)
         hyperparams=TINY,
         env_kwargs=ENV_KWARGS,
         progress_bar=False,
-        eval_freq=32,
-        checkpoint_freq=64,
+        **{"eval_freq": 32, "checkpoint_freq": 64, **options},
     )
 
 
@@ -124,6 +125,64 @@ def test_training_is_reproducible_from_its_seed(run_dir: Path, tmp_path: Path) -
 def test_train_ppo_refuses_to_overwrite_a_model(run_dir: Path) -> None:
     with pytest.raises(ValueError, match="already holds a trained model"):
         train_tiny(run_dir)
+
+
+def test_resume_continues_a_complete_run_to_the_new_budget(tmp_path: Path) -> None:
+    out = train_tiny(tmp_path / "run")
+    first = json.loads((out / RUN_FILE).read_text())
+    first_weights = [t.clone() for t in PPOAgent.load(out).model.policy.state_dict().values()]
+
+    train_tiny(out, timesteps=128, resume=True)
+
+    run = json.loads((out / RUN_FILE).read_text())
+    assert run["status"] == "complete"
+    assert run["budget"] == {"timesteps": 128, "env_steps": 128}
+    assert [p["env_steps"] for p in run["learning_curve"]] == [32, 64, 96, 128]
+    assert run["learning_curve"][:2] == [
+        {k: v for k, v in p.items() if k != "final"} for p in first["learning_curve"]
+    ]
+    assert [p.get("final", False) for p in run["learning_curve"]] == [False] * 3 + [True]
+    assert run["resumed"][0]["from_env_steps"] == 64 and run["resumed"][0]["from"] == MODEL_FILE
+    assert run["wall_clock_s"] > first["wall_clock_s"]
+    assert run["created_utc"] == first["created_utc"] and run["seed"] == 0
+    agent = PPOAgent.load(out)
+    assert agent.model.num_timesteps == 128
+    changed = [
+        not torch.equal(a, b)
+        for a, b in zip(first_weights, agent.model.policy.state_dict().values(), strict=True)
+    ]
+    assert any(changed)
+    with np.load(out / "evaluations.npz") as saved:
+        assert saved["timesteps"].tolist() == [32, 64, 96, 128]
+
+
+def test_resume_after_an_interruption_starts_from_the_newest_checkpoint(tmp_path: Path) -> None:
+    out = train_tiny(tmp_path / "run", timesteps=96, checkpoint_freq=32)
+    # an interrupted run: no final model, the record still says running
+    (out / MODEL_FILE).unlink()
+    run = json.loads((out / RUN_FILE).read_text())
+    (out / RUN_FILE).write_text(json.dumps({**run, "status": "running"}))
+
+    train_tiny(out, timesteps=128, checkpoint_freq=32, resume=True)
+
+    run = json.loads((out / RUN_FILE).read_text())
+    assert run["resumed"][0] == {
+        **run["resumed"][0],
+        "from_env_steps": 96,
+        "from": "checkpoints/ppo_96_steps.zip",
+    }
+    assert run["budget"]["env_steps"] == 128 and run["status"] == "complete"
+
+
+def test_resume_refuses_a_call_that_does_not_match_the_run(run_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="seed 0, not 1"):
+        train_tiny(run_dir, seed=1, timesteps=128, resume=True)
+    with pytest.raises(ValueError, match="another target"):
+        train_tiny(run_dir, target="S", timesteps=128, resume=True)
+    with pytest.raises(ValueError, match="already trained for 64 env steps"):
+        train_tiny(run_dir, timesteps=64, resume=True)
+    with pytest.raises(PPOModelError, match="missing run record"):
+        train_tiny(tmp_path / "nothing", timesteps=128, resume=True)
 
 
 # -- hyperparameters -----------------------------------------------------------------------

@@ -45,6 +45,8 @@ class _History:
 
     outputs: FloatArray  # (d + 1, n_y)
     inputs: FloatArray  # (d_u, m)
+    lifted: FloatArray | None = None  # z of the previous step
+    disturbance: FloatArray | None = None  # filtered one-step prediction error (n_y,)
 
 
 class KoopmanMPCAgent:
@@ -61,10 +63,13 @@ class KoopmanMPCAgent:
 
     Attributes:
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
+        disturbance_gain: the offset-free filter gain in use (see ``MPCSettings``).
     """
 
     n_model_outputs = 3 * N_TRACKING_POINTS
     """Outputs y the model must have (the tracking-point positions)."""
+    default_disturbance_gain = 0.0
+    """``MPCSettings.disturbance_gain`` when the settings leave it None (the paper's MPC)."""
 
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         if not model.is_fitted:
@@ -85,6 +90,8 @@ class KoopmanMPCAgent:
                 "equal to the env's max_torque_density [N*m/m]"
             )
         self.max_torque_density = float(scale)
+        gain = self.settings.disturbance_gain
+        self.disturbance_gain = self.default_disturbance_gain if gain is None else float(gain)
         self._problems: dict[tuple[int, ...], CondensedMPC] = {}
         self._controllers: dict[int, MPCController] = {}
         self._histories: dict[int, _History] = {}
@@ -161,9 +168,10 @@ class KoopmanMPCAgent:
             history = self._update_history(i, outputs[i], previous[i], bool(starts[i]))
             extras = self._extras(flat[i])
             z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
+            disturbance = self._update_disturbance(history, z0, outputs[i], previous[i])
             tracked, reference = self._tracking(goal[i])
             controller = self._controller(i, tracked)
-            actions[i] = controller.step(z0, reference, previous[i])
+            actions[i] = controller.step(z0, reference, previous[i], disturbance)
         return (actions[0] if single else actions), state
 
     def _outputs(self, flat: FloatArray) -> FloatArray:
@@ -191,6 +199,29 @@ class KoopmanMPCAgent:
                 history.inputs = np.vstack([history.inputs[1:], u_prev])
         self._histories[env_index] = history
         return history
+
+    def _update_disturbance(
+        self, history: _History, z0: FloatArray, y: FloatArray, previous_action: FloatArray
+    ) -> FloatArray | None:
+        """Offset-free MPC: filter the model's one-step output prediction error.
+
+        ``d <- d + g (y_k - C (A z_{k-1} + B u_{k-1}))`` with ``g`` the
+        ``disturbance_gain``; ``d`` starts at 0 each episode. None when the gain is 0.
+        """
+        gain = self.disturbance_gain
+        if gain == 0:
+            return None
+        model = self.model
+        A, B, C = model.A_, model.B_, model.C_
+        assert A is not None and B is not None and C is not None
+        if history.lifted is None or history.disturbance is None:
+            history.disturbance = np.zeros(C.shape[0])
+        else:
+            u_prev = previous_action * self.max_torque_density
+            predicted = C @ (A @ history.lifted + B @ u_prev)
+            history.disturbance = history.disturbance + gain * (y - predicted - history.disturbance)
+        history.lifted = np.asarray(z0, dtype=np.float64)
+        return history.disturbance
 
     def _extras(self, flat: FloatArray) -> dict[str, FloatArray] | None:
         sources = self.model.observable.extra_sources

@@ -6,13 +6,16 @@ env's action space). The model's physical input matrix B [per N*m/m] is scaled t
 ``B_v = B * max_torque_density``, so the lifted state z (which holds u_{k-1} in
 N*m/m) and the model are unchanged. Predicted tracked outputs ``y_1 .. y_Nh``::
 
-    Y = Psi z_0 + Theta V,   Psi = [S C A^i],   Theta[i, j] = S C A^{i-j} B_v  (j <= i)
+    Y = Psi z_0 + Theta V + Gamma d,   Psi = [S C A^i],   Theta[i, j] = S C A^{i-j} B_v  (j <= i)
 
-with S selecting the tracked output rows (tip: 3, shape: 15). The QP is::
+with S selecting the tracked output rows (tip: 3, shape: 15). ``d`` (n_y,) is an
+optional constant disturbance on the one-step output prediction (offset-free MPC):
+the lifted state moves by ``E d`` each step, ``E = C^+`` (so ``C E = I``), and
+``Gamma[i] = S C (I + A + ... + A^{i-1}) E``. The QP is::
 
     min_V  1/2 V^T H V + q^T V   s.t.  -1 <= V <= 1
     H = 2 (Theta^T W Theta + R I + R_d D^T D + R_n I (x) P_null)          (constant)
-    q = F_z z_0 + F_r r + F_u v_last                                      (per step)
+    q = F_z z_0 + F_r r + F_u v_last + F_d d                              (per step)
 
 where W holds the per-step tracking weights, D the first differences (row 0: v_0 -
 v_last), P_null the projector on input directions that do not move the tracked points
@@ -98,6 +101,17 @@ class CondensedMPC:
                 theta[i, :, j, :] = markov[i - j]
         self.Psi = psi.reshape(nh * nt, nb)
         self.Theta = theta.reshape(nh * nt, nh * m)
+        # Gamma: effect of a constant one-step output disturbance, injected by E = C^+
+        injection = np.linalg.pinv(C)
+        gamma = np.empty((nh, nt, C.shape[0]))
+        carried = np.zeros_like(injection)  # (I + A + ... + A^{k}) E
+        power = injection.copy()  # A^k E
+        for k in range(nh):
+            carried += power
+            gamma[k] = c_t @ carried
+            power = A @ power
+        self.Gamma = gamma.reshape(nh * nt, C.shape[0])
+        self.n_outputs = int(C.shape[0])
 
         step_weights = np.full(nh, settings.tracking_weight)
         step_weights[-1] *= settings.terminal_weight_factor
@@ -129,18 +143,26 @@ class CondensedMPC:
         self.cost_scale = float(1.0 / np.mean(np.diag(hessian)))
         self.H = hessian * self.cost_scale
         self.F = np.concatenate([f_z, f_r, f_u], axis=1) * self.cost_scale
+        self.F_d = 2.0 * theta_w @ self.Gamma * self.cost_scale
         self._w = w
         self._cho = scipy.linalg.cho_factor(self.H)
         self.lower_bound = -np.ones(n)
         self.upper_bound = np.ones(n)
 
-    def linear_term(self, z0: FloatArray, reference: FloatArray, v_last: FloatArray) -> FloatArray:
+    def linear_term(
+        self,
+        z0: FloatArray,
+        reference: FloatArray,
+        v_last: FloatArray,
+        disturbance: FloatArray | None = None,
+    ) -> FloatArray:
         """Linear term q of the QP.
 
         Args:
             z0: ``(n_b,)`` lifted state.
             reference: ``(n_tracked,)`` target of the tracked outputs [m].
             v_last: ``(m,)`` last applied normalised action.
+            disturbance: ``(n_y,)`` constant one-step output disturbance d (None: 0).
         """
         x = np.concatenate([np.ravel(z0), np.ravel(reference), np.ravel(v_last)])
         if x.size != self.F.shape[1]:
@@ -148,7 +170,13 @@ class CondensedMPC:
                 f"expected z0 ({self.n_states},), reference ({self.n_tracked},), v_last "
                 f"({self.n_inputs},); got {x.size} values in total"
             )
-        return self.F @ x
+        q = self.F @ x
+        if disturbance is not None:
+            d = np.ravel(disturbance)
+            if d.size != self.n_outputs:
+                raise ValueError(f"disturbance must be ({self.n_outputs},), got {d.shape}")
+            q = q + self.F_d @ d
+        return q
 
     def unconstrained_solution(self, q: FloatArray) -> FloatArray:
         """Minimiser of the QP without bounds, ``-H^{-1} q`` ``(Nh * m,)``."""
@@ -158,18 +186,26 @@ class CondensedMPC:
         """Scaled QP objective ``1/2 V^T H V + q^T V`` (constant term dropped)."""
         return float(0.5 * V @ self.H @ V + q @ V)
 
-    def predict_tracked(self, z0: FloatArray, V: FloatArray) -> FloatArray:
+    def predict_tracked(
+        self, z0: FloatArray, V: FloatArray, disturbance: FloatArray | None = None
+    ) -> FloatArray:
         """Predicted tracked outputs y_1 .. y_Nh: ``(Nh, n_tracked)`` [m]."""
-        return (self.Psi @ np.ravel(z0) + self.Theta @ np.ravel(V)).reshape(
-            self.horizon, self.n_tracked
-        )
+        predicted = self.Psi @ np.ravel(z0) + self.Theta @ np.ravel(V)
+        if disturbance is not None:
+            predicted = predicted + self.Gamma @ np.ravel(disturbance)
+        return predicted.reshape(self.horizon, self.n_tracked)
 
     def cost(
-        self, z0: FloatArray, reference: FloatArray, v_last: FloatArray, V: FloatArray
+        self,
+        z0: FloatArray,
+        reference: FloatArray,
+        v_last: FloatArray,
+        V: FloatArray,
+        disturbance: FloatArray | None = None,
     ) -> float:
         """The unscaled MPC cost of a plan (all terms, see the module docstring)."""
         s = self.settings
-        error = (self.predict_tracked(z0, V) - np.ravel(reference)).ravel()
+        error = (self.predict_tracked(z0, V, disturbance) - np.ravel(reference)).ravel()
         plan = np.ravel(V).reshape(self.horizon, self.n_inputs)
         rates = np.diff(np.vstack([np.ravel(v_last), plan]), axis=0)
         null = plan @ self.null_projector
@@ -313,16 +349,23 @@ class MPCController:
         self.last_status = ""
         self.last_plan: FloatArray | None = None
 
-    def step(self, z0: FloatArray, reference: FloatArray, v_last: FloatArray) -> FloatArray:
+    def step(
+        self,
+        z0: FloatArray,
+        reference: FloatArray,
+        v_last: FloatArray,
+        disturbance: FloatArray | None = None,
+    ) -> FloatArray:
         """First action of the optimal plan ``(m,)`` in [-1, 1] (normalised units).
 
         Args:
             z0: ``(n_b,)`` current lifted state (inputs inside it in N*m/m).
             reference: ``(n_tracked,)`` target of the tracked outputs [m].
             v_last: ``(m,)`` last applied normalised action (the rate-penalty anchor).
+            disturbance: ``(n_y,)`` estimated one-step output disturbance (None: 0).
         """
         start = time.perf_counter()
-        q = self.problem.linear_term(z0, reference, v_last)
+        q = self.problem.linear_term(z0, reference, v_last, disturbance)
         try:
             result = self.solver.solve(q)
         except Exception as error:  # a backend error must not crash the control loop

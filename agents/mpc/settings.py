@@ -54,6 +54,15 @@ class MPCSettings:
         check_termination: OSQP checks convergence every this many iterations (its
             default 25 makes every warm-started solve cost at least 25 iterations,
             about 1.3 ms at this size; 5 gives about 0.5 ms).
+        disturbance_gain: offset-free MPC, in [0, 1] (0: off). Each step the model's
+            one-step output prediction error ``y_k - C (A z_{k-1} + B u_{k-1})``
+            updates a constant disturbance estimate ``d += g (error - d)``, and the QP
+            predicts with ``d`` added to every step's output (see :mod:`agents.mpc.qp`).
+            Where the model's steady state is wrong, this moves the closed loop's
+            equilibrium onto the measured target instead of the model's. ``None``: the
+            agent's default, 0 for the paper's lift (the paper's MPC) and 0.3 for the
+            strain lift (C/S/U final error 0.06/0.17/0.33 cm without it, 0.02/0.00/0.01
+            cm with it).
         polish: OSQP solution polishing (more accurate, slower).
         warm_start: start each solve from the previous solution shifted one step.
     """
@@ -71,6 +80,7 @@ class MPCSettings:
     eps_rel: float = 1e-3
     max_iter: int = 4000
     check_termination: int = 5
+    disturbance_gain: float | None = None
     polish: bool = False
     warm_start: bool = True
 
@@ -91,6 +101,10 @@ class MPCSettings:
             raise ValueError(
                 "input_weight and input_rate_weight are both 0: the QP Hessian may be singular"
             )
+        if self.disturbance_gain is not None:
+            _check_float("disturbance_gain", self.disturbance_gain, strictly_positive=False)
+        if self.disturbance_gain is not None and self.disturbance_gain > 1:
+            raise ValueError(f"disturbance_gain must be in [0, 1], got {self.disturbance_gain!r}")
         for name in ("eps_abs", "eps_rel"):
             _check_float(name, getattr(self, name), strictly_positive=True)
         if self.max_torque_density is not None:

@@ -37,6 +37,12 @@ action norm instead picked a 316 deg curl for the paper's tip target; this one f
 217 deg.)"""
 
 
+STRAIN_DISTURBANCE_GAIN = 0.3
+"""Offset-free filter gain of the strain agent (``MPCSettings.disturbance_gain``): the
+model's steady state at 600-1000 N*m/m is off by a few mm; with the estimate C/S/U end
+at 0.02/0.00/0.01 cm instead of 0.06/0.17/0.33 cm."""
+
+
 def fit_target_action(
     config: RodConfig,
     goal_m: FloatArray,
@@ -81,7 +87,8 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
     """Koopman-MPC on a strain-lift model (``softarm fit --lift strain``).
 
     Same predict contract as :class:`KoopmanMPCAgent`; the model's outputs are
-    ``[positions (18), strains (15)]`` and the QP tracks the 15 strains.
+    ``[positions (18), strains (15)]`` and the QP tracks the 15 strains, offset-free
+    (:data:`STRAIN_DISTURBANCE_GAIN` unless the settings say otherwise).
 
     Attributes:
         target_fits: per target (bytes of ``desired_goal``): the fitted action and the
@@ -89,6 +96,7 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
     """
 
     n_model_outputs = N_STRAIN_MODEL_OUTPUTS
+    default_disturbance_gain = STRAIN_DISTURBANCE_GAIN
 
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         super().__init__(model, settings)

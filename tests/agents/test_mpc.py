@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import sys
 from collections.abc import Callable
@@ -55,6 +56,8 @@ def _state(model: KoopmanModel, plant: Any) -> np.ndarray:
         ("max_iter", 0),
         ("check_termination", 0),
         ("polish", 1),
+        ("disturbance_gain", -0.1),
+        ("disturbance_gain", 1.5),
     ],
 )
 def test_bad_settings_raise_value_error_naming_the_field(field: str, value: Any) -> None:
@@ -78,6 +81,36 @@ def test_condensed_predictions_equal_model_rollout(arm_model: KoopmanModel, arm_
     plan = rng.uniform(-1, 1, size=(8, 10))
     rollout = arm_model.rollout(z0, plan * SCALE)[1:, list(SHAPE_OUTPUTS)]
     np.testing.assert_allclose(problem.predict_tracked(z0, plan.ravel()), rollout, atol=1e-12)
+
+
+def test_condensed_disturbance_term_equals_rollout_with_the_disturbance_injected(
+    arm_model: KoopmanModel, arm_plant: Any
+) -> None:
+    problem = _problem(arm_model, SHAPE_OUTPUTS, horizon=8)
+    A, B, C = arm_model.A_, arm_model.B_, arm_model.C_
+    assert A is not None and B is not None and C is not None
+    rng = np.random.default_rng(1)
+    z = _state(arm_model, arm_plant) + rng.normal(size=47) * 1e-2
+    z0, plan, d = z.copy(), rng.uniform(-1, 1, size=(8, 10)), rng.normal(size=18) * 1e-3
+    expected = []
+    for v in plan:  # y_{k+1} = C (A z_k + B u_k) + d, fed back through the delays
+        z = A @ z + B @ (v * SCALE) + np.linalg.pinv(C) @ d
+        expected.append(C[list(SHAPE_OUTPUTS)] @ z)
+    np.testing.assert_allclose(problem.predict_tracked(z0, plan.ravel(), d), expected, atol=1e-12)
+    # the QP's linear term is the gradient of the cost with the disturbance in it
+    reference, v_last = rng.normal(size=15) * 0.1, rng.uniform(-1, 1, 10)
+    q = problem.linear_term(z0, reference, v_last, d)
+    gradient = np.array(
+        [
+            (
+                problem.cost(z0, reference, v_last, np.eye(80)[j] * 1e-4, d)
+                - problem.cost(z0, reference, v_last, -np.eye(80)[j] * 1e-4, d)
+            )
+            / 2e-4
+            for j in range(80)
+        ]
+    )
+    np.testing.assert_allclose(q / problem.cost_scale, gradient, rtol=1e-5, atol=1e-9)
 
 
 def _least_squares_plan(
@@ -366,6 +399,38 @@ def test_closed_loop_on_linear_plant_reaches_reachable_target(
     assert initial_error > 0.02
     assert final_error < 1e-4  # float32 observations limit the attainable precision
     assert agent.stats["failures"] == 0
+
+
+def test_offset_free_mpc_removes_the_offset_of_a_wrong_model_gain(
+    arm_model: KoopmanModel,
+    arm_plant: Any,
+    observation_factory: Callable,
+) -> None:
+    """The model's input gain is 30 % low: plain MPC settles off target, offset-free
+    MPC (the disturbance estimate) settles on it."""
+    wrong = copy.deepcopy(arm_model)
+    assert wrong.B_ is not None
+    wrong.B_ = wrong.B_ * 0.7
+    rng = np.random.default_rng(4)
+    target_action = rng.uniform(-0.5, 0.5, 10)
+    target = arm_plant.y_rest + arm_plant.B1 @ (target_action * SCALE) / 0.1
+    reference = target[list(SHAPE_OUTPUTS)]
+
+    def final_error(gain: float) -> float:
+        agent = _agent(wrong, disturbance_gain=gain)
+        assert agent.disturbance_gain == gain
+        y_prev = y = arm_plant.y_rest.copy()
+        u_prev = np.zeros(10)
+        for k in range(300):
+            obs = observation_factory(y, u_prev / SCALE, reference)
+            action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+            u = action.astype(np.float64) * SCALE
+            y_prev, y, u_prev = y, arm_plant.step(y, y_prev, u, u_prev), u
+        return float(np.abs(y[list(SHAPE_OUTPUTS)] - reference).max())
+
+    assert final_error(0.0) > 1e-3
+    assert final_error(0.3) < 1e-4
+    assert _agent(wrong).disturbance_gain == 0.0  # the paper's MPC by default
 
 
 def test_agents_never_import_pyelastica() -> None:

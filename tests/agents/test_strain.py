@@ -10,7 +10,11 @@ from agents.koopman.lifting import DelayLift
 from agents.koopman.strain import STRAIN_ROWS, log_so3, segment_strains, strain_outputs
 from agents.mpc.agent import KoopmanMPCAgent
 from agents.mpc.settings import MPCSettings
-from agents.mpc.strain_agent import StrainKoopmanMPCAgent, fit_target_action
+from agents.mpc.strain_agent import (
+    STRAIN_DISTURBANCE_GAIN,
+    StrainKoopmanMPCAgent,
+    fit_target_action,
+)
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import OBSERVATION_LAYOUT
 from soft_shape_envs.statics import rotation_matrix, steady_tracking_frames
@@ -85,6 +89,8 @@ def test_strain_agent_satisfies_the_predictor_contract(tmp_path):
     model.save(path)
     agent = KoopmanMPCAgent.load(path)
     assert isinstance(agent, StrainKoopmanMPCAgent)
+    assert agent.disturbance_gain == STRAIN_DISTURBANCE_GAIN > 0  # offset-free by default
+    assert KoopmanMPCAgent.load(path, disturbance_gain=0.0).disturbance_gain == 0.0
     positions, orientations = steady_tracking_frames(config, np.zeros(10), 1000.0)
     flat = OBSERVATION_LAYOUT.pack(
         positions, orientations, np.zeros((6, 3)), np.zeros((6, 3)), np.zeros(10)

@@ -281,6 +281,46 @@ def aggregate(runs: Sequence[AgentRun], n_bootstrap: int = 2000, seed: int = 0) 
 # -- the run -----------------------------------------------------------------------------
 
 
+def equal_sample_comparison(runs: Sequence[AgentRun]) -> list[dict[str, Any]]:
+    """PPO at each Koopman-MPC's sample count, per task, from PPO's learning curves.
+
+    For every (task, Koopman agent) the PPO runs' evaluation at the learning-curve point
+    nearest to the Koopman model's identification samples (the same deterministic
+    task, evaluated during training), pooled over training seeds.
+    """
+    comparison = []
+    tasks = list(dict.fromkeys(run.task for run in runs))
+    for task in tasks:
+        ppo = [r for r in runs if r.task == task and r.agent == "ppo" and r.learning_curve]
+        koopman = [r for r in runs if r.task == task and r.agent.startswith("koopman")]
+        for model_run in koopman:
+            samples = model_run.training_samples
+            if samples is None or not ppo:
+                continue
+            points = [
+                min(
+                    run.learning_curve,
+                    key=lambda p: (abs(p["env_steps"] - samples), p["env_steps"]),
+                )
+                for run in ppo
+            ]
+            errors = np.array([p["final_error_m"] for p in points])
+            comparison.append(
+                {
+                    "task": task,
+                    "koopman_agent": model_run.agent,
+                    "samples": samples,
+                    "koopman_final_error_m": model_run.final_error_m,
+                    "ppo_env_steps": sorted({int(p["env_steps"]) for p in points}),
+                    "ppo_final_error_m": float(errors.mean()),
+                    "ppo_final_error_m_std": float(errors.std()),
+                    "ppo_final_error_m_iqm": interquartile_mean(errors),
+                    "ppo_runs": len(points),
+                }
+            )
+    return comparison
+
+
 def koopman_agent_name(metadata: Mapping[str, Any]) -> str:
     """Leaderboard name of a Koopman-MPC row: one per lift."""
     return "koopman-mpc-strain" if metadata.get("lift") == "strain" else "koopman-mpc"
@@ -460,6 +500,7 @@ def run_leaderboard(
         },
         "row_fields": list(ROW_FIELDS),
         "rows": rows,
+        "equal_samples": equal_sample_comparison(runs),
         "runs": [run.to_dict() for run in runs],
         "evaluation_wall_clock_s": time.perf_counter() - start,
     }
@@ -549,6 +590,27 @@ def format_markdown(document: Mapping[str, Any]) -> str:
             f"{_seconds(row['training_wall_clock_s'])} | {row['control_ms_median']:.2f} | "
             f"{row['runs']} x {row['episodes'] // max(row['runs'], 1)} |"
         )
+    if document.get("equal_samples"):
+        lines += [
+            "",
+            "## At equal sample counts",
+            "",
+            "PPO's evaluation during training at the learning-curve point nearest to each "
+            "Koopman model's identification samples (mean +- std and IQM over training "
+            "seeds), next to that Koopman-MPC's final error above.",
+            "",
+            "| task | Koopman agent | samples | its final error (cm) | PPO at that budget: "
+            "mean +- std (cm) | IQM (cm) | PPO env steps | runs |",
+            "|---|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for entry in document["equal_samples"]:
+            steps = ", ".join(_count(s) for s in entry["ppo_env_steps"])
+            lines.append(
+                f"| {entry['task']} | {entry['koopman_agent']} | {_count(entry['samples'])} | "
+                f"{_cm(entry['koopman_final_error_m'])} | {_cm(entry['ppo_final_error_m'])} "
+                f"+- {_cm(entry['ppo_final_error_m_std'])} | "
+                f"{_cm(entry['ppo_final_error_m_iqm'])} | {steps} | {entry['ppo_runs']} |"
+            )
     lines += [
         "",
         "Figures: `final_error.png` (IQM and 95 % CI per task and agent), "

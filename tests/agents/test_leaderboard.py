@@ -11,12 +11,15 @@ import pytest
 import torch
 
 from agents.cli import main
+from agents.evaluation import EpisodeRecord
 from agents.koopman.edmd import KoopmanModel
 from agents.leaderboard import (
     GENERATED_HEADER,
     ROW_FIELDS,
+    AgentRun,
     RandomActionAgent,
     bootstrap_ci,
+    equal_sample_comparison,
     interquartile_mean,
     koopman_training_samples,
     run_leaderboard,
@@ -65,6 +68,47 @@ def test_koopman_training_samples_from_metadata() -> None:
     protocol = {"n_train": 4, "duration_s": 5.0}
     assert koopman_training_samples({"dataset": {"protocol": protocol}}) == 2_000
     assert koopman_training_samples({}) is None
+
+
+def _record(final_error_m: float) -> EpisodeRecord:
+    return EpisodeRecord(
+        seed=0,
+        final_error_m=final_error_m,
+        final_point_errors_m=[final_error_m],
+        final_point_abs_xyz_m=[[final_error_m, 0.0, 0.0]],
+        error_at_0p5s_m=final_error_m,
+        time_to_1cm_s=None,
+        success=False,
+        episode_return=-1.0,
+        steps=1,
+        diverged=False,
+        control_ms_median=1.0,
+        control_ms_p95=1.0,
+        errors_m=[final_error_m],
+        final_achieved_m=[[0.0, 0.0, 0.0]],
+        desired_m=[[0.0, 0.0, 0.0]],
+    )
+
+
+def test_equal_sample_comparison_takes_the_nearest_learning_curve_point() -> None:
+    def curve(errors: list[float]) -> list[dict[str, float]]:
+        return [{"env_steps": 20_000 * (k + 1), "final_error_m": e} for k, e in enumerate(errors)]
+
+    runs = [
+        AgentRun("koopman-mpc", "C", "paper", [_record(0.05)], training_samples=60_000),
+        AgentRun("koopman-mpc-strain", "C", "strain", [_record(0.001)], training_samples=19_980),
+        AgentRun("ppo", "C", "seed_0", [_record(0.1)], learning_curve=curve([0.4, 0.3, 0.2])),
+        AgentRun("ppo", "C", "seed_1", [_record(0.1)], learning_curve=curve([0.5, 0.1, 0.4])),
+        AgentRun("zero", "C", "zero", [_record(0.5)], training_samples=0),
+    ]
+    paper, strain = equal_sample_comparison(runs)
+    assert paper["koopman_agent"] == "koopman-mpc" and paper["samples"] == 60_000
+    assert paper["ppo_env_steps"] == [60_000] and paper["ppo_runs"] == 2
+    assert paper["ppo_final_error_m"] == pytest.approx(0.3)  # (0.2 + 0.4) / 2
+    assert paper["koopman_final_error_m"] == pytest.approx(0.05)
+    assert strain["ppo_env_steps"] == [20_000]
+    assert strain["ppo_final_error_m"] == pytest.approx(0.45)
+    assert equal_sample_comparison(runs[:2]) == []  # no PPO runs: nothing to compare
 
 
 def test_random_action_agent_is_seeded_and_batched() -> None:
@@ -152,6 +196,9 @@ def test_run_leaderboard_writes_tables_and_figures(
     markdown = (out / "leaderboard.md").read_text()
     assert GENERATED_HEADER in markdown.splitlines()[0]
     assert "| C | ppo |" in markdown and "60.0k" in markdown
+    [equal] = saved["equal_samples"]  # C: the Koopman model's 60k samples vs PPO's curve
+    assert equal["task"] == "C" and equal["ppo_env_steps"] == [64]
+    assert "## At equal sample counts" in markdown and "| C | koopman-mpc | 60.0k |" in markdown
     for name in FIGURES:
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries

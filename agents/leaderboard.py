@@ -650,15 +650,16 @@ def _pyplot() -> Any:
     return plt
 
 
-def _plain_log_ticks(axis: Any) -> None:
-    """Log-scale tick labels as plain numbers (0.5, 2, 30), not powers of ten."""
+def _plain_log_ticks(axis: Any, label: Any = "{:g}".format) -> None:
+    """Log-scale tick labels as plain numbers (0.5, 2, 30 or ``label(value)``), not
+    powers of ten; minor ticks are labelled at 2 and 5 times a power of ten."""
     from matplotlib.ticker import FuncFormatter
 
     def minor(value: float, _: Any) -> str:
         mantissa = value / 10 ** np.floor(np.log10(value)) if value > 0 else 0.0
-        return f"{value:g}" if round(mantissa) in (2, 5) else ""
+        return label(value) if round(mantissa) in (2, 5) else ""
 
-    axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    axis.set_major_formatter(FuncFormatter(lambda value, _: label(value)))
     axis.set_minor_formatter(FuncFormatter(minor))
 
 
@@ -707,7 +708,7 @@ def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
     and its identification sample count (dotted, star) marked on the same axes."""
     plt = _pyplot()
     tasks = list(dict.fromkeys(run.task for run in runs))
-    figure, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 3.2), squeeze=False)
+    figure, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 4.0), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
         for k, run in enumerate(r for r in runs if r.task == task and r.agent == "ppo"):
             curve = run.learning_curve
@@ -744,10 +745,13 @@ def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
         axis.set_xscale("log")
         axis.set_yscale("log")
         _plain_log_ticks(axis.yaxis)
+        _plain_log_ticks(axis.xaxis, lambda value: _count(int(round(value))))
         axis.set_xlabel("training samples (env steps)")
         axis.set_title(task)
-        axis.legend(fontsize=7)
     axes[0][0].set_ylabel("final tracking error (cm)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    figure.subplots_adjust(bottom=0.27, wspace=0.3)
     _save_figure(figure, path)
 
 

@@ -785,7 +785,7 @@ def train_ppo(
     }
     point = _resume_point(out, config, seed, timesteps) if resume else None
     if point is not None:
-        document = _resumed_document(point, config, timesteps)
+        document = _resumed_document(out, point, config, timesteps)
 
     normalize = _normalize_kwargs(resolved)
     venv = _vec_env(target, env_kwargs, n_envs, seed, vector)
@@ -951,7 +951,7 @@ def _resume_point(out: Path, config: Mapping[str, Any], seed: int, timesteps: in
 
 
 def _resumed_document(
-    point: _ResumePoint, config: Mapping[str, Any], timesteps: int
+    out: Path, point: _ResumePoint, config: Mapping[str, Any], timesteps: int
 ) -> dict[str, Any]:
     """The run record of a resumed run: the previous one, marked running again."""
     document = dict(point.document)
@@ -959,16 +959,14 @@ def _resumed_document(
     resumptions.append(
         {
             "from_env_steps": point.env_steps,
-            "from": point.model_path.name
-            if point.model_path.parent.name != "checkpoints"
-            else f"checkpoints/{point.model_path.name}",
+            "from": point.model_path.relative_to(out).as_posix(),
             "commit": git_commit(),
             "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
     )
     document.update(
         status="running",
-        config={**document["config"], **config},
+        config=dict(config),
         budget={"timesteps": timesteps},
         learning_curve=list(point.curve),
         resumed=resumptions,

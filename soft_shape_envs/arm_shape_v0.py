@@ -166,7 +166,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self._tip_target = settings.tip_target
         self.target = self._make_target(np.random.default_rng(0))
 
-        self._sim = ArmSimulator(self.rod_config)
+        # a block of one rod: the vector env's simulator, so there is one stepping path
+        self._sim = ArmSimulator(self.rod_config, n_arms=1)
         self._torque_map = SplineTorqueMap(
             self.rod_config.n_elements, self.rod_config.length_m, self.max_torque_density
         )
@@ -206,11 +207,11 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")
         clipped = self._check_action(action)
-        self._torque_map.element_torques(clipped, self._sim.element_torques)
+        self._torque_map.element_torques(clipped, self._sim.element_torques[0])
         self._sim.advance(self._substeps)
         self._previous_action = clipped
         reward_ctrl = -self.ctrl_cost_weight * float(clipped @ clipped)
-        diverged = self._sim.is_diverged()
+        diverged = bool(self._sim.is_diverged()[0])
         if diverged:
             observation = self._last_obs  # never hand NaN to the agent
         else:
@@ -251,10 +252,10 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
                 self.rod_config.length_m, human=self.render_mode == "human"
             )
         frame: NDArray[np.uint8] = self._renderer.draw(
-            centreline_m=self._sim.rod.position_collection.T,
-            tracking_m=self._sim.tracking()[0],
+            centreline_m=self._sim.centreline(0),
+            tracking_m=self._sim.tracking()[0][0],
             target_m=self.target.points_m,
-            time_s=self._sim.time_s,
+            time_s=float(self._sim.time_s[0]),
         )
         return frame if self.render_mode == "rgb_array" else None
 
@@ -274,7 +275,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         return np.clip(array, -1.0, 1.0)
 
     def _observation(self) -> dict[str, NDArray[np.float32]]:
-        positions, orientations, velocities, omegas = self._sim.tracking()
+        positions, orientations, velocities, omegas = (a[0] for a in self._sim.tracking())
         flat = OBSERVATION_LAYOUT.pack(
             positions, orientations, velocities, omegas, self._previous_action
         )
@@ -296,7 +297,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             "point_errors_m": errors,
             "is_success": bool(tracking_error < self.success_threshold_m),
             "diverged": diverged,
-            "time_s": self._sim.time_s,
+            "time_s": float(self._sim.time_s[0]),
         }
 
 

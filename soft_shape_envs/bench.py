@@ -1,5 +1,6 @@
-"""``softarm bench env``: env throughput against a bare PyElastica loop of the same rod;
-``softarm bench vector``: the native vector env against gymnasium's Sync/AsyncVectorEnv.
+"""``softarm bench env``: env throughput with each physics backend against a bare
+PyElastica loop of the same rod; ``softarm bench vector``: the native vector env (both
+backends) against gymnasium's Sync/AsyncVectorEnv.
 
 Both are measured in the same process, interleaved, repeated; the table gives medians
 and the spread (min-max) over repeats. Not a test: the machine is shared and noisy,
@@ -9,85 +10,111 @@ so read the ratio, not the absolute numbers.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
-from soft_shape_envs.config import RodConfig
+from soft_shape_envs.config import PHYSICS_BACKENDS, PhysicsBackend, RodConfig
 from soft_shape_envs.physics import bare_pyelastica_loop
 
 
 def bench_env(
     element_counts: tuple[int, ...] = (20, 50, 100), repeats: int = 7, steps: int = 20
 ) -> list[dict[str, float]]:
-    """One row per element count: env and bare-loop cost per substep, overhead."""
+    """One row per element count: ``SoftArmShape-v0`` with each physics backend against
+    a bare PyElastica loop of the same rod.
+
+    Each repeat times, in turn, ``steps`` env steps with the fused backend, the same
+    with the reference backend (PyElastica's stepper) and the bare loop for the same
+    number of substeps, so machine load hits all three alike.
+
+    Returns:
+        Per element count: median cost per substep [us] and spread (max - min over
+        repeats) of each, fused env steps per second, the median per-repeat ratio
+        reference / fused (the fused backend's speed-up) and the reference env's
+        overhead over the bare loop [%].
+    """
     rows = []
+    action = np.full(10, 0.02, np.float32)
     for n_elements in element_counts:
         config = RodConfig(n_elements=n_elements)
-        env = SoftArmShapeEnv(rod_config=config)
-        env.reset(seed=0)
-        action = np.full(10, 0.02, np.float32)
-        env.step(action)  # warm up
-        bare_loop = bare_pyelastica_loop(config, 100)  # warm up
-        env_times, bare_times = [], []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            for _ in range(steps):
-                env.step(action)
-            env_times.append((time.perf_counter() - start) / steps)
-            bare_times.append(
-                bare_pyelastica_loop(config, steps * config.substeps_per_control)
-                * config.substeps_per_control
-            )
-        env.close()
-        env_step = np.array(env_times)
-        bare_step = np.array(bare_times)
         substeps = config.substeps_per_control
-        rows.append(
-            {
-                "n_elements": n_elements,
-                "env_steps_per_s": float(np.median(1.0 / env_step)),
-                "env_us_per_substep": float(np.median(env_step) / substeps * 1e6),
-                "env_us_spread": float((env_step.max() - env_step.min()) / substeps * 1e6),
-                "bare_us_per_substep": float(np.median(bare_step) / substeps * 1e6),
-                "bare_us_spread": float((bare_step.max() - bare_step.min()) / substeps * 1e6),
-                "overhead_pct": float((np.median(env_step / bare_step) - 1.0) * 100.0),
-            }
+        envs = {
+            backend: SoftArmShapeEnv(rod_config=replace(config, physics_backend=backend))
+            for backend in PHYSICS_BACKENDS
+        }
+        for env in envs.values():
+            env.reset(seed=0)
+            env.step(action)  # warm up (and compile, the first time)
+        bare_pyelastica_loop(config, substeps)  # warm up
+        times: dict[str, list[float]] = {name: [] for name in (*PHYSICS_BACKENDS, "bare")}
+        for _ in range(repeats):
+            for backend, env in envs.items():
+                start = time.perf_counter()
+                for _ in range(steps):
+                    env.step(action)
+                times[backend].append((time.perf_counter() - start) / steps)
+            times["bare"].append(bare_pyelastica_loop(config, steps * substeps) * substeps)
+        for env in envs.values():
+            env.close()
+        step_s = {name: np.array(values) for name, values in times.items()}
+        row: dict[str, float] = {"n_elements": n_elements}
+        for name, values in step_s.items():
+            row[f"{name}_us_per_substep"] = float(np.median(values) / substeps * 1e6)
+            row[f"{name}_us_spread"] = float((values.max() - values.min()) / substeps * 1e6)
+        row["fused_env_steps_per_s"] = float(np.median(1.0 / step_s["fused"]))
+        row["fused_speedup"] = float(np.median(step_s["pyelastica"] / step_s["fused"]))
+        row["reference_overhead_pct"] = float(
+            (np.median(step_s["pyelastica"] / step_s["bare"]) - 1.0) * 100.0
         )
-        del bare_loop
+        rows.append(row)
     return rows
 
 
 def format_env_table(rows: list[dict[str, float]]) -> str:
     lines = [
-        "| elements | env steps/s | env us/substep (spread) | bare PyElastica us/substep "
-        "(spread) | env overhead |",
-        "|---:|---:|---:|---:|---:|",
+        "| elements | fused env steps/s | fused env us/substep (spread) | reference env "
+        "us/substep (spread) | bare PyElastica us/substep (spread) | fused speed-up | "
+        "reference env overhead |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
+        cells = [
+            f"{row[f'{name}_us_per_substep']:.1f} ({row[f'{name}_us_spread']:.1f})"
+            for name in ("fused", "pyelastica", "bare")
+        ]
         lines.append(
-            f"| {row['n_elements']:.0f} | {row['env_steps_per_s']:.0f} | "
-            f"{row['env_us_per_substep']:.1f} ({row['env_us_spread']:.1f}) | "
-            f"{row['bare_us_per_substep']:.1f} ({row['bare_us_spread']:.1f}) | "
-            f"{row['overhead_pct']:+.1f} % |"
+            f"| {row['n_elements']:.0f} | {row['fused_env_steps_per_s']:.0f} | "
+            + " | ".join(cells)
+            + f" | {row['fused_speedup']:.2f}x | {row['reference_overhead_pct']:+.1f} % |"
         )
     return "\n".join(lines)
 
 
-def time_physics_substeps(config: RodConfig, n_substeps: int, repeats: int) -> list[float]:
+def time_physics_substeps(
+    config: RodConfig,
+    n_substeps: int,
+    repeats: int,
+    backend: PhysicsBackend = "pyelastica",
+) -> list[float]:
     """Wall times [s] of ``n_substeps`` PositionVerlet steps of the env's arm, per repeat
-    (a fresh rest state each time, a constant small torque)."""
+    (a fresh rest state each time, a constant small torque).
+
+    The default backend is PyElastica's own stepper: Table II of the paper compares the
+    Koopman model with PyElastica itself.
+    """
     from soft_shape_envs.actuation import SplineTorqueMap
     from soft_shape_envs.physics import ArmSimulator
 
-    sim = ArmSimulator(config)
+    sim = ArmSimulator(replace(config, physics_backend=backend), n_arms=1)
     torque_map = SplineTorqueMap(config.n_elements, config.length_m, 40.0)
     sim.advance(1)  # warm up
     times = []
     for _ in range(repeats):
         sim.reset()
-        torque_map.element_torques(np.full(10, 0.5), sim.element_torques)
+        torque_map.element_torques(np.full(10, 0.5), sim.element_torques[0])
         start = time.perf_counter()
         sim.advance(n_substeps)
         times.append(time.perf_counter() - start)
@@ -104,19 +131,20 @@ def bench_vector(
     env_steps: int = 128,
     async_max_envs: int = 16,
 ) -> list[dict[str, float | None]]:
-    """Env steps per second of the native vector env against gymnasium's
-    ``SyncVectorEnv`` and ``AsyncVectorEnv`` of the single env, measured in the same run.
+    """Env steps per second of the native vector env (fused and reference physics)
+    against gymnasium's ``SyncVectorEnv`` and ``AsyncVectorEnv`` of the single env
+    (fused physics, the default), measured in the same run.
 
     Every vector env is built by ``gym.make_vec`` (what a user calls) with SAME_STEP
-    autoreset, the tip task and the same actions. Each repeat times the three in turn
+    autoreset, the tip task and the same actions. Each repeat times them in turn
     (interleaved, so machine load hits them alike) over ``max(2, env_steps // K)``
     vector steps. ``AsyncVectorEnv`` starts one process per sub-env (with shared
     memory for the observations), so it only runs for ``K <= async_max_envs``.
 
     Returns:
         One row per (elements, K): median env steps/s and spread (min-max over
-        repeats) of each, and the median per-repeat ratios native / sync and native /
-        async.
+        repeats) of each, and the median per-repeat ratios native fused / native
+        reference, native / sync and native / async (native = fused).
     """
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode
@@ -131,6 +159,13 @@ def bench_vector(
             envs: dict[str, Any] = {
                 "native": gym.make_vec(
                     "SoftArmShape-v0", k, vectorization_mode="vector_entry_point", **kwargs
+                ),
+                "reference": gym.make_vec(
+                    "SoftArmShape-v0",
+                    k,
+                    vectorization_mode="vector_entry_point",
+                    physics_backend="pyelastica",
+                    **kwargs,
                 ),
                 "sync": gym.make_vec(
                     "SoftArmShape-v0",
@@ -163,7 +198,7 @@ def bench_vector(
             for env in envs.values():
                 env.close()
             row: dict[str, float | None] = {"n_elements": n_elements, "num_envs": k}
-            for name in ("native", "sync", "async"):
+            for name in ("native", "reference", "sync", "async"):
                 if name in rates:
                     values = np.array(rates[name])
                     row[f"{name}_steps_per_s"] = float(np.median(values))
@@ -171,6 +206,7 @@ def bench_vector(
                 else:
                     row[f"{name}_steps_per_s"] = row[f"{name}_spread"] = None
             native = np.array(rates["native"])
+            row["fused_over_reference"] = float(np.median(native / np.array(rates["reference"])))
             row["native_over_sync"] = float(np.median(native / np.array(rates["sync"])))
             row["native_over_async"] = (
                 float(np.median(native / np.array(rates["async"]))) if "async" in rates else None
@@ -188,14 +224,15 @@ def format_vector_table(rows: list[dict[str, float | None]]) -> str:
         return "-" if value is None else f"{value:.2f}x"
 
     lines = [
-        "| elements | K | native steps/s (spread) | SyncVectorEnv | AsyncVectorEnv | "
-        "native / sync | native / async |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| elements | K | native fused steps/s (spread) | native reference | SyncVectorEnv | "
+        "AsyncVectorEnv | fused / reference | native / sync | native / async |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         lines.append(
             f"| {row['n_elements']:.0f} | {row['num_envs']:.0f} | {rate(row, 'native')} | "
-            f"{rate(row, 'sync')} | {rate(row, 'async')} | {ratio(row['native_over_sync'])} | "
+            f"{rate(row, 'reference')} | {rate(row, 'sync')} | {rate(row, 'async')} | "
+            f"{ratio(row['fused_over_reference'])} | {ratio(row['native_over_sync'])} | "
             f"{ratio(row['native_over_async'])} |"
         )
     return "\n".join(lines)

@@ -246,6 +246,19 @@ def _trajectory(
     )
 
 
+def _dataset_identity(manifest: dict[str, Any]) -> dict[str, Any]:
+    """What makes two manifests the same dataset: everything but the package versions
+    and the physics backend (the backends simulate the same arm to about 1e-15 m, so a
+    dataset may be resumed with either)."""
+    identity = {key: value for key, value in manifest.items() if key != "versions"}
+    identity["rod_config"] = {
+        key: value
+        for key, value in identity.get("rod_config", {}).items()
+        if key != "physics_backend"
+    }
+    return identity
+
+
 Job = tuple[dict[str, Any], dict[str, Any], int, list[tuple[str, int, str]], float]
 
 
@@ -310,8 +323,7 @@ def collect(
     manifest_path = out_dir / "manifest.json"
     if manifest_path.exists():
         existing = json.loads(manifest_path.read_text())
-        existing_core = {k: v for k, v in existing.items() if k != "versions"}
-        if existing_core != manifest:
+        if _dataset_identity(existing) != _dataset_identity(manifest):
             raise DatasetError(
                 f"{out_dir} already holds a different dataset (config, protocol or seed); "
                 "choose another --out"

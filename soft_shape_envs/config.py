@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 DampingModel = Literal["analytical_linear", "uniform"]
 DAMPING_MODELS: tuple[str, ...] = ("analytical_linear", "uniform")
+PhysicsBackend = Literal["fused", "pyelastica"]
+PHYSICS_BACKENDS: tuple[PhysicsBackend, ...] = ("fused", "pyelastica")
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,11 @@ class RodConfig:
         time_step_s: integrator step dt [s] (PositionVerlet).
         control_period_s: sampling and control period Ts [s]; an integer multiple of dt.
         gravity: add gravity -9.81 m/s^2 along -z (not in the paper).
+        physics_backend: how the rod is stepped, not what is simulated: ``"fused"``
+            runs every substep of a control step in one numba call (3-4x faster);
+            ``"pyelastica"`` is PyElastica's own ``PositionVerlet().step`` loop, the
+            reference. Both give the same trajectories to about 1e-15 m
+            (``soft_shape_envs.physics``).
     """
 
     n_elements: int = 50
@@ -48,6 +55,7 @@ class RodConfig:
     time_step_s: float = 1.0e-4
     control_period_s: float = 0.01
     gravity: bool = False
+    physics_backend: PhysicsBackend = "fused"
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_elements, int) or self.n_elements < 5:
@@ -73,6 +81,10 @@ class RodConfig:
         if self.damping_model not in DAMPING_MODELS:
             raise ValueError(
                 f"damping_model must be one of {DAMPING_MODELS}, got {self.damping_model!r}"
+            )
+        if self.physics_backend not in PHYSICS_BACKENDS:
+            raise ValueError(
+                f"physics_backend must be one of {PHYSICS_BACKENDS}, got {self.physics_backend!r}"
             )
         if not (math.isfinite(self.damping_constant) and self.damping_constant >= 0):
             raise ValueError(

@@ -1,16 +1,50 @@
-"""The one module that touches PyElastica: builds, steps, reads and resets the rod.
+"""The one module that touches PyElastica: builds, steps, reads and resets the arms.
 
-Everything PyElastica-specific (its module mixins, memory blocks, stepper, damper and
-the API traps of version 1.0.0) stays here, so an API change is a one-file fix.
+Everything PyElastica-specific (its module mixins, memory blocks, stepper, damper,
+private numba kernels and the API traps of version 1.0.0) stays here, so an API change
+is a one-file fix.
+
+One simulator, :class:`ArmSimulator`, integrates K >= 1 clamped rods held in one
+PyElastica memory block; the single env is the block of one rod. Two backends step it
+(``RodConfig.physics_backend``):
+
+- ``"pyelastica"`` (the reference): PyElastica's own ``PositionVerlet().step`` loop,
+  one Python call per substep, with one clamp, one damper and one load operator acting
+  on the whole block.
+- ``"fused"`` (the default): one numba function runs all the substeps of a control
+  step. It calls the same PyElastica kernels in the order ``PositionVerlet().step``
+  does and replaces only its numpy pieces (clamp, damper factors, applied loads) by
+  loops with the same floating-point operations. Positions agree with the reference
+  to about 1e-15 m after 30 000 substeps; they are bitwise equal when numpy's AVX512
+  code paths are off (``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"``),
+  because numpy's vectorised ``np.power`` (used by the reference damper) differs from
+  C ``pow`` by one ulp in a few per cent of values.
+
+:class:`PlainPyElasticaArm` is the rod set up the way a PyElastica user would (one
+boundary condition, damper and forcing object per rod): the baseline of
+``softarm bench env`` and the oracle the tests hold the simulator against.
 """
 
 from __future__ import annotations
 
+import time as _time
 from dataclasses import dataclass
 from typing import Any
 
 import elastica as ea
+import numba
 import numpy as np
+from elastica.rod.cosserat_rod import (
+    _compute_internal_forces,
+    _compute_internal_torques,
+    _update_accelerations,
+    _zeroed_out_external_forces_and_torques,
+)
+from elastica.rod.data_structures import (
+    overload_operator_dynamic_numba,
+    overload_operator_kinematic_numba,
+)
+from elastica.version import VERSION as PYELASTICA_VERSION
 from numpy.typing import NDArray
 
 from soft_shape_envs.config import RodConfig
@@ -22,6 +56,13 @@ GRAVITY_M_PER_S2 = 9.81
 MAX_SPEED_M_PER_S = 1.0e3
 MAX_ANGULAR_SPEED_RAD_PER_S = 1.0e4
 POSITION_BOUND_FACTOR = 2.0
+# The fused backend calls private kernels whose signatures and order of use are those
+# of this release; another release may change either.
+FUSED_PYELASTICA_VERSIONS = ("1.0.0",)
+
+
+class PhysicsBackendError(RuntimeError):
+    """The fused backend cannot run here (PyElastica version or memory-block layout)."""
 
 
 class _ArmCollection(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping, ea.CallBacks):
@@ -62,16 +103,6 @@ def _straight_rod(config: RodConfig) -> ea.CosseratRod:
     )
 
 
-def _clamped_rod(collection: _ArmCollection, config: RodConfig) -> ea.CosseratRod:
-    """The Table I rod, appended to ``collection`` with its base clamped."""
-    rod = _straight_rod(config)
-    collection.append(rod)
-    collection.constrain(rod).using(
-        ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
-    )
-    return rod
-
-
 @dataclass(frozen=True)
 class RodState:
     """Full kinematic state of the rod (copies, lab frame unless stated).
@@ -89,132 +120,7 @@ class RodState:
     omegas_rad_per_s: NDArray[np.float64]
 
 
-class ArmSimulator:
-    """One clamped Cosserat rod (Table I) with element torques held between calls.
-
-    Args:
-        config: the rod's physical and numerical parameters.
-    """
-
-    def __init__(self, config: RodConfig) -> None:
-        self.config = config
-        n = config.n_elements
-        self.element_torques = np.zeros((3, n))
-        """Element torques (3, n_elements) [N*m], material frame; rewrite in place."""
-        self._gravity_forces: NDArray[np.float64] | None = None
-        self._collection = _ArmCollection()
-        self.rod = _clamped_rod(self._collection, config)
-        if config.damping_model == "analytical_linear":
-            damping = {"damping_constant": config.damping_constant}
-        else:
-            damping = {"uniform_damping_constant": config.damping_constant}
-        self._collection.dampen(self.rod).using(
-            ea.AnalyticalLinearDamper, time_step=config.time_step_s, **damping
-        )
-        if config.gravity:
-            self._gravity_forces = np.zeros((3, n + 1))
-        self._collection.add_forcing_to(self.rod).using(
-            _AppliedLoads, torques=self.element_torques, forces=self._gravity_forces
-        )
-        self._collection.finalize()
-        # After finalize the rod arrays are views into the memory block: the gravity
-        # load uses the final masses.
-        if self._gravity_forces is not None:
-            self._gravity_forces[2] = -GRAVITY_M_PER_S2 * self.rod.mass
-        self._stepper = ea.PositionVerlet()
-        self._dt = np.float64(config.time_step_s)
-        self.time_s = 0.0
-        self._initial = self._snapshot()
-        self._tracking_nodes = np.array(config.tracking_nodes())
-        # orientation of a tracking point: the element just below its node (element 0
-        # for the base)
-        self._tracking_elements = np.maximum(self._tracking_nodes - 1, 0)
-
-    def _snapshot(self) -> tuple[NDArray[np.float64], ...]:
-        rod = self.rod
-        return (
-            rod.position_collection.copy(),
-            rod.director_collection.copy(),
-            rod.velocity_collection.copy(),
-            rod.omega_collection.copy(),
-            rod.acceleration_collection.copy(),
-            rod.alpha_collection.copy(),
-        )
-
-    def reset(self) -> None:
-        """Restore the straight rest state in place (the arrays are memory-block views)."""
-        rod = self.rod
-        targets = (
-            rod.position_collection,
-            rod.director_collection,
-            rod.velocity_collection,
-            rod.omega_collection,
-            rod.acceleration_collection,
-            rod.alpha_collection,
-        )
-        for target, saved in zip(targets, self._initial, strict=True):
-            target[...] = saved
-        self.element_torques[...] = 0.0
-        self.time_s = 0.0
-
-    def advance(self, n_substeps: int) -> None:
-        """Integrate ``n_substeps`` PositionVerlet steps of dt with the current torques."""
-        step = self._stepper.step  # extend_stepper_interface's do_step is broken in 1.0.0
-        collection = self._collection
-        time = np.float64(self.time_s)
-        dt = self._dt
-        for _ in range(n_substeps):
-            time = step(collection, time, dt)
-        self.time_s = float(time)
-
-    def state(self) -> RodState:
-        rod = self.rod
-        return RodState(
-            positions_m=rod.position_collection.copy(),
-            directors=rod.director_collection.copy(),
-            velocities_m_per_s=rod.velocity_collection.copy(),
-            omegas_rad_per_s=rod.omega_collection.copy(),
-        )
-
-    def tracking(
-        self,
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Tracking-point poses and rates.
-
-        Returns:
-            positions (6, 3) [m], orientations (6, 3, 3) (columns d1, d2, d3, lab frame),
-            velocities (6, 3) [m/s], angular velocities (6, 3) [rad/s] (material frame).
-        """
-        rod = self.rod
-        nodes, elements = self._tracking_nodes, self._tracking_elements
-        positions = rod.position_collection[:, nodes].T.copy()
-        # director rows are d1, d2, d3; R has them as columns
-        orientations = np.transpose(rod.director_collection[:, :, elements], (2, 1, 0)).copy()
-        velocities = rod.velocity_collection[:, nodes].T.copy()
-        omegas = rod.omega_collection[:, elements].T.copy()
-        return positions, orientations, velocities, omegas
-
-    def is_diverged(self) -> bool:
-        """True if the state is non-finite or beyond physical bounds (a blow-up)."""
-        rod = self.rod
-        positions = rod.position_collection
-        velocities = rod.velocity_collection
-        omegas = rod.omega_collection
-        if not (
-            np.isfinite(positions).all()
-            and np.isfinite(velocities).all()
-            and np.isfinite(omegas).all()
-        ):
-            return True
-        bound = POSITION_BOUND_FACTOR * self.config.length_m
-        return bool(
-            np.abs(positions).max() > bound
-            or np.abs(velocities).max() > MAX_SPEED_M_PER_S
-            or np.abs(omegas).max() > MAX_ANGULAR_SPEED_RAD_PER_S
-        )
-
-
-# -- many arms in one memory block ------------------------------------------------------
+# -- block operators of the reference backend --------------------------------------------
 
 
 class _BlockOperator:
@@ -228,24 +134,28 @@ class _BlockClampedBases:
 
     Args:
         block: the memory block.
-        base_nodes: slice selecting the first node of every rod in the block.
-        base_elements: slice selecting the first element of every rod.
+        base_nodes: (K,) block index of the first node of every rod.
+        base_elements: (K,) block index of the first element of every rod.
     """
 
-    def __init__(self, block: Any, base_nodes: slice, base_elements: slice) -> None:
+    def __init__(
+        self, block: Any, base_nodes: NDArray[np.int64], base_elements: NDArray[np.int64]
+    ) -> None:
         self._block = block
-        self._nodes = base_nodes
-        self._elements = base_elements
-        self._positions = block.position_collection[:, base_nodes].copy()
-        self._directors = block.director_collection[:, :, base_elements].copy()
+        self.nodes = base_nodes
+        self.elements = base_elements
+        self.positions = block.position_collection[:, base_nodes].copy()
+        """(3, K) rest positions of the base nodes [m]."""
+        self.directors = block.director_collection[:, :, base_elements].copy()
+        """(3, 3, K) rest directors of the base elements."""
 
     def constrain_values(self, time: np.float64) -> None:
-        self._block.position_collection[:, self._nodes] = self._positions
-        self._block.director_collection[:, :, self._elements] = self._directors
+        self._block.position_collection[:, self.nodes] = self.positions
+        self._block.director_collection[:, :, self.elements] = self.directors
 
     def constrain_rates(self, time: np.float64) -> None:
-        self._block.velocity_collection[:, self._nodes] = 0.0
-        self._block.omega_collection[:, self._elements] = 0.0
+        self._block.velocity_collection[:, self.nodes] = 0.0
+        self._block.omega_collection[:, self.elements] = 0.0
 
 
 class _BlockDamper:
@@ -259,6 +169,12 @@ class _BlockDamper:
         rods: the rods in block order (their arrays are views into the block).
         element_slices: each rod's element columns in the block.
         config: damping model, constant and time step.
+
+    Attributes:
+        translational: the factor on every node velocity per substep.
+        rotational: (3, n_block_elements) factors on the angular velocities.
+        by_dilatation: True if ``rotational`` is raised to the element dilatation
+            (``damping_constant=``), False if it multiplies as it is (uniform).
     """
 
     def __init__(
@@ -271,34 +187,32 @@ class _BlockDamper:
         self._block = block
         constant = config.damping_constant
         dt = config.time_step_s
-        self._uniform = config.damping_model != "analytical_linear"
-        if self._uniform:
+        self.translational = float(np.exp(-constant * dt))
+        self.by_dilatation = config.damping_model == "analytical_linear"
+        if not self.by_dilatation:
             # uniform_damping_constant: one scalar for translation and rotation
-            self._translational = np.exp(-constant * dt)
-            self._rotational_scalar = self._translational
-            self._rotational = np.ones(0)
+            self.rotational = np.full((3, block.n_elems), self.translational)
+            self._rotational_scalar = self.translational
             return
         # damping_constant (deprecated protocol): translational exp(-c dt); rotational
         # exp(-c dt m_e diag(J^-1)) raised to the dilatation power
-        self._translational = np.exp(-constant * dt)
-        self._rotational_scalar = 1.0
-        self._rotational = np.ones((3, block.n_elems))
+        self.rotational = np.ones((3, block.n_elems))
         for rod, columns in zip(rods, element_slices, strict=True):
             nodal_mass = rod.mass
             element_mass = 0.5 * (nodal_mass[1:] + nodal_mass[:-1])
             element_mass[0] += 0.5 * nodal_mass[0]
             element_mass[-1] += 0.5 * nodal_mass[-1]
-            self._rotational[:, columns] = np.exp(
+            self.rotational[:, columns] = np.exp(
                 -constant * dt * element_mass * np.diagonal(rod.inv_mass_second_moment_of_inertia).T
             )
 
     def dampen_rates(self, time: np.float64) -> None:
         block = self._block
-        block.velocity_collection *= self._translational
-        if self._uniform:
-            block.omega_collection *= self._rotational_scalar
+        block.velocity_collection *= self.translational
+        if self.by_dilatation:
+            block.omega_collection *= np.power(self.rotational, block.dilatation)
         else:
-            block.omega_collection *= np.power(self._rotational, block.dilatation)
+            block.omega_collection *= self._rotational_scalar
 
 
 class _BlockLoads:
@@ -312,14 +226,14 @@ class _BlockLoads:
         forces: NDArray[np.float64] | None,
     ) -> None:
         self._block = block
-        self._torques = torques
-        self._forces = forces
+        self.torques = torques
+        self.forces = forces
 
     def apply_loads(self, time: np.float64) -> None:
-        if self._forces is not None:
-            self._block.external_forces += self._forces
+        if self.forces is not None:
+            self._block.external_forces += self.forces
         # material frame, add (never overwrite), as _AppliedLoads does for one rod
-        self._block.external_torques += self._torques
+        self._block.external_torques += self.torques
 
 
 def _register(group: Any, operator: Any) -> _BlockOperator:
@@ -331,26 +245,205 @@ def _register(group: Any, operator: Any) -> _BlockOperator:
     return label
 
 
-class BatchedArmSimulator:
+# -- the fused backend -----------------------------------------------------------------
+
+
+@numba.njit(cache=True)  # type: ignore[misc]
+def _fused_position_verlet(
+    n_substeps: int,
+    dt: np.float64,
+    # state, updated in place
+    position: NDArray[np.float64],
+    director: NDArray[np.float64],
+    velocity: NDArray[np.float64],
+    omega: NDArray[np.float64],
+    acceleration: NDArray[np.float64],
+    alpha: NDArray[np.float64],
+    rates: NDArray[np.float64],
+    rate_derivatives: NDArray[np.float64],
+    # geometry, material and scratch arrays of the block
+    volume: NDArray[np.float64],
+    lengths: NDArray[np.float64],
+    tangents: NDArray[np.float64],
+    radius: NDArray[np.float64],
+    rest_lengths: NDArray[np.float64],
+    rest_voronoi_lengths: NDArray[np.float64],
+    dilatation: NDArray[np.float64],
+    voronoi_dilatation: NDArray[np.float64],
+    sigma: NDArray[np.float64],
+    rest_sigma: NDArray[np.float64],
+    shear_matrix: NDArray[np.float64],
+    internal_stress: NDArray[np.float64],
+    internal_forces: NDArray[np.float64],
+    ghost_elements: NDArray[Any],
+    bend_matrix: NDArray[np.float64],
+    rest_kappa: NDArray[np.float64],
+    kappa: NDArray[np.float64],
+    mass_second_moment_of_inertia: NDArray[np.float64],
+    internal_couple: NDArray[np.float64],
+    dilatation_rate: NDArray[np.float64],
+    internal_torques: NDArray[np.float64],
+    ghost_voronoi: NDArray[Any],
+    mass: NDArray[np.float64],
+    inv_mass_second_moment_of_inertia: NDArray[np.float64],
+    external_forces: NDArray[np.float64],
+    external_torques: NDArray[np.float64],
+    # clamp: base node and element of each rod and their rest values
+    base_nodes: NDArray[np.int64],
+    base_elements: NDArray[np.int64],
+    base_positions: NDArray[np.float64],
+    base_directors: NDArray[np.float64],
+    # damper
+    translational_damping: float,
+    rotational_damping: NDArray[np.float64],
+    damping_by_dilatation: bool,
+    # applied loads
+    applied_torques: NDArray[np.float64],
+    applied_forces: NDArray[np.float64],
+    has_applied_forces: bool,
+) -> None:
+    """``n_substeps`` of ``PositionVerlet().step`` on one memory block, in its order.
+
+    Each substep: kinematic half step, clamp values, internal forces and torques,
+    applied loads, accelerations, dynamic step, clamp rates, damper, second kinematic
+    half step, clamp values, zeroing of the external loads. The kernels are
+    PyElastica's; the clamp, damper and loads repeat the reference operators'
+    arithmetic element by element.
+    """
+    half = 0.5 * dt
+    n_rods = base_nodes.shape[0]
+    for _ in range(n_substeps):
+        overload_operator_kinematic_numba(half, position, director, velocity, omega)
+        for r in range(n_rods):
+            for i in range(3):
+                position[i, base_nodes[r]] = base_positions[i, r]
+                for j in range(3):
+                    director[i, j, base_elements[r]] = base_directors[i, j, r]
+        _compute_internal_forces(
+            position,
+            volume,
+            lengths,
+            tangents,
+            radius,
+            rest_lengths,
+            rest_voronoi_lengths,
+            dilatation,
+            voronoi_dilatation,
+            director,
+            sigma,
+            rest_sigma,
+            shear_matrix,
+            internal_stress,
+            internal_forces,
+            ghost_elements,
+        )
+        _compute_internal_torques(
+            position,
+            velocity,
+            tangents,
+            lengths,
+            rest_lengths,
+            director,
+            rest_voronoi_lengths,
+            bend_matrix,
+            rest_kappa,
+            kappa,
+            voronoi_dilatation,
+            mass_second_moment_of_inertia,
+            omega,
+            internal_stress,
+            internal_couple,
+            dilatation,
+            dilatation_rate,
+            internal_torques,
+            ghost_voronoi,
+        )
+        if has_applied_forces:
+            for i in range(3):
+                for k in range(external_forces.shape[1]):
+                    external_forces[i, k] += applied_forces[i, k]
+        for i in range(3):
+            for k in range(external_torques.shape[1]):
+                external_torques[i, k] += applied_torques[i, k]
+        _update_accelerations(
+            acceleration,
+            internal_forces,
+            external_forces,
+            mass,
+            alpha,
+            inv_mass_second_moment_of_inertia,
+            internal_torques,
+            external_torques,
+            dilatation,
+        )
+        overload_operator_dynamic_numba(dt, rates, rate_derivatives)
+        for r in range(n_rods):
+            for i in range(3):
+                velocity[i, base_nodes[r]] = 0.0
+                omega[i, base_elements[r]] = 0.0
+        for i in range(3):
+            for k in range(velocity.shape[1]):
+                velocity[i, k] *= translational_damping
+        if damping_by_dilatation:
+            for i in range(3):
+                for k in range(omega.shape[1]):
+                    omega[i, k] *= rotational_damping[i, k] ** dilatation[k]
+        else:
+            for i in range(3):
+                for k in range(omega.shape[1]):
+                    omega[i, k] *= rotational_damping[i, k]
+        overload_operator_kinematic_numba(half, position, director, velocity, omega)
+        for r in range(n_rods):
+            for i in range(3):
+                position[i, base_nodes[r]] = base_positions[i, r]
+                for j in range(3):
+                    director[i, j, base_elements[r]] = base_directors[i, j, r]
+        _zeroed_out_external_forces_and_torques(external_forces, external_torques)
+
+
+def _check_fused_version() -> None:
+    if PYELASTICA_VERSION not in FUSED_PYELASTICA_VERSIONS:
+        raise PhysicsBackendError(
+            f"physics_backend='fused' supports PyElastica {FUSED_PYELASTICA_VERSIONS}, "
+            f"found {PYELASTICA_VERSION}: its private kernels may differ. Pass "
+            "physics_backend='pyelastica' (gym.make(..., physics_backend='pyelastica')) "
+            "to step with PyElastica's own stepper."
+        )
+
+
+# -- the simulator ---------------------------------------------------------------------
+
+
+class ArmSimulator:
     """``n_arms`` independent clamped rods (Table I) integrated as one PyElastica system.
 
     PyElastica puts rods of the exact ``CosseratRod`` type into one memory block at
     ``finalize()``; this class then registers ONE boundary condition, ONE damper and
     ONE load operator acting on the whole block instead of one of each per rod, which
-    removes most of the per-rod Python dispatch. Each arm's trajectory equals an
-    :class:`ArmSimulator` with the same torques (the block kernels are element-wise the
-    same arithmetic; ghost nodes and elements between rods get zero loads).
+    removes most of the per-rod Python dispatch. Each arm's trajectory equals a
+    :class:`PlainPyElasticaArm` with the same torques (the block kernels are
+    element-wise the same arithmetic; ghost nodes and elements between rods get zero
+    loads). ``config.physics_backend`` chooses how the block is stepped (module
+    docstring).
 
     Args:
         config: the rod's physical and numerical parameters (shared by all arms).
-        n_arms: number of arms K.
+        n_arms: number of arms K (1 for the single env).
+
+    Raises:
+        ValueError: ``n_arms`` is not a positive integer.
+        PhysicsBackendError: ``physics_backend="fused"`` with a PyElastica version or
+            memory-block layout the fused code does not know.
     """
 
-    def __init__(self, config: RodConfig, n_arms: int) -> None:
+    def __init__(self, config: RodConfig, n_arms: int = 1) -> None:
         if not isinstance(n_arms, int) or isinstance(n_arms, bool) or n_arms < 1:
             raise ValueError(f"n_arms must be a positive integer, got {n_arms!r}")
         self.config = config
         self.n_arms = n_arms
+        self.backend = config.physics_backend
+        if self.backend == "fused":
+            _check_fused_version()
         n = config.n_elements
         self._collection = _ArmCollection()
         self.rods = [_straight_rod(config) for _ in range(n_arms)]
@@ -359,7 +452,7 @@ class BatchedArmSimulator:
         self._collection.finalize()
         blocks = list(self._collection.final_systems())
         if len(blocks) != 1 or getattr(blocks[0], "n_rods", None) != n_arms:
-            raise RuntimeError(
+            raise PhysicsBackendError(
                 "PyElastica did not put the arms into one memory block; "
                 f"got systems {[type(b).__name__ for b in blocks]}"
             )
@@ -368,7 +461,6 @@ class BatchedArmSimulator:
         # Layout of PyElastica 1.0.0 straight-rod blocks: rod k starts at node and
         # element k * (n + 2) (one ghost node and two ghost elements between rods).
         stride = n + 2
-        self._stride = stride
         starts = np.arange(n_arms) * stride
         if not (
             np.array_equal(block.start_idx_in_rod_nodes, starts)
@@ -376,14 +468,19 @@ class BatchedArmSimulator:
             and np.array_equal(np.asarray(block.system_idx_list), np.arange(n_arms))
             and block.n_elems == n_arms * stride - 2
         ):
-            raise RuntimeError("unexpected PyElastica memory-block layout")
+            raise PhysicsBackendError(
+                f"unexpected PyElastica {PYELASTICA_VERSION} memory-block layout: rod starts "
+                f"{list(block.start_idx_in_rod_nodes)} (nodes), "
+                f"{list(block.start_idx_in_rod_elems)} (elements), expected {list(starts)}; "
+                "the block operators of both backends assume that layout"
+            )
         self._node_slices = [slice(s, s + n + 1) for s in starts]
         self._element_slices = [slice(s, s + n) for s in starts]
 
         # Loads: a (3, K * stride) buffer whose first n_elems columns are block-shaped;
         # element_torques is a (K, 3, n) view of its non-ghost columns.
         torque_buffer = np.zeros((3, n_arms * stride))
-        self._block_torques = torque_buffer[:, : block.n_elems]
+        block_torques = torque_buffer[:, : block.n_elems]
         self.element_torques: NDArray[np.float64] = torque_buffer.reshape(3, n_arms, stride)[
             :, :, :n
         ].transpose(1, 0, 2)
@@ -394,17 +491,17 @@ class BatchedArmSimulator:
             for rod, rod_nodes in zip(self.rods, self._node_slices, strict=True):
                 block_forces[2, rod_nodes] = -GRAVITY_M_PER_S2 * rod.mass
 
+        self._clamp = _BlockClampedBases(block, starts, starts)
+        self._damper = _BlockDamper(block, self.rods, self._element_slices, config)
+        self._loads = _BlockLoads(block, block_torques, block_forces)
         collection = self._collection
-        clamp = _BlockClampedBases(block, slice(0, None, stride), slice(0, None, stride))
-        damper = _BlockDamper(block, self.rods, self._element_slices, config)
-        loads = _BlockLoads(block, self._block_torques, block_forces)
         # The stepper calls constrain_values, then synchronize (loads), then
         # constrain_rates followed by damping, as for per-rod operators.
         self._operator_labels = [
-            _register(collection._feature_group_constrain_values, clamp.constrain_values),
-            _register(collection._feature_group_constrain_rates, clamp.constrain_rates),
-            _register(collection._feature_group_damping, damper.dampen_rates),
-            _register(collection._feature_group_synchronize, loads.apply_loads),
+            _register(collection._feature_group_constrain_values, self._clamp.constrain_values),
+            _register(collection._feature_group_constrain_rates, self._clamp.constrain_rates),
+            _register(collection._feature_group_damping, self._damper.dampen_rates),
+            _register(collection._feature_group_synchronize, self._loads.apply_loads),
         ]
         # as Constraints._finalize_constraints does at t = 0
         collection.constrain_values(np.float64(0.0))
@@ -413,9 +510,10 @@ class BatchedArmSimulator:
         self._stepper = ea.PositionVerlet()
         self._dt = np.float64(config.time_step_s)
         self._time = np.float64(0.0)
+        self._fused_arguments = self._fused_argument_tuple() if self.backend == "fused" else ()
         self._substeps_since_reset = np.zeros(n_arms, dtype=np.int64)
-        # arm clocks as ArmSimulator accumulates them (two half steps per substep), so
-        # that times match to the last bit
+        # arm clocks as PyElastica's stepper accumulates them (two half steps per
+        # substep), so that times match to the last bit
         self._clock = np.zeros(1)
         self._initial = tuple(array.copy() for array in self._state_arrays())
         nodes = np.array(config.tracking_nodes())
@@ -423,6 +521,58 @@ class BatchedArmSimulator:
         self._tracking_elements = starts[:, None] + np.maximum(nodes - 1, 0)[None, :]
         self._all_nodes = starts[:, None] + np.arange(n + 1)[None, :]
         self._all_elements = starts[:, None] + np.arange(n)[None, :]
+
+    def _fused_argument_tuple(self) -> tuple[Any, ...]:
+        """The block's arrays in ``_fused_position_verlet``'s order (views, not copies:
+        the block keeps owning the state)."""
+        block = self._block
+        forces = self._loads.forces
+        return (
+            block.position_collection,
+            block.director_collection,
+            block.velocity_collection,
+            block.omega_collection,
+            block.acceleration_collection,
+            block.alpha_collection,
+            block.v_w_collection,
+            block.dvdt_dwdt_collection,
+            block.volume,
+            block.lengths,
+            block.tangents,
+            block.radius,
+            block.rest_lengths,
+            block.rest_voronoi_lengths,
+            block.dilatation,
+            block.voronoi_dilatation,
+            block.sigma,
+            block.rest_sigma,
+            block.shear_matrix,
+            block.internal_stress,
+            block.internal_forces,
+            block.ghost_elems_idx,
+            block.bend_matrix,
+            block.rest_kappa,
+            block.kappa,
+            block.mass_second_moment_of_inertia,
+            block.internal_couple,
+            block.dilatation_rate,
+            block.internal_torques,
+            block.ghost_voronoi_idx,
+            block.mass,
+            block.inv_mass_second_moment_of_inertia,
+            block.external_forces,
+            block.external_torques,
+            self._clamp.nodes.astype(np.int64),
+            self._clamp.elements.astype(np.int64),
+            self._clamp.positions,
+            self._clamp.directors,
+            self._damper.translational,
+            self._damper.rotational,
+            self._damper.by_dilatation,
+            self._loads.torques,
+            forces if forces is not None else np.zeros((3, 0)),
+            forces is not None,
+        )
 
     def _state_arrays(self) -> tuple[NDArray[np.float64], ...]:
         block = self._block
@@ -471,32 +621,42 @@ class BatchedArmSimulator:
 
     def advance(self, n_substeps: int) -> None:
         """Integrate every arm ``n_substeps`` PositionVerlet steps with current torques."""
-        step = self._stepper.step
-        collection = self._collection
-        time = self._time
-        dt = self._dt
-        for _ in range(n_substeps):
-            time = step(collection, time, dt)
-        self._time = time
+        if self.backend == "fused":
+            _fused_position_verlet(n_substeps, self._dt, *self._fused_arguments)
+        else:
+            # extend_stepper_interface's do_step is broken in 1.0.0: call step
+            step = self._stepper.step
+            collection = self._collection
+            time = self._time
+            dt = self._dt
+            for _ in range(n_substeps):
+                time = step(collection, time, dt)
+            self._time = time
         self._substeps_since_reset += n_substeps
 
     def tracking(
         self,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Tracking-point poses and rates of every arm (see :meth:`ArmSimulator.tracking`).
+        """Tracking-point poses and rates of every arm.
 
         Returns:
             positions (K, 6, 3) [m], orientations (K, 6, 3, 3) (columns d1, d2, d3, lab
             frame), velocities (K, 6, 3) [m/s], angular velocities (K, 6, 3) [rad/s]
-            (material frame).
+            (material frame). The orientation of a tracking point is that of the element
+            just below its node (element 0 for the base).
         """
         block = self._block
         nodes, elements = self._tracking_nodes, self._tracking_elements
         positions = block.position_collection[:, nodes].transpose(1, 2, 0).copy()
+        # director rows are d1, d2, d3; R has them as columns
         orientations = block.director_collection[:, :, elements].transpose(2, 3, 1, 0).copy()
         velocities = block.velocity_collection[:, nodes].transpose(1, 2, 0).copy()
         omegas = block.omega_collection[:, elements].transpose(1, 2, 0).copy()
         return positions, orientations, velocities, omegas
+
+    def centreline(self, arm: int) -> NDArray[np.float64]:
+        """(n_elements + 1, 3) node positions of one arm [m] (a view: copy to keep)."""
+        return self.rods[arm].position_collection.T
 
     def state(self, arm: int) -> RodState:
         """Full state of one arm (copies)."""
@@ -529,29 +689,80 @@ class BatchedArmSimulator:
         return np.asarray(~finite | beyond)
 
 
+# -- the rod as a PyElastica user sets it up ----------------------------------------------
+
+
+class PlainPyElasticaArm:
+    """One clamped Table I rod with PyElastica's own per-rod operators.
+
+    ``OneEndFixedBC``, ``AnalyticalLinearDamper`` and a forcing that adds
+    :attr:`element_torques` (and gravity), stepped by ``PositionVerlet().step``: what a
+    user of PyElastica writes. The benchmark's baseline and the tests' oracle for
+    :class:`ArmSimulator`.
+
+    Args:
+        config: the rod (``physics_backend`` is ignored: this is PyElastica alone).
+    """
+
+    def __init__(self, config: RodConfig) -> None:
+        self.config = config
+        n = config.n_elements
+        self.element_torques = np.zeros((3, n))
+        """Element torques (3, n_elements) [N*m], material frame; rewrite in place."""
+        collection = _ArmCollection()
+        rod = _straight_rod(config)
+        collection.append(rod)
+        collection.constrain(rod).using(
+            ea.OneEndFixedBC, constrained_position_idx=(0,), constrained_director_idx=(0,)
+        )
+        if config.damping_model == "analytical_linear":
+            damping = {"damping_constant": config.damping_constant}
+        else:
+            damping = {"uniform_damping_constant": config.damping_constant}
+        collection.dampen(rod).using(
+            ea.AnalyticalLinearDamper, time_step=config.time_step_s, **damping
+        )
+        gravity_forces = np.zeros((3, n + 1)) if config.gravity else None
+        collection.add_forcing_to(rod).using(
+            _AppliedLoads, torques=self.element_torques, forces=gravity_forces
+        )
+        collection.finalize()
+        # after finalize the rod arrays are views into the memory block: the gravity
+        # load uses the final masses
+        if gravity_forces is not None:
+            gravity_forces[2] = -GRAVITY_M_PER_S2 * rod.mass
+        self.rod = rod
+        self._collection = collection
+        self._stepper = ea.PositionVerlet()
+        self._dt = np.float64(config.time_step_s)
+        self.time_s = 0.0
+
+    def advance(self, n_substeps: int) -> None:
+        """Integrate ``n_substeps`` PositionVerlet steps of dt with the current torques."""
+        step = self._stepper.step
+        time = np.float64(self.time_s)
+        for _ in range(n_substeps):
+            time = step(self._collection, time, self._dt)
+        self.time_s = float(time)
+
+    def state(self) -> RodState:
+        rod = self.rod
+        return RodState(
+            positions_m=rod.position_collection.copy(),
+            directors=rod.director_collection.copy(),
+            velocities_m_per_s=rod.velocity_collection.copy(),
+            omegas_rad_per_s=rod.omega_collection.copy(),
+        )
+
+
 def bare_pyelastica_loop(config: RodConfig, n_substeps: int, torque: float = 1.0) -> float:
     """Time a plain PyElastica loop of the same rod (no env): seconds per substep.
 
-    The rod, boundary condition, damper and a constant torque forcing are set up as a
-    user of PyElastica would; used by ``softarm bench env`` as the baseline.
+    The rod of :class:`PlainPyElasticaArm` with a constant uniform torque density
+    ``torque`` [N*m/m] about d1; used by ``softarm bench env`` as the baseline.
     """
-    import time
-
-    collection = _ArmCollection()
-    rod = _clamped_rod(collection, config)
-    collection.dampen(rod).using(
-        ea.AnalyticalLinearDamper,
-        damping_constant=config.damping_constant,
-        time_step=config.time_step_s,
-    )
-    torques = np.zeros((3, config.n_elements))
-    torques[0] = torque * config.element_length_m
-    collection.add_forcing_to(rod).using(_AppliedLoads, torques=torques, forces=None)
-    collection.finalize()
-    stepper = ea.PositionVerlet()
-    t = np.float64(0.0)
-    dt = np.float64(config.time_step_s)
-    start = time.perf_counter()
-    for _ in range(n_substeps):
-        t = stepper.step(collection, t, dt)
-    return (time.perf_counter() - start) / n_substeps
+    arm = PlainPyElasticaArm(config)
+    arm.element_torques[0] = torque * config.element_length_m
+    start = _time.perf_counter()
+    arm.advance(n_substeps)
+    return (_time.perf_counter() - start) / n_substeps

@@ -4,7 +4,7 @@
 builds it. Every sub-env behaves exactly like ``gym.make("SoftArmShape-v0")`` with the
 same arguments and seed (same observations, rewards, terminations, truncations and
 infos, bit for bit), but the K rods are integrated by one
-:class:`~soft_shape_envs.physics.BatchedArmSimulator`, which is several times faster
+:class:`~soft_shape_envs.physics.ArmSimulator`, which is several times faster
 than stepping K single envs (``softarm bench vector``).
 """
 
@@ -31,7 +31,7 @@ from soft_shape_envs.arm_shape_v0 import (
 )
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
-from soft_shape_envs.physics import BatchedArmSimulator
+from soft_shape_envs.physics import ArmSimulator
 from soft_shape_envs.targets import PAPER_TIP_TARGET_M, Target
 
 Obs = dict[str, NDArray[np.float32]]
@@ -132,7 +132,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self._tracked = np.array(first.tracked_indices)
         self._goals = np.stack([first.goal] * num_envs)
 
-        self._sim = BatchedArmSimulator(self.rod_config, num_envs)
+        self._sim = ArmSimulator(self.rod_config, num_envs)
         self._torque_map = SplineTorqueMap(
             self.rod_config.n_elements, self.rod_config.length_m, self.max_torque_density
         )
@@ -268,7 +268,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         times = self._sim.time_s
         return tuple(
             self._renderer.draw(
-                centreline_m=self._sim.rods[k].position_collection.T,
+                centreline_m=self._sim.centreline(k),
                 tracking_m=positions[k],
                 target_m=self.targets[k].points_m,
                 time_s=float(times[k]),

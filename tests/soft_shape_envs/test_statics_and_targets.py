@@ -28,9 +28,9 @@ def test_closed_form_statics_match_the_simulator(amplitude):
     config = RodConfig(n_elements=10, damping_model="uniform")
     action = np.random.default_rng(0).uniform(-1, 1, 10)
     sim = ArmSimulator(config)
-    SplineTorqueMap(10, 1.0, amplitude).element_torques(action, sim.element_torques)
+    SplineTorqueMap(10, 1.0, amplitude).element_torques(action, sim.element_torques[0])
     sim.advance(40_000)  # 4 s: uniform damping has settled
-    simulated = sim.tracking()[0]
+    simulated = sim.tracking()[0][0]
     predicted = steady_tracking_points(config, action, amplitude)
     assert np.linalg.norm(simulated[-1] - [0, 0, 1]) > 0.1
     np.testing.assert_allclose(predicted, simulated, atol=1e-6)

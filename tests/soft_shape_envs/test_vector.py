@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
 from soft_shape_envs.config import RodConfig
-from soft_shape_envs.physics import ArmSimulator, BatchedArmSimulator
+from soft_shape_envs.physics import ArmSimulator, PlainPyElasticaArm
 from soft_shape_envs.vector import SoftArmShapeVectorEnv
 
 CUSTOM = np.array([[0.0, 0.05 * k, 0.2 * k] for k in range(1, 6)])
@@ -60,21 +60,27 @@ def make_pair(num_envs: int, **kwargs: Any) -> tuple[gym.vector.VectorEnv, SyncV
 # -- the batched simulator ------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("backend", ["fused", "pyelastica"])
 @pytest.mark.parametrize(
     ("damping_model", "gravity", "control_steps"),
     [("analytical_linear", False, 300), ("uniform", True, 60)],
 )
-def test_batched_arms_follow_single_simulators_with_resets(damping_model, gravity, control_steps):
-    config = RodConfig(n_elements=10, damping_model=damping_model, gravity=gravity)
-    batched = BatchedArmSimulator(config, 3)
-    singles = [ArmSimulator(config) for _ in range(3)]
+def test_block_of_arms_follows_plain_pyelastica_rods_with_resets(
+    backend, damping_model, gravity, control_steps
+):
+    """K arms in one block equal K rods set up the PyElastica way, one at a time."""
+    config = RodConfig(
+        n_elements=10, damping_model=damping_model, gravity=gravity, physics_backend=backend
+    )
+    batched = ArmSimulator(config, 3)
+    singles = [PlainPyElasticaArm(config) for _ in range(3)]
     rng = np.random.default_rng(0)
     bias = rng.uniform(-60.0, 60.0, (3, 3, 1))
     worst = 0.0
     for step in range(control_steps):  # 100 substeps each: 30 000 substeps in the first case
         if step == control_steps // 2:  # reset one arm mid-run
             batched.reset([1])
-            singles[1].reset()
+            singles[1] = PlainPyElasticaArm(config)
         # random torque densities [N*m/m] around a per-arm constant, so the arms bend
         density = bias + rng.uniform(-20.0, 20.0, (3, 3, 10))
         torques = density * config.element_length_m
@@ -86,22 +92,28 @@ def test_batched_arms_follow_single_simulators_with_resets(damping_model, gravit
         for single in singles:
             single.advance(config.substeps_per_control)
         for k, single in enumerate(singles):
-            difference = batched.rods[k].position_collection - single.rod.position_collection
-            worst = max(worst, float(np.abs(difference).max()))
-    assert worst <= 1e-10
-    tracked = batched.tracking()
+            ours, theirs = batched.state(k), single.state()
+            worst = max(
+                worst,
+                float(np.abs(ours.positions_m - theirs.positions_m).max()),
+                float(np.abs(ours.directors - theirs.directors).max()),
+            )
+    assert worst <= 1e-12
+    positions = batched.tracking()[0]
+    nodes = config.tracking_nodes()
     for k, single in enumerate(singles):
-        for ours, theirs in zip(tracked, single.tracking(), strict=True):
-            np.testing.assert_allclose(ours[k], theirs, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(
+            positions[k], single.state().positions_m[:, nodes].T, rtol=0, atol=1e-12
+        )
     assert batched.time_s.tolist() == [single.time_s for single in singles]
     assert not batched.is_diverged().any()
     # the arms really moved (else the comparison would be vacuous)
-    assert np.abs(tracked[0][:, 5, :2]).max() > 0.05
+    assert np.abs(positions[:, 5, :2]).max() > 0.05
 
 
 def test_batched_simulator_reset_restores_only_the_chosen_arms():
     config = RodConfig(n_elements=5)
-    sim = BatchedArmSimulator(config, 2)
+    sim = ArmSimulator(config, 2)
     rest = sim.tracking()[0]
     sim.element_torques[:, 0] = 5.0
     sim.advance(200)

@@ -236,3 +236,69 @@ def format_vector_table(rows: list[dict[str, float | None]]) -> str:
             f"{ratio(row['native_over_async'])} |"
         )
     return "\n".join(lines)
+
+
+# -- softarm bench compile -----------------------------------------------------------------
+
+_FIRST_STEP_SCRIPT = """
+import time
+start = time.perf_counter()
+import gymnasium as gym
+import soft_shape_envs
+env = gym.make("SoftArmShape-v0", n_elements=10, physics_backend={backend!r})
+env.reset(seed=0)
+env.step(env.action_space.sample())
+print(time.perf_counter() - start)
+"""
+
+
+def bench_compile(repeats: int = 1) -> list[dict[str, float | str]]:
+    """Seconds from a fresh interpreter to the first env step, per backend, with an
+    empty numba cache (what the first process on a new machine pays) and with the
+    cache that run left (what every later process pays).
+
+    Each measurement runs in its own subprocess; the empty cache is a fresh
+    ``NUMBA_CACHE_DIR``, so the installed cache is neither read nor touched.
+    """
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    rows: list[dict[str, float | str]] = []
+    for backend in PHYSICS_BACKENDS:
+        cold: list[float] = []
+        warm: list[float] = []
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as cache:
+                environment = {**os.environ, "NUMBA_CACHE_DIR": cache}
+                script = _FIRST_STEP_SCRIPT.format(backend=backend)
+                for times in (cold, warm):
+                    result = subprocess.run(
+                        [sys.executable, "-c", script],
+                        env=environment,
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    )
+                    times.append(float(result.stdout.strip().splitlines()[-1]))
+        rows.append(
+            {
+                "backend": backend,
+                "empty_cache_s": float(np.median(cold)),
+                "warm_cache_s": float(np.median(warm)),
+            }
+        )
+    return rows
+
+
+def format_compile_table(rows: list[dict[str, float | str]]) -> str:
+    lines = [
+        "| backend | first env step, empty numba cache [s] | first env step, warm cache [s] |",
+        "|---|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['backend']} | {row['empty_cache_s']:.1f} | {row['warm_cache_s']:.1f} |"
+        )
+    return "\n".join(lines)

@@ -12,10 +12,12 @@ PyElastica memory block; the single env is the block of one rod. Two backends st
   one Python call per substep, with one clamp, one damper and one load operator acting
   on the whole block.
 - ``"fused"`` (the default): one numba function runs all the substeps of a control
-  step. It calls the same PyElastica kernels in the order ``PositionVerlet().step``
-  does and replaces only its numpy pieces (clamp, damper factors, applied loads) by
-  loops with the same floating-point operations. Positions agree with the reference
-  to about 1e-15 m after 30 000 substeps; they are bitwise equal when numpy's AVX512
+  step, in the order ``PositionVerlet().step`` does. The rod equations are
+  :mod:`soft_shape_envs.cosserat_kernels`, allocation-free copies of PyElastica's
+  kernels with the same floating-point operations in the same order (bitwise equal
+  to them, tested); the clamp, damper and applied loads, numpy code in the reference,
+  are loops with the same operations too. Positions agree with the reference to
+  about 1e-15 m after 30 000 substeps; they are bitwise equal when numpy's AVX512
   code paths are off (``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"``),
   because numpy's vectorised ``np.power`` (used by the reference damper) differs from
   C ``pow`` by one ulp in a few per cent of values.
@@ -34,20 +36,18 @@ from typing import Any
 import elastica as ea
 import numba
 import numpy as np
-from elastica.rod.cosserat_rod import (
-    _compute_internal_forces,
-    _compute_internal_torques,
-    _update_accelerations,
-    _zeroed_out_external_forces_and_torques,
-)
-from elastica.rod.data_structures import (
-    overload_operator_dynamic_numba,
-    overload_operator_kinematic_numba,
-)
+from elastica.rod.cosserat_rod import _zeroed_out_external_forces_and_torques
+from elastica.rod.data_structures import overload_operator_dynamic_numba
 from elastica.version import VERSION as PYELASTICA_VERSION
 from numpy.typing import NDArray
 
 from soft_shape_envs.config import RodConfig
+from soft_shape_envs.cosserat_kernels import (
+    accelerations,
+    internal_forces,
+    internal_torques,
+    kinematic_half_step,
+)
 
 GRAVITY_M_PER_S2 = 9.81
 # A rod of length L cannot leave a ball of radius ~L around its base, and physical
@@ -56,8 +56,8 @@ GRAVITY_M_PER_S2 = 9.81
 MAX_SPEED_M_PER_S = 1.0e3
 MAX_ANGULAR_SPEED_RAD_PER_S = 1.0e4
 POSITION_BOUND_FACTOR = 2.0
-# The fused backend calls private kernels whose signatures and order of use are those
-# of this release; another release may change either.
+# The fused backend repeats the arithmetic of this release's kernels and calls two of
+# its private ones; another release may change either.
 FUSED_PYELASTICA_VERSIONS = ("1.0.0",)
 
 
@@ -134,28 +134,28 @@ class _BlockClampedBases:
 
     Args:
         block: the memory block.
-        base_nodes: (K,) block index of the first node of every rod.
-        base_elements: (K,) block index of the first element of every rod.
+        n_rods: rods in the block.
+        stride: block columns from one rod's first node (and element) to the next's.
     """
 
-    def __init__(
-        self, block: Any, base_nodes: NDArray[np.int64], base_elements: NDArray[np.int64]
-    ) -> None:
+    def __init__(self, block: Any, n_rods: int, stride: int) -> None:
         self._block = block
-        self.nodes = base_nodes
-        self.elements = base_elements
-        self.positions = block.position_collection[:, base_nodes].copy()
+        # basic slices, not index arrays: numpy assigns through them several times faster
+        self._bases = slice(0, None, stride)
+        self.nodes = np.arange(n_rods, dtype=np.int64) * stride
+        """(K,) block index of the first node (and first element) of every rod."""
+        self.positions = block.position_collection[:, self._bases].copy()
         """(3, K) rest positions of the base nodes [m]."""
-        self.directors = block.director_collection[:, :, base_elements].copy()
+        self.directors = block.director_collection[:, :, self._bases].copy()
         """(3, 3, K) rest directors of the base elements."""
 
     def constrain_values(self, time: np.float64) -> None:
-        self._block.position_collection[:, self.nodes] = self.positions
-        self._block.director_collection[:, :, self.elements] = self.directors
+        self._block.position_collection[:, self._bases] = self.positions
+        self._block.director_collection[:, :, self._bases] = self.directors
 
     def constrain_rates(self, time: np.float64) -> None:
-        self._block.velocity_collection[:, self.nodes] = 0.0
-        self._block.omega_collection[:, self.elements] = 0.0
+        self._block.velocity_collection[:, self._bases] = 0.0
+        self._block.omega_collection[:, self._bases] = 0.0
 
 
 class _BlockDamper:
@@ -274,7 +274,7 @@ def _fused_position_verlet(
     rest_sigma: NDArray[np.float64],
     shear_matrix: NDArray[np.float64],
     internal_stress: NDArray[np.float64],
-    internal_forces: NDArray[np.float64],
+    internal_forces_out: NDArray[np.float64],
     ghost_elements: NDArray[Any],
     bend_matrix: NDArray[np.float64],
     rest_kappa: NDArray[np.float64],
@@ -282,7 +282,7 @@ def _fused_position_verlet(
     mass_second_moment_of_inertia: NDArray[np.float64],
     internal_couple: NDArray[np.float64],
     dilatation_rate: NDArray[np.float64],
-    internal_torques: NDArray[np.float64],
+    internal_torques_out: NDArray[np.float64],
     ghost_voronoi: NDArray[Any],
     mass: NDArray[np.float64],
     inv_mass_second_moment_of_inertia: NDArray[np.float64],
@@ -301,25 +301,29 @@ def _fused_position_verlet(
     applied_torques: NDArray[np.float64],
     applied_forces: NDArray[np.float64],
     has_applied_forces: bool,
+    # scratch: (3, n_block_elements) and (4, n_block_elements - 1)
+    scratch_elements: NDArray[np.float64],
+    scratch_voronoi: NDArray[np.float64],
 ) -> None:
     """``n_substeps`` of ``PositionVerlet().step`` on one memory block, in its order.
 
     Each substep: kinematic half step, clamp values, internal forces and torques,
     applied loads, accelerations, dynamic step, clamp rates, damper, second kinematic
-    half step, clamp values, zeroing of the external loads. The kernels are
-    PyElastica's; the clamp, damper and loads repeat the reference operators'
-    arithmetic element by element.
+    half step, clamp values, zeroing of the external loads. The rod kernels are
+    :mod:`soft_shape_envs.cosserat_kernels` (PyElastica's arithmetic without its
+    temporaries) and PyElastica's own dynamic step and zeroing; the clamp, damper and
+    loads repeat the reference operators' arithmetic element by element.
     """
     half = 0.5 * dt
     n_rods = base_nodes.shape[0]
     for _ in range(n_substeps):
-        overload_operator_kinematic_numba(half, position, director, velocity, omega)
+        kinematic_half_step(half, position, director, velocity, omega)
         for r in range(n_rods):
             for i in range(3):
                 position[i, base_nodes[r]] = base_positions[i, r]
                 for j in range(3):
                     director[i, j, base_elements[r]] = base_directors[i, j, r]
-        _compute_internal_forces(
+        internal_forces(
             position,
             volume,
             lengths,
@@ -334,10 +338,11 @@ def _fused_position_verlet(
             rest_sigma,
             shear_matrix,
             internal_stress,
-            internal_forces,
+            internal_forces_out,
             ghost_elements,
+            scratch_elements,
         )
-        _compute_internal_torques(
+        internal_torques(
             position,
             velocity,
             tangents,
@@ -355,8 +360,10 @@ def _fused_position_verlet(
             internal_couple,
             dilatation,
             dilatation_rate,
-            internal_torques,
+            internal_torques_out,
             ghost_voronoi,
+            scratch_voronoi,
+            scratch_elements,
         )
         if has_applied_forces:
             for i in range(3):
@@ -365,14 +372,14 @@ def _fused_position_verlet(
         for i in range(3):
             for k in range(external_torques.shape[1]):
                 external_torques[i, k] += applied_torques[i, k]
-        _update_accelerations(
+        accelerations(
             acceleration,
-            internal_forces,
+            internal_forces_out,
             external_forces,
             mass,
             alpha,
             inv_mass_second_moment_of_inertia,
-            internal_torques,
+            internal_torques_out,
             external_torques,
             dilatation,
         )
@@ -392,7 +399,7 @@ def _fused_position_verlet(
             for i in range(3):
                 for k in range(omega.shape[1]):
                     omega[i, k] *= rotational_damping[i, k]
-        overload_operator_kinematic_numba(half, position, director, velocity, omega)
+        kinematic_half_step(half, position, director, velocity, omega)
         for r in range(n_rods):
             for i in range(3):
                 position[i, base_nodes[r]] = base_positions[i, r]
@@ -491,7 +498,7 @@ class ArmSimulator:
             for rod, rod_nodes in zip(self.rods, self._node_slices, strict=True):
                 block_forces[2, rod_nodes] = -GRAVITY_M_PER_S2 * rod.mass
 
-        self._clamp = _BlockClampedBases(block, starts, starts)
+        self._clamp = _BlockClampedBases(block, n_arms, stride)
         self._damper = _BlockDamper(block, self.rods, self._element_slices, config)
         self._loads = _BlockLoads(block, block_torques, block_forces)
         collection = self._collection
@@ -562,8 +569,8 @@ class ArmSimulator:
             block.inv_mass_second_moment_of_inertia,
             block.external_forces,
             block.external_torques,
-            self._clamp.nodes.astype(np.int64),
-            self._clamp.elements.astype(np.int64),
+            self._clamp.nodes,
+            self._clamp.nodes,  # element k * stride is rod k's first element too
             self._clamp.positions,
             self._clamp.directors,
             self._damper.translational,
@@ -572,6 +579,8 @@ class ArmSimulator:
             self._loads.torques,
             forces if forces is not None else np.zeros((3, 0)),
             forces is not None,
+            np.zeros((3, block.n_elems)),
+            np.zeros((4, block.n_elems - 1)),
         )
 
     def _state_arrays(self) -> tuple[NDArray[np.float64], ...]:

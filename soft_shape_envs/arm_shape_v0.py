@@ -13,6 +13,13 @@ from numpy.typing import NDArray
 from soft_shape_envs.actuation import SplineTorqueMap
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
+from soft_shape_envs.perturbations import (
+    ActionDelay,
+    check_action_delay_steps,
+    check_observation_noise_std,
+    noise_generator,
+    noise_scales,
+)
 from soft_shape_envs.physics import ArmSimulator
 from soft_shape_envs.targets import (
     LETTERS,
@@ -114,15 +121,25 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     | `ctrl_cost_weight`   | float                   | `0.0001`          | weight of the action penalty |
     | `success_threshold_m`| float                   | `0.01`            | `is_success` threshold on `tracking_error_m` [m] |
     | `random_target_scale`| float                   | `0.3`             | `target="random"`: constant actions uniform in [-scale, scale]^10 |
+    | `observation_noise_std` | float                | `0.0`             | Gaussian noise on `observation` [m on positions; scales of the other blocks in `soft_shape_envs.perturbations`]; `achieved_goal`, reward and info stay noise-free |
+    | `action_delay_steps` | int                     | `0`               | the action reaches the arm this many control steps late (zero torque before) |
     | `rod_config`         | RodConfig or None       | `None`            | the arm; None is Table I with 50 elements |
     | `render_mode`        | str or None             | `None`            | `"rgb_array"` or `"human"` |
-    | `**rod_overrides`    | RodConfig fields        |                   | e.g. `n_elements=20`, `gravity=True`, `damping_model="uniform"` |
+    | `**rod_overrides`    | RodConfig fields        |                   | e.g. `n_elements=20`, `gravity=True`, `damping_model="uniform"`, `youngs_modulus_pa=1.3e7`, `tip_mass_kg=0.05`, `physics_backend="pyelastica"` |
 
     Why 1000 N*m/m: the paper's tip target [0.1, 0.2, 0.3] lies 0.37 m from the base,
     so the arm must curl through about 250 degrees. Its closest steady state is 6.3 cm
     away at a 600 N*m/m bound and exact from 800 N*m/m; 1000 leaves margin. The letter
     references need at most 600 N*m/m (``data/letters.json``). Large torques are stable at
     dt = 1e-4 up to about 1500 N*m/m.
+
+    Perturbations, for robustness studies: any `RodConfig` field is a physical
+    mismatch (`youngs_modulus_pa`, `density_kg_per_m3`, `radius_m`,
+    `damping_constant`, `gravity`) and `tip_mass_kg` a point payload (its inertia
+    always, its weight under gravity); `observation_noise_std` and `action_delay_steps`
+    act between the arm and the agent (``soft_shape_envs.perturbations``). The noise
+    has a generator of its own, seeded by ``reset(seed=...)``; the delay's pending
+    actions are cleared on reset.
 
     ## Version History
 
@@ -139,6 +156,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         ctrl_cost_weight: float = 1e-4,
         success_threshold_m: float = 0.01,
         random_target_scale: float = 0.3,
+        observation_noise_std: float = 0.0,
+        action_delay_steps: int = 0,
         rod_config: RodConfig | None = None,
         render_mode: RenderMode | None = None,
         **rod_overrides: Any,
@@ -154,6 +173,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             render_mode,
             self.metadata["render_modes"],
             rod_overrides,
+            observation_noise_std=observation_noise_std,
+            action_delay_steps=action_delay_steps,
         )
         self._settings = settings
         self.rod_config = settings.rod_config
@@ -161,6 +182,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self.ctrl_cost_weight = settings.ctrl_cost_weight
         self.success_threshold_m = settings.success_threshold_m
         self.random_target_scale = settings.random_target_scale
+        self.observation_noise_std = settings.observation_noise_std
+        self.action_delay_steps = settings.action_delay_steps
         self.render_mode = render_mode
         self.target_spec = settings.target_spec
         self._tip_target = settings.tip_target
@@ -178,6 +201,9 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self._previous_action = np.zeros(ACTION_DIM)
         self._last_obs: dict[str, NDArray[np.float32]] | None = None
         self._renderer: Any = None
+        self._noise_scales = settings.noise_scales()
+        self._noise_rng: np.random.Generator | None = None
+        self._delay = ActionDelay(settings.action_delay_steps)
 
     # -- task ---------------------------------------------------------------------------
 
@@ -190,16 +216,19 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, Any]]:
         super().reset(seed=seed)
+        if seed is not None or self._noise_rng is None:
+            self._noise_rng = noise_generator(self.np_random)
         if isinstance(self.target_spec, str) and self.target_spec == "random":
             self.target = self._make_target(self.np_random)
         self._sim.reset()
+        self._delay.clear()
         self._previous_action = np.zeros(ACTION_DIM)
         observation = self._observation()
         self._last_obs = observation
         info = self._info(observation, reward_ctrl=0.0, diverged=False)
         if self.render_mode == "human":
             self.render()
-        return _copy_obs(observation), info
+        return self._sensed(observation), info
 
     def step(
         self, action: NDArray[np.floating]
@@ -207,7 +236,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")
         clipped = self._check_action(action)
-        self._torque_map.element_torques(clipped, self._sim.element_torques[0])
+        applied = self._delay.push(clipped[None])[0]
+        self._torque_map.element_torques(applied, self._sim.element_torques[0])
         self._sim.advance(self._substeps)
         self._previous_action = clipped
         reward_ctrl = -self.ctrl_cost_weight * float(clipped @ clipped)
@@ -223,7 +253,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         )
         if self.render_mode == "human":
             self.render()
-        return _copy_obs(observation), reward, diverged, False, info
+        return self._sensed(observation), reward, diverged, False, info
 
     def compute_reward(
         self,
@@ -274,6 +304,17 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             raise ValueError(f"action must be finite, got {array.tolist()}")
         return np.clip(array, -1.0, 1.0)
 
+    def _sensed(
+        self, observation: dict[str, NDArray[np.float32]]
+    ) -> dict[str, NDArray[np.float32]]:
+        """A copy of ``observation`` as the agent senses it (with the noise, if any)."""
+        sensed = _copy_obs(observation)
+        if self.observation_noise_std > 0:
+            assert self._noise_rng is not None  # set by reset
+            noise = self._noise_rng.standard_normal(self._noise_scales.shape) * self._noise_scales
+            sensed["observation"] = (sensed["observation"] + noise).astype(np.float32)
+        return sensed
+
     def _observation(self) -> dict[str, NDArray[np.float32]]:
         positions, orientations, velocities, omegas = (a[0] for a in self._sim.tracking())
         flat = OBSERVATION_LAYOUT.pack(
@@ -315,6 +356,12 @@ class TaskSettings:
     ctrl_cost_weight: float
     success_threshold_m: float
     random_target_scale: float
+    observation_noise_std: float = 0.0
+    action_delay_steps: int = 0
+
+    def noise_scales(self) -> NDArray[np.float64]:
+        """(observation size,) noise standard deviation per observation entry."""
+        return noise_scales(self.observation_noise_std, self.rod_config.length_m)
 
     @property
     def random(self) -> bool:
@@ -346,6 +393,8 @@ def task_settings(
     render_mode: str | None,
     render_modes: list[str],
     rod_overrides: dict[str, Any],
+    observation_noise_std: float = 0.0,
+    action_delay_steps: int = 0,
 ) -> TaskSettings:
     """Check the env arguments (``ValueError`` naming a bad one) and bundle them."""
     config = _rod_config(rod_config, rod_overrides)
@@ -365,6 +414,8 @@ def task_settings(
         ctrl_cost_weight=float(ctrl_cost_weight),
         success_threshold_m=float(success_threshold_m),
         random_target_scale=float(random_target_scale),
+        observation_noise_std=check_observation_noise_std(observation_noise_std),
+        action_delay_steps=check_action_delay_steps(action_delay_steps),
     )
 
 

@@ -37,6 +37,9 @@ class RodConfig:
         time_step_s: integrator step dt [s] (PositionVerlet).
         control_period_s: sampling and control period Ts [s]; an integer multiple of dt.
         gravity: add gravity -9.81 m/s^2 along -z (not in the paper).
+        tip_mass_kg: a point payload on the tip node [kg] (not in the paper): its
+            inertia always, its weight when ``gravity`` is on. The damper keeps the
+            bare rod's coefficients (a point mass adds no rotational inertia).
         physics_backend: how the rod is stepped, not what is simulated: ``"fused"``
             runs every substep of a control step in one numba call (3-4x faster);
             ``"pyelastica"`` is PyElastica's own ``PositionVerlet().step`` loop, the
@@ -55,6 +58,7 @@ class RodConfig:
     time_step_s: float = 1.0e-4
     control_period_s: float = 0.01
     gravity: bool = False
+    tip_mass_kg: float = 0.0
     physics_backend: PhysicsBackend = "fused"
 
     def __post_init__(self) -> None:
@@ -81,6 +85,14 @@ class RodConfig:
         if self.damping_model not in DAMPING_MODELS:
             raise ValueError(
                 f"damping_model must be one of {DAMPING_MODELS}, got {self.damping_model!r}"
+            )
+        if not (
+            isinstance(self.tip_mass_kg, (int, float))
+            and math.isfinite(self.tip_mass_kg)
+            and self.tip_mass_kg >= 0
+        ):
+            raise ValueError(
+                f"tip_mass_kg must be a non-negative finite number, got {self.tip_mass_kg!r}"
             )
         if self.physics_backend not in PHYSICS_BACKENDS:
             raise ValueError(

@@ -500,6 +500,12 @@ class ArmSimulator:
 
         self._clamp = _BlockClampedBases(block, n_arms, stride)
         self._damper = _BlockDamper(block, self.rods, self._element_slices, config)
+        if config.tip_mass_kg > 0:
+            # after the damper, which keeps the bare rod's coefficients
+            tips = starts + n
+            block.mass[tips] += config.tip_mass_kg
+            if block_forces is not None:
+                block_forces[2, tips] -= GRAVITY_M_PER_S2 * config.tip_mass_kg
         self._loads = _BlockLoads(block, block_torques, block_forces)
         collection = self._collection
         # The stepper calls constrain_values, then synchronize (loads), then
@@ -740,6 +746,11 @@ class PlainPyElasticaArm:
         # load uses the final masses
         if gravity_forces is not None:
             gravity_forces[2] = -GRAVITY_M_PER_S2 * rod.mass
+        if config.tip_mass_kg > 0:
+            # the damper computed its coefficients from the bare rod at finalize
+            rod.mass[-1] += config.tip_mass_kg
+            if gravity_forces is not None:
+                gravity_forces[2, -1] -= GRAVITY_M_PER_S2 * config.tip_mass_kg
         self.rod = rod
         self._collection = collection
         self._stepper = ea.PositionVerlet()

@@ -31,6 +31,7 @@ from soft_shape_envs.arm_shape_v0 import (
 )
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
+from soft_shape_envs.perturbations import ActionDelay, noise_generator
 from soft_shape_envs.physics import ArmSimulator
 from soft_shape_envs.targets import PAPER_TIP_TARGET_M, Target
 
@@ -90,6 +91,8 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         ctrl_cost_weight: float = 1e-4,
         success_threshold_m: float = 0.01,
         random_target_scale: float = 0.3,
+        observation_noise_std: float = 0.0,
+        action_delay_steps: int = 0,
         rod_config: RodConfig | None = None,
         render_mode: str | None = None,
         max_episode_steps: int = MAX_EPISODE_STEPS,
@@ -116,6 +119,8 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             render_mode,
             self.metadata["render_modes"],
             rod_overrides,
+            observation_noise_std=observation_noise_std,
+            action_delay_steps=action_delay_steps,
         )
         settings = self._settings
         self.num_envs = num_envs
@@ -125,6 +130,8 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self.max_torque_density = settings.max_torque_density
         self.ctrl_cost_weight = settings.ctrl_cost_weight
         self.success_threshold_m = settings.success_threshold_m
+        self.observation_noise_std = settings.observation_noise_std
+        self.action_delay_steps = settings.action_delay_steps
         # as SoftArmShapeEnv: a placeholder target before the first reset
         first = settings.make_target(np.random.default_rng(0))
         self.targets: list[Target] = [first] * num_envs
@@ -143,9 +150,15 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._noise_rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._noise_scales = settings.noise_scales()
+        self._delay = ActionDelay(settings.action_delay_steps, num_envs)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._previous_actions = np.zeros((num_envs, ACTION_DIM))
         self._last_obs: Obs | None = None
+        """The last true observation (noise-free), the fallback of a diverged sub-env."""
+        self._last_sensed: Obs | None = None
+        """The last observation returned (with noise), kept by sub-envs a reset skips."""
         self._renderer: Any = None
 
     # -- gymnasium API ------------------------------------------------------------------
@@ -192,7 +205,14 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             for value, new in zip(self._last_obs.values(), observation.values(), strict=True):
                 value[indices] = new[indices]
         info = self._infos(observation, np.zeros(n), np.zeros(n, dtype=np.bool_))
-        return _copy_obs(observation), _masked(info, mask)
+        # sub-envs outside the mask keep what they last sensed, as in SyncVectorEnv
+        fresh = self._sensed(observation, indices)
+        if self._last_sensed is None:
+            self._last_sensed = fresh
+        else:
+            for key, value in self._last_sensed.items():
+                value[indices] = fresh[key][indices]
+        return _copy_obs(self._last_sensed), _masked(info, mask)
 
     def step(
         self, actions: NDArray[np.floating]
@@ -201,8 +221,9 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             raise RuntimeError("call reset() before step()")
         clipped = self._check_actions(actions)
         torques = self._sim.element_torques
+        applied = self._delay.push(clipped)
         for k in range(self.num_envs):
-            self._torque_map.element_torques(clipped[k], torques[k])
+            self._torque_map.element_torques(applied[k], torques[k])
         self._sim.advance(self._substeps)
         self._previous_actions = clipped
         self._steps += 1
@@ -223,20 +244,23 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         terminated = diverged.copy()
         truncated = self._steps >= self.max_episode_steps
         done = terminated | truncated
+        sensed = self._sensed(observation, np.arange(self.num_envs))
         if done.any():
             indices = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in indices:
-                final_obs[i] = {key: value[i].copy() for key, value in observation.items()}
+                final_obs[i] = {key: value[i].copy() for key, value in sensed.items()}
             final_info = _masked(info, done)
             self._reset_sub_envs(indices, [None] * len(indices))
             fresh = self._observation()
             reset_info = self._infos(
                 fresh, np.zeros(self.num_envs), np.zeros(self.num_envs, dtype=np.bool_)
             )
+            fresh_sensed = self._sensed(fresh, indices)
             for key, value in observation.items():
                 value[done] = fresh[key][done]
                 last[key][done] = fresh[key][done]
+                sensed[key][done] = fresh_sensed[key][done]
             for key, value in info.items():
                 value[done] = reset_info[key][done]
             info = _masked(info, np.ones(self.num_envs, dtype=np.bool_))
@@ -244,7 +268,8 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             info["final_info"], info["_final_info"] = final_info, done.copy()
         else:
             info = _masked(info, np.ones(self.num_envs, dtype=np.bool_))
-        return _copy_obs(observation), rewards, terminated, truncated, info
+        self._last_sensed = sensed
+        return _copy_obs(sensed), rewards, terminated, truncated, info
 
     def compute_reward(
         self,
@@ -290,12 +315,14 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             # else keeps it (created unseeded on first use)
             if seed is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seed)
+                self._noise_rngs[i] = noise_generator(self._rngs[i])
             if settings.random:
                 rng = self._rngs[i]
                 assert rng is not None
                 self.targets[i] = settings.make_target(rng)
                 self._goals[i] = self.targets[i].goal
         self._sim.reset(indices)
+        self._delay.clear(indices)
         self._previous_actions[indices] = 0.0
         self._steps[indices] = 0
 
@@ -309,6 +336,18 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             rows = np.flatnonzero(~np.isfinite(array).all(axis=1)).tolist()
             raise ValueError(f"actions must be finite; sub-envs {rows} are not")
         return np.clip(array, -1.0, 1.0)
+
+    def _sensed(self, observation: Obs, rows: NDArray[np.intp]) -> Obs:
+        """A copy of ``observation`` as the agents sense it: noise on ``rows``, each
+        sub-env's from its own generator, as ``SoftArmShapeEnv`` draws it."""
+        sensed = _copy_obs(observation)
+        if self.observation_noise_std > 0:
+            for i in rows:
+                rng = self._noise_rngs[i]
+                assert rng is not None  # set by reset
+                noise = rng.standard_normal(self._noise_scales.shape) * self._noise_scales
+                sensed["observation"][i] = (sensed["observation"][i] + noise).astype(np.float32)
+        return sensed
 
     def _observation(self) -> Obs:
         positions, orientations, velocities, omegas = self._sim.tracking()

@@ -132,6 +132,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
             write_json(Path(args.json), {"bench": "vector", "rows": rows_vector})
         return 0
+    if args.what == "compile":
+        from soft_shape_envs.bench import bench_compile, format_compile_table
+
+        rows_compile = bench_compile()
+        print(format_compile_table(rows_compile))
+        if args.json:
+            from agents.commands import write_json
+
+            write_json(Path(args.json), {"bench": "compile", "rows": rows_compile})
+        return 0
     if args.what == "koopman":
         from agents.commands import cmd_bench_koopman
 
@@ -177,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     coll.set_defaults(func=cmd_collect)
 
     bench = sub.add_parser("bench", help="benchmarks that print tables")
-    bench.add_argument("what", choices=["env", "vector", "koopman"])
+    bench.add_argument("what", choices=["env", "vector", "compile", "koopman"])
     bench.add_argument("--model", help="(koopman) a fitted model file")
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")

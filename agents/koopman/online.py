@@ -61,9 +61,7 @@ class RLSSettings:
             raise ValueError(f"prior_variance must be > 0, got {self.prior_variance}")
         if not (np.isfinite(self.dead_zone) and self.dead_zone >= 0):
             raise ValueError(f"dead_zone must be >= 0, got {self.dead_zone}")
-        if self.max_trace is not None and not (
-            np.isfinite(self.max_trace) and self.max_trace > 0
-        ):
+        if self.max_trace is not None and not (np.isfinite(self.max_trace) and self.max_trace > 0):
             raise ValueError(f"max_trace must be > 0 or None, got {self.max_trace}")
 
 

@@ -349,6 +349,16 @@ class MPCController:
         self.last_status = ""
         self.last_plan: FloatArray | None = None
 
+    def rebuild(self, problem: CondensedMPC, solver: QPSolver) -> None:
+        """Switch to the QP of a changed model (same tracked outputs): the new solver
+        starts from the old one's last solution, and the statistics carry on."""
+        previous = self.solver
+        for name in ("_x", "_y"):
+            if hasattr(previous, name) and hasattr(solver, name):
+                setattr(solver, name, getattr(previous, name))
+        self.problem = problem
+        self.solver = solver
+
     def step(
         self,
         z0: FloatArray,

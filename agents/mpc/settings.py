@@ -81,6 +81,11 @@ class MPCSettings:
     max_iter: int = 4000
     check_termination: int = 5
     disturbance_gain: float | None = None
+    adaptation_forgetting: float = 0.99
+    adaptation_prior_variance: float = 1.0
+    adaptation_dead_zone: float = 0.0
+    adaptation_max_trace: float | None = 100.0
+    recondense_every: int = 10
     polish: bool = False
     warm_start: bool = True
 

@@ -37,6 +37,25 @@ class ConstantAgent:
         return np.broadcast_to(self.action, (*batch, self.action.size)).copy(), state
 
 
+class RandomActionAgent:
+    """Baseline: actions uniform in [-1, 1]^10 from ``np.random.default_rng(seed)``."""
+
+    def __init__(self, seed: int, action_dim: int = 10) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.action_dim = action_dim
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        batch = np.asarray(observation["observation"]).shape[:-1]
+        action = self.rng.uniform(-1.0, 1.0, size=(*batch, self.action_dim))
+        return action.astype(np.float32), state
+
+
 @dataclass(frozen=True)
 class EpisodeRecord:
     """Figures of one evaluation episode.

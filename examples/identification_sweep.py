@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.commands import fit_model
+from agents.identification import fit_model
 from agents.koopman.strain import STRAIN_ROWS
 from agents.koopman.validation import model_data, validate
 from soft_shape_envs.dataset import load_split

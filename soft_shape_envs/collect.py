@@ -19,12 +19,10 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Literal
 
@@ -40,6 +38,7 @@ from soft_shape_envs.dataset import (
     save_trajectory,
 )
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
+from soft_shape_envs.provenance import package_versions
 
 SPLITS = ("train", "val")
 _SPLIT_IDS = {"train": 0, "val": 1}
@@ -83,13 +82,7 @@ class CollectionProtocol:
 
 
 def _package_versions() -> dict[str, str]:
-    versions = {"python": platform.python_version()}
-    for name in ("numpy", "pyelastica", "gymnasium", "soft-shape-envs"):
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "unknown"
-    return versions
+    return package_versions(("numpy", "pyelastica", "gymnasium", "soft-shape-envs"), "unknown")
 
 
 def action_schedule(

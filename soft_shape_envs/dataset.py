@@ -31,8 +31,6 @@ key                                 shape           meaning
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +38,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+# re-exported: the atomic writers lived here before soft_shape_envs.provenance
+from soft_shape_envs.provenance import atomic_write_bytes as atomic_write_bytes
+from soft_shape_envs.provenance import atomic_write_text as atomic_write_text
 
 DATASET_FORMAT = "softarm-dataset"
 DATASET_FORMAT_VERSION = 1
@@ -78,27 +80,6 @@ class Trajectory:
     def outputs(self) -> NDArray[np.float64]:
         """Flattened tracking-point positions y_k: (T + 1, 18) [m]."""
         return self.positions_m.reshape(self.positions_m.shape[0], -1)
-
-
-def atomic_write_bytes(path: Path, write: Any) -> None:
-    """Call ``write(file_object)`` on a temporary file beside ``path``, then rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (temporary file, then rename)."""
-    atomic_write_bytes(path, lambda handle: handle.write(text.encode("utf-8")))
 
 
 def save_trajectory(path: Path, trajectory: Trajectory) -> None:

@@ -15,17 +15,22 @@ import json
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.statics import steady_tracking_points
+from soft_shape_envs.tasks import LETTERS as LETTERS
+from soft_shape_envs.tasks import (
+    SHAPE_TRACKED_POINTS,
+    TASK_NAMES,
+    TIP_TRACKED_POINTS,
+    TaskKind,
+)
 
-TaskKind = Literal["tip", "shape"]
-LETTERS = ("C", "S", "U")
-NAMED_TARGETS = ("tip", *LETTERS, "random")
+NAMED_TARGETS = TASK_NAMES
 PAPER_TIP_TARGET_M = (0.1, 0.2, 0.3)
 LETTERS_FORMAT_VERSION = 1
 
@@ -49,7 +54,7 @@ class Target:
     @property
     def tracked_indices(self) -> list[int]:
         """Tracking-point indices the task scores (0 is the fixed base)."""
-        return [5] if self.kind == "tip" else [1, 2, 3, 4, 5]
+        return list(TIP_TRACKED_POINTS if self.kind == "tip" else SHAPE_TRACKED_POINTS)
 
     @property
     def goal(self) -> NDArray[np.float32]:

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from agents.koopman.edmd import FloatArray, KoopmanModel
-from agents.koopman.strain import N_STRAIN_MODEL_OUTPUTS, POSITION_ROWS, strain_training_data
+from agents.koopman.lifts import lift_of
+from agents.koopman.strain import POSITION_ROWS
 from soft_shape_envs.dataset import Trajectory
 
 MPC_HORIZON_STEPS = 25
@@ -24,10 +25,9 @@ MPC_HORIZON_STEPS = 25
 def model_data(
     model: KoopmanModel, trajectories: Sequence[Trajectory]
 ) -> list[tuple[FloatArray, FloatArray]]:
-    """``(Y, U)`` pairs in the model's output space (positions, or positions + strains)."""
-    if model.n_outputs == N_STRAIN_MODEL_OUTPUTS:
-        return strain_training_data(trajectories)
-    return [(t.outputs(), t.torques_n_m_per_m) for t in trajectories]
+    """``(Y, U)`` pairs in the model's output space (its lift's, see
+    :mod:`agents.koopman.lifts`)."""
+    return lift_of(model).model_data(trajectories)
 
 
 def horizon_rmse_m(

@@ -1,6 +1,6 @@
 """Condensed linear MPC on a Koopman model."""
 
-from agents.mpc.agent import KoopmanMPCAgent
+from agents.mpc.agent import KoopmanMPCAgent, load_agent
 from agents.mpc.qp import (
     CondensedMPC,
     MPCController,
@@ -17,5 +17,6 @@ __all__ = [
     "MPCSettings",
     "OSQPSolver",
     "QpsolversSolver",
+    "load_agent",
     "make_solver",
 ]

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.koopman.edmd import KoopmanModel
+from agents.koopman.lifts import lift_of
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
 from soft_shape_envs.layout import (
@@ -102,16 +103,19 @@ class KoopmanMPCAgent:
     def load(cls, model_path: Path | str, **settings_overrides: Any) -> KoopmanMPCAgent:
         """Load a model file and build the agent; keyword arguments override MPCSettings.
 
-        The model file selects the variant: a strain-lift model (``softarm fit --lift
-        strain``) gives a :class:`~agents.mpc.strain_agent.StrainKoopmanMPCAgent`.
+        On the base class the model file selects the variant through its lift
+        (:func:`agents.koopman.lifts.lift_of`): a strain-lift model (``softarm fit
+        --lift strain``) gives a :class:`~agents.mpc.strain_agent.StrainKoopmanMPCAgent`.
+        On a subclass, that subclass is built.
         """
         model = KoopmanModel.load(model_path)
         settings = MPCSettings().with_overrides(**settings_overrides)
-        if cls is KoopmanMPCAgent and model.metadata.get("lift") == "strain":
-            from agents.mpc.strain_agent import StrainKoopmanMPCAgent
-
-            return StrainKoopmanMPCAgent(model, settings)
-        return cls(model, settings)
+        agent_class: type[KoopmanMPCAgent] = cls
+        if cls is KoopmanMPCAgent:
+            agent_class = lift_of(model).load_agent_class()
+            if not (isinstance(agent_class, type) and issubclass(agent_class, KoopmanMPCAgent)):
+                raise TypeError(f"lift agent class {agent_class!r} is not a KoopmanMPCAgent")
+        return agent_class(model, settings)
 
     # ------------------------------------------------------------------ control
 
@@ -285,3 +289,12 @@ class KoopmanMPCAgent:
         for controller in self._controllers.values():
             controller.n_solves = controller.n_failures = 0
             controller.solve_times_s.clear()
+
+
+def load_agent(model_path: Path | str, **settings_overrides: Any) -> KoopmanMPCAgent:
+    """The Koopman-MPC agent of a model file, of the class its lift registers.
+
+    Keyword arguments override :class:`~agents.mpc.settings.MPCSettings` fields (for
+    example ``max_torque_density=1000.0``).
+    """
+    return KoopmanMPCAgent.load(model_path, **settings_overrides)

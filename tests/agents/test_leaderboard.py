@@ -11,19 +11,18 @@ import pytest
 import torch
 
 from agents.cli import main
-from agents.evaluation import EpisodeRecord
-from agents.koopman.edmd import KoopmanModel
-from agents.leaderboard import (
-    GENERATED_HEADER,
+from agents.evaluation import EpisodeRecord, RandomActionAgent
+from agents.experiments.leaderboard import run_leaderboard
+from agents.experiments.report import GENERATED_HEADER
+from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
-    RandomActionAgent,
     bootstrap_ci,
     equal_sample_comparison,
     interquartile_mean,
     koopman_training_samples,
-    run_leaderboard,
 )
+from agents.koopman.edmd import KoopmanModel
 from agents.ppo import train_ppo
 
 torch.set_num_threads(1)

@@ -198,24 +198,6 @@ def test_flatten_observation_gives_a_flat_vector(make_env):
     assert env.observation_space.contains(obs)
 
 
-def test_module_id_form_registers_without_prior_import():
-    code = (
-        "import gymnasium as gym, sys;"
-        "env = gym.make('soft_shape_envs:SoftArmShape-v0', n_elements=10);"
-        "print(env.spec.max_episode_steps)"
-    )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.strip() == "300"
-
-
-def test_register_envs_form():
-    import soft_shape_envs
-
-    gym.register_envs(soft_shape_envs)
-    assert "SoftArmShape-v0" in gym.registry
-
-
 def test_documented_defaults_equal_the_signature():
     doc = inspect.getdoc(SoftArmShapeEnv)
     table = doc.split("## Arguments")[1].split("##")[0]

@@ -1,11 +1,9 @@
-"""PPO subcommands of ``softarm``: train-ppo and leaderboard.
+"""``softarm`` subcommands of the RL baseline: train-ppo and leaderboard.
 
-Thin argparse shims over :func:`agents.ppo.train_ppo` and
-:func:`agents.leaderboard.run_leaderboard`; torch and SB3 are imported inside the
-commands so ``softarm --help`` stays instant.
-
-PPO run folders live at ``PPO_ROOT/<task>/seed_<seed>/`` (what ``softarm leaderboard``
-looks for and where it trains missing runs).
+torch and SB3 are imported inside the commands, so ``softarm --help`` stays instant
+and works without the ``[rl]`` extra. PPO run folders live at
+``PPO_ROOT/<task>/seed_<seed>/`` (what ``softarm leaderboard`` looks for and where it
+trains missing runs).
 """
 
 from __future__ import annotations
@@ -15,7 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-PPO_TASKS = ("tip", "C", "S", "U", "random")
+from agents.ppo.run import VECTOR_MODES
+from soft_shape_envs.tasks import BENCHMARK_TASKS, TASK_NAMES
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -28,7 +27,7 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _train_options(args: argparse.Namespace) -> dict[str, Any]:
-    from agents.ppo import HYPERPARAMS_PATH
+    from agents.ppo.hyperparams import HYPERPARAMS_PATH
 
     return {
         "hyperparams_path": Path(args.hyperparams) if args.hyperparams else HYPERPARAMS_PATH,
@@ -40,7 +39,8 @@ def _train_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_train_ppo(args: argparse.Namespace) -> int:
-    from agents.ppo import read_run, train_ppo
+    from agents.ppo.run import read_run
+    from agents.ppo.training import train_ppo
 
     out = train_ppo(
         args.target,
@@ -65,37 +65,33 @@ def cmd_train_ppo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_tasks(text: str) -> list[str]:
+def parse_tasks(text: str) -> list[str]:
+    """A comma-separated subset of the task table's names."""
     tasks = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [t for t in tasks if t not in PPO_TASKS]
+    bad = [t for t in tasks if t not in TASK_NAMES]
     if bad or not tasks:
-        raise ValueError(f"--tasks must be a comma-separated subset of {PPO_TASKS}, got {text!r}")
+        raise ValueError(f"--tasks must be a comma-separated subset of {TASK_NAMES}, got {text!r}")
     return tasks
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from agents.leaderboard import run_leaderboard
-    from agents.ppo import MODEL_FILE, run_dirs, train_ppo
+    from agents.experiments.leaderboard import run_leaderboard, train_missing_runs
+    from agents.ppo.run import run_dirs
 
-    tasks = _parse_tasks(args.tasks)
+    tasks = parse_tasks(args.tasks)
     root = Path(args.ppo_root)
     env_kwargs = _env_kwargs(args)
     if args.timesteps:
-        for task in tasks:
-            for seed in range(args.ppo_seeds):
-                directory = root / task / f"seed_{seed}"
-                if (directory / MODEL_FILE).is_file():
-                    continue
-                print(f"training PPO {task} seed {seed} -> {directory}", file=sys.stderr)
-                train_ppo(
-                    task,
-                    args.timesteps,
-                    seed,
-                    args.n_envs,
-                    directory,
-                    env_kwargs=env_kwargs,
-                    **_train_options(args),
-                )
+        train_missing_runs(
+            root,
+            tasks,
+            args.ppo_seeds,
+            args.timesteps,
+            args.n_envs,
+            env_kwargs,
+            log=lambda line: print(line, file=sys.stderr),
+            **_train_options(args),
+        )
     ppo_dirs = {task: run_dirs(root, task) for task in tasks}
     for task, dirs in ppo_dirs.items():
         if not dirs:
@@ -125,7 +121,7 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (arms)")
     parser.add_argument(
         "--vector",
-        choices=["native", "split", "subproc"],
+        choices=list(VECTOR_MODES),
         default="native",
         help="native: all arms in one PyElastica memory block (default); split: one such "
         "batched env per core; subproc: SubprocVecEnv of single envs",
@@ -141,7 +137,7 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
 def register(sub: Any) -> None:
     """Add train-ppo and leaderboard to the ``softarm`` parser."""
     train = sub.add_parser("train-ppo", help="train the SB3 PPO baseline on one task")
-    train.add_argument("--target", choices=PPO_TASKS, default="tip")
+    train.add_argument("--target", choices=list(TASK_NAMES), default="tip")
     train.add_argument("--timesteps", type=int, required=True, help="env steps")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", required=True, help="run folder")
@@ -154,7 +150,7 @@ def register(sub: Any) -> None:
     _add_training_options(train)
     train.set_defaults(func=cmd_train_ppo)
 
-    board = sub.add_parser("leaderboard", help="rank Koopman-MPC, PPO, zero and random actions")
+    board = sub.add_parser("leaderboard", help="rank every registered agent on the tasks")
     board.add_argument("--out", default="results/leaderboard")
     board.add_argument(
         "--koopman-model",
@@ -162,7 +158,7 @@ def register(sub: Any) -> None:
         help="fitted Koopman model(s) (.npz), one row per lift; omit: no MPC rows",
     )
     board.add_argument("--ppo-root", default="runs/ppo", help="holds <task>/seed_<s>/ run folders")
-    board.add_argument("--tasks", default="tip,C,S,U", help="comma-separated")
+    board.add_argument("--tasks", default=",".join(BENCHMARK_TASKS), help="comma-separated")
     board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")
     board.add_argument("--seed", type=int, default=0, help="first evaluation reset seed")
     board.add_argument("--timesteps", type=int, help="train missing PPO runs with this budget")

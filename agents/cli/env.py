@@ -1,19 +1,18 @@
-"""``softarm``: thin argparse shims over the package's functions.
-
-Subcommands: demo, shapes, collect, fit, validate, evaluate, bench, reproduce.
-Heavy imports happen inside each command so ``softarm --help`` is instant.
-"""
+"""``softarm`` subcommands of the env suite: demo, shapes, collect, bench."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 
-def _progress_printer(label: str) -> Any:
+def progress_printer(label: str) -> Callable[[int, int, float], None]:
+    """A ``progress(done, total, eta_s)`` callback printing one updating line to stderr."""
+
     def report(done: int, total: int, eta_s: float) -> None:
         print(f"\r{label}: {done}/{total}  ETA {eta_s:6.0f} s", end="", file=sys.stderr)
         if done == total:
@@ -22,44 +21,19 @@ def _progress_printer(label: str) -> Any:
     return report
 
 
-# -- demo ------------------------------------------------------------------------------
-
-
 def cmd_demo(args: argparse.Namespace) -> int:
     """An episode on each task with the target's own constant action, as GIFs."""
-    import imageio.v2 as imageio
-    import numpy as np
+    from soft_shape_envs.demo import demo_episodes
 
-    from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for target in ("C", "S", "U", "random"):
-        env = SoftArmShapeEnv(target=target, render_mode="rgb_array", damping_model="uniform")
-        env.reset(seed=args.seed)
-        assert env.target.action is not None  # letters and random targets know theirs
-        action = env.target.action.astype(np.float32)
-        frames: list[Any] = [env.render()]
-        for step in range(args.steps):
-            _, _, terminated, _, info = env.step(action)
-            if step % 5 == 4:
-                frames.append(env.render())
-            if terminated:
-                break
-        env.close()
-        path = out / f"episode_{target}.gif"
-        imageio.mimsave(path, frames, duration=0.05)
-        print(f"{target}: final tracking error {info['tracking_error_m'] * 100:.2f} cm -> {path}")
+    for target, error_m, path in demo_episodes(Path(args.out), args.steps, args.seed):
+        print(f"{target}: final tracking error {error_m * 100:.2f} cm -> {path}")
     return 0
-
-
-# -- shapes ----------------------------------------------------------------------------
 
 
 def cmd_shapes(args: argparse.Namespace) -> int:
     """Regenerate the letter references by the shooting method (and their figure)."""
     from soft_shape_envs.config import RodConfig
-    from soft_shape_envs.dataset import atomic_write_text
+    from soft_shape_envs.provenance import atomic_write_text
     from soft_shape_envs.shapes import dumps, generate_letters
 
     document = generate_letters(RodConfig(), args.bound, n_starts=args.starts)
@@ -77,9 +51,6 @@ def cmd_shapes(args: argparse.Namespace) -> int:
         plot_letters(document, Path(args.figure))
         print(f"figure -> {args.figure}")
     return 0
-
-
-# -- collect ---------------------------------------------------------------------------
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
@@ -101,50 +72,43 @@ def cmd_collect(args: argparse.Namespace) -> int:
         protocol,
         seed=args.seed,
         max_torque_density=args.max_torque_density,
-        progress=_progress_printer("collect"),
+        progress=progress_printer("collect"),
         arms_per_worker=args.arms_per_worker,
     )
     print(f"dataset -> {args.out} ({time.perf_counter() - start:.1f} s)")
     return 0
 
 
-# -- bench -----------------------------------------------------------------------------
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
+    from soft_shape_envs.provenance import write_json
+
+    document: dict[str, Any]
     if args.what == "env":
         from soft_shape_envs.bench import bench_env, format_env_table
 
         rows = bench_env(repeats=args.repeats)
         print(format_env_table(rows))
-        if args.json:
-            from agents.commands import write_json
-
-            write_json(Path(args.json), {"bench": "env", "rows": rows})
-        return 0
-    if args.what == "vector":
+        document = {"bench": "env", "rows": rows}
+    elif args.what == "vector":
         from soft_shape_envs.bench import bench_vector, format_vector_table
 
         rows_vector = bench_vector(repeats=args.repeats)
         print(format_vector_table(rows_vector))
-        if args.json:
-            from agents.commands import write_json
-
-            write_json(Path(args.json), {"bench": "vector", "rows": rows_vector})
-        return 0
-    if args.what == "koopman":
-        from agents.commands import cmd_bench_koopman
+        document = {"bench": "vector", "rows": rows_vector}
+    else:
+        from agents.experiments.bench import bench_koopman, format_koopman_table
 
         if not args.model:
             raise ValueError("softarm bench koopman needs --model MODEL")
-        return cmd_bench_koopman(args)
-    raise SystemExit(f"unknown benchmark {args.what!r}")
+        document = bench_koopman(Path(args.model), repeats=args.repeats)
+        print(format_koopman_table(document))
+    if args.json:
+        write_json(Path(args.json), document)
+    return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="softarm", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def register(sub: Any) -> None:
+    """Add demo, shapes, collect and bench to the ``softarm`` parser."""
     demo = sub.add_parser("demo", help="an episode on each letter task, written as GIFs")
     demo.add_argument("--out", default="results/demo")
     demo.add_argument("--steps", type=int, default=200)
@@ -182,29 +146,3 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")
     bench.set_defaults(func=cmd_bench)
-
-    _add_model_commands(sub)
-    return parser
-
-
-def _add_model_commands(sub: Any) -> None:
-    """fit / validate / evaluate / reproduce (see agents.commands)."""
-    from agents import commands
-
-    commands.register(sub)
-    from agents import ppo_commands
-
-    ppo_commands.register(sub)
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (ValueError, FileNotFoundError) as error:
-        print(f"softarm {args.command}: error: {error}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""``softarm reproduce``: the paper's pipeline end to end, with its figures and tables.
+"""The paper's pipeline end to end (``softarm reproduce``), with its figures and tables.
 
 collect (or reuse) the default-protocol data -> fit the paper's lift by EDMD ->
 validate (Eq. 11, Fig. 2) -> Koopman-MPC on the paper's tip target, C, S, U, reachable
@@ -10,17 +10,23 @@ The simulator side (``soft_shape_envs``) is imported inside the functions: impor
 
 from __future__ import annotations
 
-import json
-import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agents.evaluation import EpisodeRecord, evaluate
+from agents.experiments.bench import bench_koopman, format_koopman_table
+from agents.identification import fit_model
 from agents.koopman.validation import plot_validation, validate
-from agents.mpc.agent import KoopmanMPCAgent
+from agents.mpc.agent import KoopmanMPCAgent, load_agent
+from soft_shape_envs import ENV_ID
+from soft_shape_envs.provenance import atomic_write_text, git_commit, write_json
+from soft_shape_envs.tasks import LETTERS, get_task
+
+Log = Callable[[str], None]
 
 PAPER = {
     "min_mean_rmse_m": 6.78e-4,
@@ -31,13 +37,8 @@ PAPER = {
 }
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+def _quiet(message: str) -> None:
+    """The default log: nothing."""
 
 
 def reachable_targets(n_shapes: int, n_tips: int, seed: int) -> dict[str, Any]:
@@ -69,22 +70,20 @@ def _run(agent: KoopmanMPCAgent, **env_kwargs: Any) -> tuple[EpisodeRecord, dict
 
     import soft_shape_envs  # noqa: F401
 
-    env = gym.make("SoftArmShape-v0", **env_kwargs)
+    env = gym.make(ENV_ID, **env_kwargs)
     agent.reset_stats()
     [record] = evaluate(agent, env, seeds=[0])
     env.close()
     return record, dict(agent.stats)
 
 
-def run_tasks(model_path: Path, n_reachable: int = 3) -> list[dict[str, Any]]:
+def run_tasks(model_path: Path, n_reachable: int = 3, log: Log = _quiet) -> list[dict[str, Any]]:
     """Koopman-MPC on every task of the paper plus reachable shapes and tip targets."""
-    agent = KoopmanMPCAgent.load(model_path, max_torque_density=1000.0)
+    agent = load_agent(model_path, max_torque_density=1000.0)
     rows: list[dict[str, Any]] = []
     cases: list[tuple[str, str, dict[str, Any]]] = [
-        ("tip [0.1, 0.2, 0.3]", "tip", {"target": "tip"}),
-        ("C", "shape", {"target": "C"}),
-        ("S", "shape", {"target": "S"}),
-        ("U", "shape", {"target": "U"}),
+        ("tip [0.1, 0.2, 0.3]", get_task("tip").kind, {"target": "tip"}),
+        *((letter, get_task(letter).kind, {"target": letter}) for letter in LETTERS),
     ]
     reachable = reachable_targets(n_reachable, n_reachable, seed=1)
     for k, points in enumerate(reachable["shapes"]):
@@ -108,7 +107,7 @@ def run_tasks(model_path: Path, n_reachable: int = 3) -> list[dict[str, Any]]:
                 "wall_s": time.perf_counter() - start,
             }
         )
-        print(
+        log(
             f"  {name}: final {record.final_error_m * 100:.3f} cm, at 0.5 s "
             f"{record.error_at_0p5s_m * 100:.2f} cm, solve {stats['solve_ms_median']:.2f} ms"
         )
@@ -142,7 +141,7 @@ def plot_figures(rows: list[dict[str, Any]], out_dir: Path, suffix: str = "") ->
     paths.append(out_dir / f"fig3_tip{suffix}.png")
     figure.savefig(paths[-1])
 
-    letters = [row for row in rows if row["task"] in ("C", "S", "U")]
+    letters = [row for row in rows if row["task"] in LETTERS]
     figure = Figure(figsize=(4 * len(letters), 4), dpi=100)
     for k, row in enumerate(letters):
         ax = figure.add_subplot(1, len(letters), k + 1, projection="3d")
@@ -182,8 +181,6 @@ def plot_figures(rows: list[dict[str, Any]], out_dir: Path, suffix: str = "") ->
 
 def write_report(document: dict[str, Any], path: Path) -> None:
     """``reproduce.md``: the paper's figures beside ours (generated, never hand-edited)."""
-    from soft_shape_envs.dataset import atomic_write_text
-
     val = document["validation"]
     lines = [
         "# Reproduction of Singh, Sun & Zhao (ACC 2023)",
@@ -243,29 +240,47 @@ def _cell(row: dict[str, Any]) -> str:
 
 
 def reproduce(
-    out_dir: Path, data_dir: Path, model_path: Path, bench: bool = True
+    out_dir: Path,
+    data_dir: Path,
+    model_path: Path,
+    bench: bool = True,
+    log: Log = _quiet,
+    n_reachable: int = 3,
 ) -> dict[str, Any]:
-    """Run the whole pipeline; returns the JSON document also written to ``out_dir``."""
-    from agents.commands import fit_model
+    """Run the whole pipeline; returns the JSON document also written to ``out_dir``.
+
+    Args:
+        out_dir: ``reproduce.md``, ``reproduce.json`` and the figures.
+        data_dir: the paper-protocol dataset (collected if missing, resumed if partial);
+            the strain lift's datasets go beside it (:data:`STRAIN_DATA`).
+        model_path: the paper-lift model file (written); the strain model is written
+            beside it as ``<stem>_strain.npz``.
+        bench: time Table II (``bench_koopman.json``).
+        log: called with each progress line (``print`` in ``softarm reproduce``).
+        n_reachable: reachable shapes, large shapes and tip targets each.
+    """
     from soft_shape_envs.collect import CollectionProtocol, collect
     from soft_shape_envs.config import RodConfig
-    from soft_shape_envs.dataset import atomic_write_text, load_split
+    from soft_shape_envs.dataset import load_split
+
+    def progress(done: int, total: int, eta_s: float) -> None:
+        log(f"  trajectories {done}/{total}, ETA {eta_s:.0f} s")
 
     start = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = CollectionProtocol()
-    print(f"1/6 data: {data_dir} (collected if missing, resumed if partial)")
-    collect(data_dir, RodConfig(), protocol, seed=0, progress=_progress)
-    print(f"2/6 fit the paper's lift: {model_path}")
+    log(f"1/6 data: {data_dir} (collected if missing, resumed if partial)")
+    collect(data_dir, RodConfig(), protocol, seed=0, progress=progress)
+    log(f"2/6 fit the paper's lift: {model_path}")
     model = fit_model([data_dir], "paper")
     model.save(model_path)
-    print("3/6 validate")
+    log("3/6 validate")
     report = validate(model, load_split(data_dir, "val"))
     plot_validation(report, out_dir / "fig2_validation.png")
-    print("4/6 control with the paper's lift")
-    rows = run_tasks(model_path)
+    log("4/6 control with the paper's lift")
+    rows = run_tasks(model_path, n_reachable, log)
     plot_figures(rows, out_dir)
-    print("5/6 beyond the paper: the strain lift")
+    log("5/6 beyond the paper: the strain lift")
     strain_dirs = []
     for name, amplitude, seed in STRAIN_DATA:
         strain_dir = data_dir.parent / name
@@ -276,32 +291,21 @@ def reproduce(
             n_train=10,
             n_val=2,
         )
-        collect(strain_dir, RodConfig(), strain_protocol, seed=seed, progress=_progress)
+        collect(strain_dir, RodConfig(), strain_protocol, seed=seed, progress=progress)
         strain_dirs.append(strain_dir)
     strain_model_path = model_path.with_name(model_path.stem + "_strain.npz")
     fit_model(strain_dirs, "strain").save(strain_model_path)
-    strain_rows = run_tasks(strain_model_path)
+    strain_rows = run_tasks(strain_model_path, n_reachable, log)
     plot_figures(strain_rows, out_dir, suffix="_strain")
     table = ""
     if bench:
-        print("6/6 Table II timing")
-        import argparse
-        import contextlib
-        import io
-
-        from agents.commands import cmd_bench_koopman
-
-        buffer = io.StringIO()
-        with contextlib.redirect_stdout(buffer):
-            cmd_bench_koopman(
-                argparse.Namespace(
-                    model=str(model_path), repeats=7, json=str(out_dir / "bench_koopman.json")
-                )
-            )
-        table = buffer.getvalue()
-        print(table)
+        log("6/6 Table II timing")
+        timing = bench_koopman(model_path, repeats=7)
+        write_json(out_dir / "bench_koopman.json", timing)
+        table = format_koopman_table(timing) + "\n"
+        log(table)
     document = {
-        "commit": _commit(),
+        "commit": git_commit(),
         "protocol": protocol.__dict__,
         "validation": {k: v for k, v in report.items() if k != "trajectories"},
         "validation_per_trajectory_mean_rmse_m": [t["mean_rmse_m"] for t in report["trajectories"]],
@@ -310,12 +314,6 @@ def reproduce(
         "bench": table,
         "wall_s": time.perf_counter() - start,
     }
-    atomic_write_text(
-        out_dir / "reproduce.json", json.dumps(document, indent=1, default=float) + "\n"
-    )
+    write_json(out_dir / "reproduce.json", document, indent=1)
     write_report(document, out_dir / "reproduce.md")
     return document
-
-
-def _progress(done: int, total: int, eta_s: float) -> None:
-    print(f"  trajectories {done}/{total}, ETA {eta_s:.0f} s", flush=True)

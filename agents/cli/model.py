@@ -1,0 +1,133 @@
+"""``softarm`` subcommands of the Koopman pipeline: fit, validate, evaluate, reproduce."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.koopman.lifts import LIFTS
+from agents.registry import AGENTS
+from soft_shape_envs.tasks import TASK_NAMES
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from agents.identification import fit_model
+
+    start = time.perf_counter()
+    model = fit_model([Path(d) for d in args.data], args.lift, args.delays, args.ridge)
+    trajectories = model.metadata["dataset"]["n_train"]
+    model.save(Path(args.out))
+    eigen = model.metadata.get("spectral_radius", float("nan"))
+    print(
+        f"fitted {model.n_features}-dim {args.lift} model on {trajectories} trajectories in "
+        f"{time.perf_counter() - start:.2f} s; spectral radius of A {eigen:.6f} -> {args.out}"
+    )
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from agents.koopman.edmd import KoopmanModel
+    from agents.koopman.validation import plot_validation, validate
+    from soft_shape_envs.dataset import load_split
+    from soft_shape_envs.provenance import write_json
+
+    model = KoopmanModel.load(Path(args.model))
+    report = validate(model, load_split(Path(args.data), "val"))
+    report["model"] = str(args.model)
+    report["data"] = str(args.data)
+    if args.json:
+        write_json(Path(args.json), report)
+    if args.figure:
+        plot_validation(report, Path(args.figure))
+    print(
+        f"Eq. 11 mean RMSE over {report['n_trajectories']} validation trajectories: "
+        f"min {report['min_mean_rmse_m']:.3e} m, max {report['max_mean_rmse_m']:.3e} m "
+        f"(paper: 6.78e-04 / 3.50e-03); at the 25-step horizon "
+        f"{report['horizon_rmse_m']:.3e} m; per point [mm] "
+        + " ".join(f"{v:.2f}" for v in report["point_rmse_mm"])
+    )
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from agents.experiments.evaluate import evaluate_agent, format_summary, parse_target
+    from soft_shape_envs.provenance import write_json
+
+    document = evaluate_agent(
+        args.agent,
+        parse_target(args.target),
+        model=args.model,
+        tip_target=[float(v) for v in args.tip_target.split(",")] if args.tip_target else None,
+        episodes=args.episodes,
+        seed=args.seed,
+        n_elements=args.n_elements,
+        max_steps=args.max_steps,
+        task=args.target,
+    )
+    if args.json:
+        write_json(Path(args.json), document)
+    print(format_summary(document))
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from agents.experiments.reproduce import reproduce
+
+    reproduce(
+        Path(args.out),
+        Path(args.data),
+        Path(args.model),
+        bench=not args.skip_bench,
+        log=lambda line: print(line, flush=True),
+    )
+    print(f"report -> {Path(args.out) / 'reproduce.md'}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add fit, validate, evaluate and reproduce to the ``softarm`` parser."""
+    fit = sub.add_parser("fit", help="fit a Koopman model (EDMD) to a collected dataset")
+    fit.add_argument("data", nargs="+", help="one or more dataset folders")
+    fit.add_argument("--out", required=True)
+    fit.add_argument(
+        "--lift",
+        default="paper",
+        choices=list(LIFTS),
+        help="; ".join(f"{name}: {lift.description}" for name, lift in LIFTS.items()),
+    )
+    fit.add_argument("--delays", type=int, default=1)
+    fit.add_argument("--ridge", type=float, default=0.0)
+    fit.set_defaults(func=cmd_fit)
+
+    val = sub.add_parser("validate", help="open-loop validation error (Eq. 11)")
+    val.add_argument("model")
+    val.add_argument("data")
+    val.add_argument("--json")
+    val.add_argument("--figure")
+    val.set_defaults(func=cmd_validate)
+
+    ev = sub.add_parser("evaluate", help="evaluate a registered agent on a task")
+    ev.add_argument(
+        "--agent",
+        default="koopman-mpc",
+        choices=list(AGENTS),
+        help="; ".join(f"{name}: {spec.description}" for name, spec in AGENTS.items()),
+    )
+    ev.add_argument("--model", help="the agent's model file (Koopman-MPC) or run folder (PPO)")
+    ev.add_argument("--target", default="tip", help=f"{', '.join(TASK_NAMES)} or PATH.npy")
+    ev.add_argument("--tip-target", help="x,y,z [m]")
+    ev.add_argument("--episodes", type=int, default=1)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--n-elements", type=int)
+    ev.add_argument("--max-steps", type=int, help="episode length (default 300)")
+    ev.add_argument("--json")
+    ev.set_defaults(func=cmd_evaluate)
+
+    rep = sub.add_parser("reproduce", help="the paper end to end: data, fit, validate, control")
+    rep.add_argument("--out", default="results")
+    rep.add_argument("--data", default="data/step_a40")
+    rep.add_argument("--model", default="models/koopman.npz")
+    rep.add_argument("--skip-bench", action="store_true")
+    rep.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,112 @@
+"""One registered agent on one task: the document behind ``softarm evaluate``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation import evaluate, summarise
+from agents.registry import make_agent
+from soft_shape_envs import ENV_ID
+from soft_shape_envs.tasks import TASK_NAMES
+
+Target = str | np.ndarray
+
+
+def parse_target(text: str) -> Target:
+    """A task name of the task table, or a ``.npy`` file of (5, 3) tracking points [m]."""
+    if text in TASK_NAMES:
+        return text
+    path = Path(text)
+    if path.suffix != ".npy":
+        raise ValueError(f"--target must be {', '.join(TASK_NAMES)} or a (5, 3) .npy file: {text}")
+    points = np.load(path, allow_pickle=False)
+    if points.shape != (5, 3):
+        raise ValueError(f"{path}: target points must have shape (5, 3), got {points.shape}")
+    return points
+
+
+def evaluate_agent(
+    agent: str,
+    target: Target,
+    model: Path | str | None = None,
+    tip_target: Sequence[float] | None = None,
+    episodes: int = 1,
+    seed: int = 0,
+    n_elements: int | None = None,
+    max_steps: int | None = None,
+    task: str | None = None,
+) -> dict[str, Any]:
+    """Run the registered ``agent`` for ``episodes`` episodes from reset seeds
+    ``seed, seed + 1, ...``.
+
+    Args:
+        agent: a name of :data:`agents.registry.AGENTS`.
+        target: a task name or (5, 3) tracking points [m].
+        model: the agent's model file or run folder, if it needs one.
+        tip_target: the tip set point [m] of the tip task.
+        episodes: evaluation episodes.
+        seed: first reset seed.
+        n_elements: rod elements (default: the env's 50).
+        max_steps: episode length (default: the env's 300).
+        task: the task's label in the document (default: the name, or ``"custom"``).
+
+    Returns:
+        JSON-ready: the agent, task, model, env kwargs, :func:`agents.evaluation.summarise`
+        of the episodes (plus ``solve_ms_median`` / ``solve_ms_p95`` /
+        ``solver_failures`` for agents that time a solver) and ``episodes_detail``.
+    """
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+
+    kwargs: dict[str, Any] = {"target": target}
+    if tip_target is not None:
+        kwargs["tip_target"] = tuple(float(v) for v in tip_target)
+    if n_elements:
+        kwargs["n_elements"] = n_elements
+    if max_steps:
+        kwargs["max_episode_steps"] = max_steps
+    env = gym.make(ENV_ID, **kwargs)
+    try:
+        max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+        predictor = make_agent(agent, model, max_torque, seed=seed)
+        records = evaluate(predictor, env, seeds=[seed + i for i in range(episodes)])
+    finally:
+        env.close()
+    summary = summarise(records)
+    stats = getattr(predictor, "stats", None)
+    if stats is not None:
+        summary["solve_ms_median"] = stats["solve_ms_median"]
+        summary["solve_ms_p95"] = stats["solve_ms_p95"]
+        summary["solver_failures"] = stats["failures"]
+    return {
+        "agent": agent,
+        "task": task or (target if isinstance(target, str) else "custom"),
+        "model": None if model is None else str(model),
+        "env_kwargs": {
+            k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in kwargs.items()
+        },
+        **summary,
+        "episodes_detail": [r.to_dict() for r in records],
+    }
+
+
+def format_summary(document: dict[str, Any]) -> str:
+    """The one line ``softarm evaluate`` prints."""
+    t1 = document["time_to_1cm_s"]
+    line = (
+        f"{document['agent']} on {document['task']}: final error "
+        f"{document['final_error_m'] * 100:.3f} cm (+- {document['final_error_m_std'] * 100:.3f}), "
+        f"at 0.5 s {document['error_at_0p5s_m'] * 100:.2f} cm, time to 1 cm "
+        f"{'never' if t1 is None else f'{t1:.2f} s'}, success {document['success_rate']:.2f}"
+    )
+    if "solve_ms_median" in document:
+        line += (
+            f", solve {document['solve_ms_median']:.2f} ms median / "
+            f"{document['solve_ms_p95']:.2f} ms p95"
+        )
+    return line

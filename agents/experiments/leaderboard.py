@@ -1,0 +1,318 @@
+"""The leaderboard: Koopman-MPC against SB3 PPO, zero and random actions.
+
+Every agent runs through the one evaluator (:func:`agents.evaluation.evaluate`) on
+the same env (``SoftArmShape-v0`` with the same kwargs) and the same reset seeds.
+Per (task, agent) the leaderboard reports:
+
+- final tracking error [m] and success rate as mean +- std and as the interquartile
+  mean (IQM, the mean of the middle 50 %; Agarwal et al., "Deep RL at the Edge of the
+  Statistical Precipice", NeurIPS 2021) with a percentile-bootstrap 95 % CI;
+- the ``softarm evaluate`` figures (error at 0.5 s, time to 1 cm, return, control
+  compute per step);
+- the training budget: identification samples for Koopman-MPC, env steps for PPO, and
+  training wall-clock where known.
+
+The statistical unit is a run: an agent's score on a task is the mean over its
+evaluation episodes, and PPO has one run per training seed, so its spread and CI
+reflect training-seed variability. An agent with a single run (Koopman-MPC, zero,
+random) uses its episodes as the units instead (with deterministic agents on fixed
+targets those are identical and the CI collapses to the value).
+
+Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
+``leaderboard.json`` and the figures ``final_error.png``, ``learning_curves.png``,
+``final_shapes.png``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from agents.evaluation import evaluate
+from agents.experiments.report import (
+    GENERATED_HEADER,
+    format_csv,
+    format_markdown,
+    plot_final_errors,
+    plot_final_shapes,
+    plot_learning_curves,
+)
+from agents.experiments.statistics import (
+    ROW_FIELDS,
+    AgentRun,
+    aggregate,
+    equal_sample_comparison,
+    koopman_training_samples,
+)
+from agents.koopman.lifts import lift_of
+from agents.registry import AGENTS, make_agent
+from soft_shape_envs import ENV_ID
+from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
+from soft_shape_envs.tasks import BENCHMARK_TASKS
+
+LEADERBOARD_FORMAT = "softarm-leaderboard"
+LEADERBOARD_FORMAT_VERSION = 1
+
+
+def koopman_agent_name(metadata: Mapping[str, Any]) -> str:
+    """Leaderboard name of a Koopman-MPC row: one per lift (the lift registry's)."""
+    return lift_of(metadata).agent_name
+
+
+def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
+    dataset = metadata.get("dataset") or {}
+    for source in (metadata, dataset):
+        for key in ("fit_wall_clock_s", "wall_clock_s"):
+            if source.get(key) is not None:
+                return float(source[key])
+    return None
+
+
+def _evaluate_task(
+    task: str,
+    koopman_models: Sequence[Path],
+    ppo_dirs: Sequence[Path],
+    seeds: Sequence[int],
+    env_kwargs: Mapping[str, Any],
+    random_seed: int,
+) -> list[AgentRun]:
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+
+    env = gym.make(ENV_ID, target=task, **env_kwargs)
+    max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+    runs: list[AgentRun] = []
+    try:
+        for koopman_model in koopman_models:
+            koopman = make_agent("koopman-mpc", koopman_model, max_torque)
+            metadata = koopman.model.metadata  # type: ignore[attr-defined]
+            runs.append(
+                AgentRun(
+                    agent=koopman_agent_name(metadata),
+                    task=task,
+                    run=Path(koopman_model).name,
+                    records=evaluate(koopman, env, seeds),
+                    source=str(koopman_model),
+                    training_samples=koopman_training_samples(metadata),
+                    training_samples_kind="identification samples",
+                    training_wall_clock_s=_koopman_wall_clock(metadata),
+                )
+            )
+        for directory in ppo_dirs:
+            agent = make_agent("ppo", directory, max_torque)
+            info = agent.run_info  # type: ignore[attr-defined]
+            trained_on = (info.get("config") or {}).get("target")
+            if trained_on is not None and trained_on != task:
+                raise ValueError(
+                    f"{directory}: PPO run trained on task {trained_on!r}, not {task!r}"
+                )
+            trained_kwargs = (info.get("config") or {}).get("env_kwargs") or {}
+            differing = sorted(
+                key
+                for key in (set(trained_kwargs) | set(env_kwargs)) - {"max_episode_steps"}
+                if trained_kwargs.get(key) != env_kwargs.get(key)
+            )
+            if differing:
+                warnings.warn(
+                    f"{directory}: PPO was trained with env kwargs {trained_kwargs}, evaluated "
+                    f"with {dict(env_kwargs)} (they differ in {differing})",
+                    stacklevel=2,
+                )
+            runs.append(
+                AgentRun(
+                    agent="ppo",
+                    task=task,
+                    run=Path(directory).name,
+                    records=evaluate(agent, env, seeds),
+                    source=str(directory),
+                    training_samples=(info.get("budget") or {}).get("env_steps"),
+                    training_samples_kind="env steps",
+                    training_wall_clock_s=info.get("wall_clock_s"),
+                    learning_curve=list(info.get("learning_curve") or []),
+                )
+            )
+        for name in ("zero", "random"):
+            predictor = make_agent(name, None, max_torque, seed=random_seed)
+            runs.append(
+                AgentRun(
+                    agent=name,
+                    task=task,
+                    run=name,
+                    records=evaluate(predictor, env, seeds),
+                    training_samples=0,
+                    training_samples_kind="none",
+                    training_wall_clock_s=0.0,
+                )
+            )
+    finally:
+        env.close()
+    return runs
+
+
+def train_missing_runs(
+    ppo_root: Path | str,
+    tasks: Sequence[str],
+    n_seeds: int,
+    timesteps: int,
+    n_envs: int,
+    env_kwargs: Mapping[str, Any] | None = None,
+    log: Callable[[str], None] | None = None,
+    **train_options: Any,
+) -> list[Path]:
+    """Train the PPO runs ``ppo_root/<task>/seed_<s>`` that hold no model yet.
+
+    Args:
+        ppo_root: holds ``<task>/seed_<s>/`` run folders.
+        tasks: the tasks to fill.
+        n_seeds: training seeds ``0 .. n_seeds - 1`` per task.
+        timesteps: training budget of each new run [env steps].
+        n_envs: parallel arms per run.
+        env_kwargs: extra ``gym.make`` kwargs.
+        log: called with one line per run before it trains.
+        train_options: passed to :func:`agents.ppo.training.train_ppo`.
+
+    Returns:
+        The run folders trained by this call.
+    """
+    from agents.ppo.run import MODEL_FILE
+    from agents.ppo.training import train_ppo
+
+    trained = []
+    for task in tasks:
+        for seed in range(n_seeds):
+            directory = Path(ppo_root) / task / f"seed_{seed}"
+            if (directory / MODEL_FILE).is_file():
+                continue
+            if log is not None:
+                log(f"training PPO {task} seed {seed} -> {directory}")
+            train_ppo(
+                task,
+                timesteps,
+                seed,
+                n_envs,
+                directory,
+                env_kwargs=dict(env_kwargs or {}),
+                **train_options,
+            )
+            trained.append(directory)
+    return trained
+
+
+def run_leaderboard(
+    out_dir: Path | str,
+    koopman_model: Path | str | Sequence[Path | str] | None,
+    ppo_dirs: Mapping[str, Sequence[Path | str]],
+    tasks: Sequence[str] = BENCHMARK_TASKS,
+    seeds: Sequence[int] = (0,),
+    env_kwargs: Mapping[str, Any] | None = None,
+    random_seed: int = 0,
+    n_bootstrap: int = 2000,
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Evaluate every agent on every task and write the leaderboard files.
+
+    Args:
+        out_dir: folder for ``leaderboard.{md,csv,json}`` and the figures.
+        koopman_model: fitted Koopman model file(s) (``None``: no Koopman-MPC rows); a
+            strain-lift model gets its own ``koopman-mpc-strain`` rows.
+        ppo_dirs: task -> PPO run folders (one per training seed; see
+            :func:`agents.ppo.run.run_dirs`). A task without runs has no PPO row.
+        tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"`` (or ``"random"``).
+        seeds: reset seeds of the evaluation episodes (the same for every agent).
+        env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
+        random_seed: seed of the random-action baseline.
+        n_bootstrap: bootstrap resamples of the 95 % CIs.
+        plots: write the figures.
+
+    Returns:
+        The ``leaderboard.json`` document.
+    """
+    out = Path(out_dir)
+    env_kwargs = dict(env_kwargs or {})
+    if not seeds:
+        raise ValueError("seeds must name at least one evaluation episode")
+    unknown = [task for task in ppo_dirs if task not in tasks]
+    if unknown:
+        raise ValueError(f"ppo_dirs has tasks {unknown} that are not in tasks {list(tasks)}")
+    if koopman_model is None:
+        models: list[Path] = []
+    elif isinstance(koopman_model, (str, Path)):
+        models = [Path(koopman_model)]
+    else:
+        models = [Path(m) for m in koopman_model]
+    start = time.perf_counter()
+    runs: list[AgentRun] = []
+    for task in tasks:
+        dirs = [Path(d) for d in ppo_dirs.get(task, [])]
+        runs += _evaluate_task(task, models, dirs, seeds, env_kwargs, random_seed)
+    rows = []
+    for task in tasks:
+        for agent in AGENTS:  # the registry's order
+            group = [r for r in runs if r.task == task and r.agent == agent]
+            if group:
+                rows.append(aggregate(group, n_bootstrap))
+    unregistered = sorted({r.agent for r in runs} - set(AGENTS))
+    if unregistered:  # a row must never be dropped silently
+        raise ValueError(f"runs of unregistered agents {unregistered}; registered: {list(AGENTS)}")
+
+    def sample_counts(agent: str) -> list[int]:
+        counts = {r.training_samples for r in runs if r.agent == agent}
+        return sorted(c for c in counts if c is not None)
+
+    ppo_steps = sample_counts("ppo")
+    koopman_samples = sorted(
+        set(sample_counts("koopman-mpc") + sample_counts("koopman-mpc-strain"))
+    )
+    document: dict[str, Any] = {
+        "format": LEADERBOARD_FORMAT,
+        "format_version": LEADERBOARD_FORMAT_VERSION,
+        "generated_by": GENERATED_HEADER,
+        "commit": git_commit(),
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "versions": package_versions(),
+        "config": {
+            "env_id": ENV_ID,
+            "env_kwargs": env_kwargs,
+            "tasks": list(tasks),
+            "seeds": list(seeds),
+            "koopman_model": ", ".join(str(m) for m in models) or None,
+            "ppo_dirs": {task: [str(d) for d in dirs] for task, dirs in ppo_dirs.items()},
+            "random_seed": random_seed,
+            "n_bootstrap": n_bootstrap,
+        },
+        "budget": {
+            "ppo_env_steps_per_run": ppo_steps,
+            "ppo_runs_per_task": {
+                task: sum(1 for r in runs if r.task == task and r.agent == "ppo") for task in tasks
+            },
+            "koopman_identification_samples": koopman_samples,
+        },
+        "row_fields": list(ROW_FIELDS),
+        "rows": rows,
+        "equal_samples": equal_sample_comparison(runs),
+        "runs": [run.to_dict() for run in runs],
+        "evaluation_wall_clock_s": time.perf_counter() - start,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "leaderboard.json", document, sort_keys=True)
+    atomic_write_text(out / "leaderboard.csv", format_csv(rows))
+    atomic_write_text(out / "leaderboard.md", format_markdown(document))
+    if plots:
+        plot_final_errors(rows, runs, out / "final_error.png")
+        plot_learning_curves(runs, out / "learning_curves.png")
+        plot_final_shapes(runs, out / "final_shapes.png")
+    return document
+
+
+__all__ = [
+    "GENERATED_HEADER",
+    "LEADERBOARD_FORMAT",
+    "ROW_FIELDS",
+    "koopman_agent_name",
+    "run_leaderboard",
+    "train_missing_runs",
+]

@@ -1,0 +1,71 @@
+"""Stable-Baselines3 PPO baseline: :func:`train_ppo` and :class:`PPOAgent`.
+
+Modules by seam: ``hyperparams`` (the YAML file, no torch), ``run`` (the run folder,
+no torch), ``envs`` (SB3 vector envs), ``agent`` (``PPOAgent``), ``callbacks`` and
+``training`` (``train_ppo``). The names below are imported on first use, so
+``import agents.ppo.run`` stays free of torch.
+
+Policy: SB3's ``MultiInputPolicy`` on the env's Dict observation. Its
+``CombinedExtractor`` flattens and concatenates the three Box keys, so the network
+sees the same vector a ``FlattenObservation`` + ``MlpPolicy`` pair would; keeping the
+Dict means the saved policy takes the env's own observation (single or batched from a
+vector env) with no wrapper to rebuild at ``predict`` time, ``VecNormalize`` keeps
+per-key statistics, and the GoalEnv keys stay available for HER later.
+
+A run folder written by :func:`train_ppo`:
+
+| File               | Content |
+|--------------------|---------|
+| `model.zip`        | the final SB3 PPO model |
+| `vecnormalize.pkl` | the observation (and reward) normalisation statistics at the end |
+| `run.json`         | config, budget, seed, wall-clock, versions, commit, learning curve |
+| `best/`            | `model.zip` + `vecnormalize.pkl` with the lowest evaluation error |
+| `checkpoints/`     | SB3 ``CheckpointCallback`` snapshots (with their VecNormalize) |
+| `tb/`              | TensorBoard logs (``eval/final_tracking_error_m`` is the task metric) |
+| `evaluations.npz`  | SB3 ``EvalCallback`` returns and episode lengths |
+
+Security: SB3 model zips hold pickled Python objects and ``vecnormalize.pkl`` is a
+pickle; loading either can run arbitrary code. Load only files you trust (that you
+trained yourself). The project's own formats never need pickle.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "HYPERPARAMS_PATH": "hyperparams",
+    "TASKS": "hyperparams",
+    "check_hyperparams": "hyperparams",
+    "load_hyperparams": "hyperparams",
+    "MODEL_FILE": "run",
+    "RUN_FILE": "run",
+    "RUN_FORMAT": "run",
+    "RUN_FORMAT_VERSION": "run",
+    "VECNORMALIZE_FILE": "run",
+    "PPOModelError": "run",
+    "read_run": "run",
+    "run_dirs": "run",
+    "EVAL_SEED_OFFSET": "envs",
+    "VECTOR_MODES": "run",
+    "make_env": "envs",
+    "make_native_vec_env": "envs",
+    "_vec_env": "envs",
+    "PPOAgent": "agent",
+    "train_ppo": "training",
+}
+"""Public name -> the submodule that defines it."""
+
+__all__ = sorted(name for name in _EXPORTS if not name.startswith("_"))
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'agents.ppo' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"agents.ppo.{module}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,0 +1,113 @@
+"""SB3 callbacks of a PPO run: a progress bar and the tracking-error evaluation."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.vec_env import VecNormalize
+
+from agents.ppo.agent import PPOAgent
+
+
+class ProgressBar(BaseCallback):
+    """A plain tqdm bar over env steps (SB3's own needs ``rich``)."""
+
+    def __init__(self, description: str) -> None:
+        super().__init__()
+        self._description = description
+        self._bar: Any = None
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        total = self.locals["total_timesteps"] - self.model.num_timesteps
+        self._bar = tqdm(total=total, unit="step", desc=self._description, smoothing=0.1)
+
+    def _on_step(self) -> bool:
+        self._bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+class TrackingEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` that also records the final tracking error of each
+    evaluation episode (the task's metric), keeps the learning curve, logs it to
+    TensorBoard and saves the model with the lowest error (with its VecNormalize)."""
+
+    def __init__(
+        self,
+        eval_env: VecNormalize,
+        eval_freq: int,
+        n_eval_episodes: int,
+        log_path: Path,
+        best_dir: Path,
+        on_evaluation: Any,
+    ) -> None:
+        super().__init__(
+            eval_env,
+            n_eval_episodes=n_eval_episodes,
+            eval_freq=eval_freq,
+            log_path=str(log_path),
+            deterministic=True,
+            verbose=0,
+        )
+        self._final_errors: list[float] = []
+        self._best_dir = best_dir
+        self._on_evaluation = on_evaluation
+        self.best_error_m = float("inf")
+        self.curve: list[dict[str, Any]] = []
+        self.eval_time_s = 0.0
+
+    def restore(self, out: Path, curve: list[dict[str, Any]]) -> None:
+        """Continue the learning curve and ``evaluations.npz`` of a resumed run."""
+        self.curve = list(curve)
+        self.best_error_m = min((p["final_error_m"] for p in curve), default=float("inf"))
+        path = out / "evaluations.npz"
+        if not path.is_file() or not curve:
+            return
+        with np.load(path) as saved:
+            keep = saved["timesteps"] <= curve[-1]["env_steps"]
+            self.evaluations_timesteps = saved["timesteps"][keep].tolist()
+            self.evaluations_results = saved["results"][keep].tolist()
+            self.evaluations_length = saved["ep_lengths"][keep].tolist()
+            if "successes" in saved:
+                self.evaluations_successes = saved["successes"][keep].tolist()
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        super()._log_success_callback(locals_, globals_)
+        if locals_["done"]:
+            self._final_errors.append(float(locals_["info"]["tracking_error_m"]))
+
+    def _on_step(self) -> bool:
+        if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+            return True
+        self._final_errors = []
+        start = time.perf_counter()
+        continue_training = super()._on_step()
+        errors = np.array(self._final_errors)
+        point = {
+            "env_steps": int(self.num_timesteps),
+            "final_error_m": float(errors.mean()),
+            "final_error_m_std": float(errors.std()),
+            "success_rate": float(np.mean(self._is_success_buffer or [False])),
+            "episode_return": float(self.last_mean_reward),
+            "episodes": len(errors),
+        }
+        self.curve.append(point)
+        self.logger.record("eval/final_tracking_error_m", point["final_error_m"])
+        self.logger.dump(self.num_timesteps)
+        if point["final_error_m"] < self.best_error_m:
+            self.best_error_m = point["final_error_m"]
+            normalizer = self.eval_env
+            assert isinstance(normalizer, VecNormalize)
+            PPOAgent(self.model, normalizer).save(self._best_dir)  # type: ignore[arg-type]
+        self.eval_time_s += time.perf_counter() - start
+        self._on_evaluation()
+        return continue_training

@@ -1,0 +1,50 @@
+"""The PPO run folder: its file names, its record (``run.json``) and finding runs.
+
+Needs neither torch nor SB3: the leaderboard's tables and ``softarm leaderboard`` read
+run folders through this module.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+RUN_FORMAT = "softarm-ppo-run"
+RUN_FORMAT_VERSION = 1
+MODEL_FILE = "model.zip"
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+RUN_FILE = "run.json"
+VectorMode = Literal["native", "split", "subproc"]
+VECTOR_MODES: tuple[str, ...] = ("native", "split", "subproc")
+"""How a run's training envs step (``run.json``'s ``config.vector``)."""
+
+
+class PPOModelError(ValueError):
+    """A PPO model folder is missing, incomplete, corrupt or of another format."""
+
+
+def read_run(directory: Path | str) -> dict[str, Any]:
+    """The ``run.json`` of a run folder (``PPOModelError`` if missing or corrupt)."""
+    path = Path(directory) / RUN_FILE
+    if not path.is_file():
+        raise PPOModelError(f"{path}: missing run record (written by `softarm train-ppo`)")
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise PPOModelError(f"{path}: corrupt run record ({error})") from error
+    if not isinstance(document, dict) or document.get("format") != RUN_FORMAT:
+        raise PPOModelError(f"{path}: not a {RUN_FORMAT} record")
+    return document
+
+
+def run_dirs(root: Path | str, task: str) -> list[Path]:
+    """Run folders ``root/task/seed_*`` holding a model, sorted by seed."""
+    base = Path(root) / task
+    found = [d for d in base.glob("seed_*") if (d / MODEL_FILE).is_file()]
+
+    def seed_of(path: Path) -> tuple[int, str]:
+        suffix = path.name.removeprefix("seed_")
+        return (int(suffix), "") if suffix.isdigit() else (1 << 30, suffix)
+
+    return sorted(found, key=seed_of)

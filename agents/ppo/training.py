@@ -1,0 +1,378 @@
+"""``train_ppo``: one PPO run on one task, written to a run folder (resumable)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecNormalize
+
+from agents.ppo.agent import PPOAgent
+from agents.ppo.callbacks import ProgressBar, TrackingEvalCallback
+from agents.ppo.envs import (
+    _VEC_ENV_NAMES,
+    EVAL_SEED_OFFSET,
+    _vec_env,
+    make_env,
+)
+from agents.ppo.hyperparams import (
+    HYPERPARAMS_PATH,
+    TASKS,
+    _normalize_kwargs,
+    _ppo_kwargs,
+    load_hyperparams,
+)
+from agents.ppo.run import (
+    MODEL_FILE,
+    RUN_FILE,
+    RUN_FORMAT,
+    RUN_FORMAT_VERSION,
+    VECNORMALIZE_FILE,
+    VECTOR_MODES,
+    PPOModelError,
+    VectorMode,
+    read_run,
+)
+from soft_shape_envs import ENV_ID
+from soft_shape_envs.provenance import git_commit, json_ready, package_versions, write_json
+
+
+def train_ppo(
+    target: str,
+    timesteps: int,
+    seed: int,
+    n_envs: int,
+    out_dir: Path | str,
+    hyperparams: Mapping[str, Any] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    progress_bar: bool = True,
+    eval_freq: int = 10_000,
+    checkpoint_freq: int = 50_000,
+    n_eval_episodes: int | None = None,
+    hyperparams_path: Path | str = HYPERPARAMS_PATH,
+    overwrite: bool = False,
+    torch_threads: int | None = 1,
+    verbose: int = 0,
+    vector: VectorMode = "native",
+    resume: bool = False,
+) -> Path:
+    """Train SB3 PPO on one task and write a run folder (see the module docstring).
+
+    Reproducible from ``seed``: ``set_random_seed(seed)`` seeds Python, numpy and torch;
+    training env ``i`` resets with ``seed + i`` and the evaluation env with
+    ``seed + EVAL_SEED_OFFSET``. (``SubprocVecEnv`` runs are reproducible too: each
+    worker steps only its own env.)
+
+    Args:
+        target: the task, ``"tip"``, ``"C"``, ``"S"``, ``"U"`` or ``"random"``.
+        timesteps: training budget in env steps (rounded up to whole rollouts of
+            ``n_steps * n_envs``).
+        seed: the run's seed.
+        n_envs: parallel envs (arms).
+        out_dir: the run folder (created).
+        hyperparams: overrides merged over the task's entry of ``hyperparams_path``.
+        env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
+        progress_bar: a tqdm bar over env steps on stderr.
+        eval_freq: env steps between deterministic evaluations (the learning curve).
+        checkpoint_freq: env steps between checkpoints.
+        n_eval_episodes: episodes per evaluation; default 1 for fixed targets (env and
+            policy are deterministic, more would repeat it) and 5 for ``"random"``.
+        hyperparams_path: the YAML file of hyperparameters keyed by task.
+        overwrite: replace a model already in ``out_dir`` (otherwise ``ValueError``).
+        torch_threads: ``torch.set_num_threads`` for this process (None: leave it).
+        verbose: SB3 verbosity.
+        vector: how the ``n_envs`` training envs run: ``"native"`` (default) all arms
+            in one PyElastica memory block in this process (the env's native vector
+            env); ``"split"`` one such batched env per core in worker processes;
+            ``"subproc"`` one single env per ``SubprocVecEnv`` worker (``DummyVecEnv``
+            when ``n_envs`` is 1). Every mode gives env ``i`` the same trajectory.
+        resume: continue the run in ``out_dir`` up to ``timesteps`` env steps in all,
+            from its newest state: the final model of a complete run or the newest
+            checkpoint of an interrupted one (weights, optimiser state and
+            normalisation statistics). The task, seed, envs and hyperparameters must
+            be the run's own. The envs restart their episodes, so a resumed run is
+            reproducible from its checkpoint but not bit-identical to an
+            uninterrupted run; ``run.json`` lists every resumption.
+
+    Returns:
+        ``out_dir``.
+    """
+    if target not in TASKS:
+        raise ValueError(f"target must be one of {TASKS}, got {target!r}")
+    if vector not in VECTOR_MODES:
+        raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")
+    for name, value in (("timesteps", timesteps), ("n_envs", n_envs)):
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    for name, value in (("eval_freq", eval_freq), ("checkpoint_freq", checkpoint_freq)):
+        if value < 1:
+            raise ValueError(f"{name} must be >= 1 env steps, got {value}")
+    out = Path(out_dir)
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other: resume continues the run")
+    if (out / MODEL_FILE).exists() and not (overwrite or resume):
+        raise ValueError(
+            f"{out} already holds a trained model; pass overwrite=True (--overwrite) to "
+            f"replace it or resume=True (--resume) to train it further"
+        )
+    resolved = load_hyperparams(target, hyperparams_path, hyperparams)
+    env_kwargs = dict(env_kwargs or {})
+    if n_eval_episodes is None:
+        n_eval_episodes = 5 if target == "random" else 1
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    out.mkdir(parents=True, exist_ok=True)
+    set_random_seed(seed)
+
+    config = {
+        "env_id": ENV_ID,
+        "target": target,
+        "env_kwargs": env_kwargs,
+        "policy": "MultiInputPolicy",
+        "n_envs": n_envs,
+        "vector": vector,
+        "vec_env": _VEC_ENV_NAMES[vector] if vector != "subproc" or n_envs > 1 else "DummyVecEnv",
+        "hyperparams": resolved,
+        "hyperparams_path": str(hyperparams_path),
+        "eval_freq": eval_freq,
+        "n_eval_episodes": n_eval_episodes,
+        "checkpoint_freq": checkpoint_freq,
+        "torch_threads": torch_threads,
+    }
+    document: dict[str, Any] = {
+        "format": RUN_FORMAT,
+        "format_version": RUN_FORMAT_VERSION,
+        "status": "running",
+        "seed": seed,
+        "config": config,
+        "budget": {"timesteps": timesteps},
+        "commit": git_commit(),
+        "versions": package_versions(),
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "learning_curve": [],
+    }
+    point = _resume_point(out, config, seed, timesteps) if resume else None
+    if point is not None:
+        document = _resumed_document(out, point, config, timesteps)
+
+    normalize = _normalize_kwargs(resolved)
+    venv = _vec_env(target, env_kwargs, n_envs, seed, vector)
+    if point is None:
+        train_env = VecNormalize(venv, **normalize)
+    else:
+        train_env = VecNormalize.load(str(point.normalizer_path), venv)
+        train_env.training = True
+    eval_env = VecNormalize(
+        _vec_env(target, env_kwargs, 1, seed + EVAL_SEED_OFFSET),
+        **{**normalize, "norm_reward": False},
+        training=False,
+    )
+    start = time.perf_counter()
+    previous_wall_clock_s = point.wall_clock_s if point else 0.0
+    previous_eval_s = point.eval_wall_clock_s if point else 0.0
+    try:
+        if point is None:
+            model = PPO(
+                "MultiInputPolicy",
+                train_env,
+                seed=seed,
+                tensorboard_log=str(out / "tb"),
+                verbose=verbose,
+                device="cpu",
+                **_ppo_kwargs(resolved),
+            )
+        else:
+            model = PPO.load(
+                point.model_path,
+                env=train_env,
+                device="cpu",
+                tensorboard_log=str(out / "tb"),
+                verbose=verbose,
+            )
+        start_steps = int(model.num_timesteps)
+
+        def write_progress() -> None:
+            document["learning_curve"] = list(evaluation.curve)
+            document["wall_clock_s"] = previous_wall_clock_s + time.perf_counter() - start
+            write_json(out / RUN_FILE, document, sort_keys=True)
+
+        evaluation = TrackingEvalCallback(
+            eval_env,
+            eval_freq=max(eval_freq // n_envs, 1),
+            n_eval_episodes=n_eval_episodes,
+            log_path=out,
+            best_dir=out / "best",
+            on_evaluation=write_progress,
+        )
+        if point is not None:
+            evaluation.restore(out, point.curve)
+        callbacks: list[BaseCallback] = [
+            evaluation,
+            CheckpointCallback(
+                save_freq=max(checkpoint_freq // n_envs, 1),
+                save_path=str(out / "checkpoints"),
+                name_prefix="ppo",
+                save_vecnormalize=True,
+            ),
+        ]
+        if progress_bar:
+            callbacks.append(ProgressBar(f"PPO {target} seed {seed}"))
+        model.learn(
+            total_timesteps=timesteps - start_steps,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=point is None,
+        )
+        wall_clock_s = time.perf_counter() - start
+        PPOAgent(model, train_env).save(out)
+    finally:
+        train_env.close()
+        eval_env.close()
+
+    final = _final_evaluation(out, target, env_kwargs, seed, n_eval_episodes)
+    # An EvalCallback evaluation at the last env step runs before the last rollout's
+    # update; the final point is the saved model, evaluated by the project's evaluator.
+    curve = [p for p in evaluation.curve if p["env_steps"] != model.num_timesteps]
+    curve.append({"env_steps": int(model.num_timesteps), **final["curve_point"], "final": True})
+    train_s = wall_clock_s - evaluation.eval_time_s
+    trained_steps = model.num_timesteps - start_steps
+    document.update(
+        status="complete",
+        wall_clock_s=previous_wall_clock_s + wall_clock_s,
+        eval_wall_clock_s=previous_eval_s + evaluation.eval_time_s,
+        env_steps_per_s=trained_steps / train_s if train_s > 0 else None,
+        learning_curve=curve,
+        final_evaluation=final["summary"],
+    )
+    document["budget"]["env_steps"] = int(model.num_timesteps)
+    write_json(out / RUN_FILE, document, sort_keys=True)
+    return out
+
+
+_RESUME_KEYS = ("env_id", "target", "env_kwargs", "policy", "n_envs", "vector", "hyperparams")
+"""Config entries a resumed run must share with the run it continues."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _ResumePoint:
+    """The newest saved state of a run folder and the run's record up to it."""
+
+    env_steps: int
+    model_path: Path
+    normalizer_path: Path
+    document: dict[str, Any]
+    curve: list[dict[str, Any]]
+    wall_clock_s: float
+    eval_wall_clock_s: float
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as JSON would give it back (tuples become lists, and so on)."""
+    return json.loads(json.dumps(json_ready(value)))
+
+
+def _resume_point(out: Path, config: Mapping[str, Any], seed: int, timesteps: int) -> _ResumePoint:
+    """Find what :func:`train_ppo` resumes from, checking that the call matches the run."""
+    previous = read_run(out)
+    if previous.get("seed") != seed:
+        raise ValueError(f"{out}: the run was trained with seed {previous.get('seed')}, not {seed}")
+    for key in _RESUME_KEYS:
+        theirs, ours = _plain(previous["config"].get(key)), _plain(config[key])
+        if theirs != ours:
+            raise ValueError(
+                f"{out}: cannot resume with another {key}: the run has {theirs!r}, "
+                f"this call {ours!r}"
+            )
+    candidates: list[tuple[int, Path, Path]] = []
+    if previous.get("status") == "complete":
+        model, normalizer = out / MODEL_FILE, out / VECNORMALIZE_FILE
+        if model.is_file() and normalizer.is_file():
+            candidates.append((int(previous["budget"]["env_steps"]), model, normalizer))
+    for model in (out / "checkpoints").glob("ppo_*_steps.zip"):
+        label = model.stem.split("_")[1]
+        normalizer = model.with_name(f"ppo_vecnormalize_{label}_steps.pkl")
+        if label.isdigit() and normalizer.is_file():
+            candidates.append((int(label), model, normalizer))
+    if not candidates:
+        raise PPOModelError(
+            f"{out}: nothing to resume from: no {MODEL_FILE} of a complete run and no "
+            f"checkpoints/ppo_<steps>_steps.zip with its ppo_vecnormalize_<steps>_steps.pkl"
+        )
+    steps, model, normalizer = max(candidates)
+    if steps >= timesteps:
+        raise ValueError(
+            f"{out}: already trained for {steps} env steps; pass more timesteps than that to "
+            f"train further"
+        )
+    curve = []
+    for entry in previous.get("learning_curve", []):
+        if entry["env_steps"] <= steps:
+            curve.append({k: v for k, v in entry.items() if k != "final"})
+    return _ResumePoint(
+        env_steps=steps,
+        model_path=model,
+        normalizer_path=normalizer,
+        document=previous,
+        curve=curve,
+        wall_clock_s=float(previous.get("wall_clock_s") or 0.0),
+        eval_wall_clock_s=float(previous.get("eval_wall_clock_s") or 0.0),
+    )
+
+
+def _resumed_document(
+    out: Path, point: _ResumePoint, config: Mapping[str, Any], timesteps: int
+) -> dict[str, Any]:
+    """The run record of a resumed run: the previous one, marked running again."""
+    document = dict(point.document)
+    resumptions = list(document.get("resumed", []))
+    resumptions.append(
+        {
+            "from_env_steps": point.env_steps,
+            "from": point.model_path.relative_to(out).as_posix(),
+            "commit": git_commit(),
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
+    )
+    document.update(
+        status="running",
+        config=dict(config),
+        budget={"timesteps": timesteps},
+        learning_curve=list(point.curve),
+        resumed=resumptions,
+        versions=package_versions(),
+    )
+    document.pop("final_evaluation", None)
+    return document
+
+
+def _final_evaluation(
+    out: Path, target: str, env_kwargs: Mapping[str, Any], seed: int, episodes: int
+) -> dict[str, Any]:
+    """Evaluate the saved model through ``PPOAgent.load`` and the project's evaluator."""
+    from agents.evaluation import evaluate, summarise
+
+    agent = PPOAgent.load(out)
+    env = make_env(target, env_kwargs)
+    try:
+        seeds = [seed + EVAL_SEED_OFFSET + i for i in range(episodes)]
+        records = evaluate(agent, env, seeds)
+    finally:
+        env.close()
+    summary = summarise(records)
+    return {
+        "summary": summary,
+        "curve_point": {
+            "final_error_m": summary["final_error_m"],
+            "final_error_m_std": summary["final_error_m_std"],
+            "success_rate": summary["success_rate"],
+            "episode_return": summary["episode_return"],
+            "episodes": summary["episodes"],
+        },
+    }

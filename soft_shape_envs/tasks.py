@@ -1,0 +1,77 @@
+"""The task table: every named task, its tracked points and where it is used by default.
+
+The one place the task names are written out. The env (``target=`` names), the
+``softarm`` choices, the evaluator, the PPO hyperparameter file's keys, the
+leaderboard and ``reproduce`` all read this table. Adding a letter is one curve in
+``soft_shape_envs.shapes.LETTER_CURVES`` (then ``softarm shapes`` fits it) and one
+:class:`Task` row here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+TaskKind = Literal["tip", "shape"]
+
+TIP_TRACKED_POINTS = (5,)
+"""Tracking-point indices a tip task scores (0 is the fixed base)."""
+SHAPE_TRACKED_POINTS = (1, 2, 3, 4, 5)
+"""Tracking-point indices a shape task scores."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One named task.
+
+    Attributes:
+        name: the ``target=`` name of ``SoftArmShape-v0``.
+        kind: ``"tip"`` tracks the tip only; ``"shape"`` tracks points 1..5.
+        description: one line for ``--help`` and the README.
+        letter: a letter reference (``data/letters.json`` holds its action).
+        benchmark: on the leaderboard by default.
+    """
+
+    name: str
+    kind: TaskKind
+    description: str
+    letter: bool = False
+    benchmark: bool = True
+
+    @property
+    def tracked_points(self) -> tuple[int, ...]:
+        """Tracking-point indices the task scores (0 is the fixed base)."""
+        return TIP_TRACKED_POINTS if self.kind == "tip" else SHAPE_TRACKED_POINTS
+
+
+TASKS: dict[str, Task] = {
+    task.name: task
+    for task in (
+        Task("tip", "tip", "the tip to a set point (default the paper's [0.1, 0.2, 0.3] m)"),
+        Task("C", "shape", "the letter C: an arc turning 135 deg", letter=True),
+        Task("S", "shape", "the letter S: two opposite arcs of 90 deg", letter=True),
+        Task("U", "shape", "an inverted U: a half circle", letter=True),
+        Task(
+            "random",
+            "shape",
+            "the steady state of a random constant action, new each reset",
+            benchmark=False,
+        ),
+    )
+}
+"""The named tasks, in the order tables list them."""
+
+TASK_NAMES = tuple(TASKS)
+"""``("tip", "C", "S", "U", "random")``: every named task."""
+LETTERS = tuple(name for name, task in TASKS.items() if task.letter)
+"""``("C", "S", "U")``: the letter references."""
+BENCHMARK_TASKS = tuple(name for name, task in TASKS.items() if task.benchmark)
+"""``("tip", "C", "S", "U")``: the leaderboard's default tasks."""
+
+
+def get_task(name: str) -> Task:
+    """The task ``name`` (``ValueError`` listing the task names)."""
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; tasks: {', '.join(TASK_NAMES)}") from None

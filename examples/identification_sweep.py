@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.identification import fit_model
+from agents.koopman.lifts import LIFTS
 from agents.koopman.strain import STRAIN_ROWS
 from agents.koopman.validation import model_data, validate
 from soft_shape_envs.dataset import load_split
@@ -35,7 +36,7 @@ def main() -> None:
     for amplitude, (step_dir, piecewise_dir) in DATASETS.items():
         validation = load_split(Path(step_dir), "val")
         for protocol, train_dir in (("step", step_dir), ("piecewise", piecewise_dir)):
-            for lift in ("paper", "strain"):
+            for lift in LIFTS:
                 model = fit_model([Path(train_dir)], lift)
                 report = validate(model, validation)
                 strain = (

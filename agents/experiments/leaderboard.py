@@ -39,6 +39,7 @@ from agents.experiments.report import (
     plot_final_errors,
     plot_final_shapes,
     plot_learning_curves,
+    registry_order,
 )
 from agents.experiments.statistics import (
     ROW_FIELDS,
@@ -47,8 +48,8 @@ from agents.experiments.statistics import (
     equal_sample_comparison,
     koopman_training_samples,
 )
-from agents.koopman.lifts import lift_of
-from agents.registry import AGENTS, make_agent
+from agents.koopman.lifts import LIFTS, lift_of
+from agents.registry import make_agent
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tasks import BENCHMARK_TASKS
@@ -249,24 +250,21 @@ def run_leaderboard(
     for task in tasks:
         dirs = [Path(d) for d in ppo_dirs.get(task, [])]
         runs += _evaluate_task(task, models, dirs, seeds, env_kwargs, random_seed)
+    order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:
-        for agent in AGENTS:  # the registry's order
+        for agent in order:
             group = [r for r in runs if r.task == task and r.agent == agent]
             if group:
                 rows.append(aggregate(group, n_bootstrap))
-    unregistered = sorted({r.agent for r in runs} - set(AGENTS))
-    if unregistered:  # a row must never be dropped silently
-        raise ValueError(f"runs of unregistered agents {unregistered}; registered: {list(AGENTS)}")
 
     def sample_counts(agent: str) -> list[int]:
         counts = {r.training_samples for r in runs if r.agent == agent}
         return sorted(c for c in counts if c is not None)
 
     ppo_steps = sample_counts("ppo")
-    koopman_samples = sorted(
-        set(sample_counts("koopman-mpc") + sample_counts("koopman-mpc-strain"))
-    )
+    koopman_agents = {lift.agent_name for lift in LIFTS.values()}
+    koopman_samples = sorted({c for agent in koopman_agents for c in sample_counts(agent)})
     document: dict[str, Any] = {
         "format": LEADERBOARD_FORMAT,
         "format_version": LEADERBOARD_FORMAT_VERSION,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -129,6 +129,15 @@ def _colour(agent: str) -> str:
     return get_agent_spec(agent).colour
 
 
+def registry_order(names: Iterable[str]) -> list[str]:
+    """``names`` once each, in the agent registry's order (``ValueError`` for a name
+    that is not registered: a row is never dropped silently)."""
+    present = set(names)
+    for name in sorted(present):
+        get_agent_spec(name)
+    return [name for name in AGENTS if name in present]
+
+
 def _save_figure(figure: Any, path: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -166,7 +175,7 @@ def plot_final_errors(
     """Final error per task and agent: IQM bars with 95 % CI, each run as a dot."""
     plt = _pyplot()
     tasks = list(dict.fromkeys(row["task"] for row in rows))
-    agents = [a for a in AGENTS if any(row["agent"] == a for row in rows)]
+    agents = registry_order(row["agent"] for row in rows)
     width = 0.8 / max(len(agents), 1)
     labelled: set[str] = set()
     figure, axis = plt.subplots(figsize=(1.8 + 1.6 * len(tasks), 3.6))
@@ -272,7 +281,7 @@ def plot_final_shapes(runs: Sequence[AgentRun], path: Path) -> None:
         task_runs = [r for r in runs if r.task == task]
         desired = np.vstack([np.zeros(3), np.asarray(task_runs[0].records[0].desired_m)])
         axis.plot(desired[:, 0], desired[:, 2], "k--o", ms=4, label="target")
-        for agent in AGENTS:
+        for agent in registry_order(r.agent for r in task_runs):
             group = [r for r in task_runs if r.agent == agent]
             if not group:
                 continue

@@ -2,11 +2,15 @@
 
 from agents.mpc.agent import KoopmanMPCAgent, load_agent
 from agents.mpc.qp import (
+    QP_SOLVERS,
     CondensedMPC,
     MPCController,
     OSQPSolver,
+    QPResult,
+    QPSolver,
     QpsolversSolver,
     make_solver,
+    register_solver,
 )
 from agents.mpc.settings import MPCSettings
 
@@ -16,7 +20,11 @@ __all__ = [
     "MPCController",
     "MPCSettings",
     "OSQPSolver",
+    "QPResult",
+    "QPSolver",
+    "QP_SOLVERS",
     "QpsolversSolver",
     "load_agent",
     "make_solver",
+    "register_solver",
 ]

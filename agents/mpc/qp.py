@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -228,9 +228,27 @@ class QPResult:
 
 
 class QPSolver(Protocol):
-    """Solves ``min 1/2 V^T H V + q^T V, -1 <= V <= 1`` for a fixed H, one q at a time."""
+    """Solves ``min 1/2 V^T H V + q^T V, -1 <= V <= 1`` for a fixed H, one q at a time.
 
-    def solve(self, q: FloatArray) -> QPResult: ...
+    The public solver interface. A solver is built as ``factory(problem, settings)``
+    from a :class:`CondensedMPC` (``H``, bounds, ``n_inputs``) and
+    :class:`~agents.mpc.settings.MPCSettings`; it must honour ``eps_abs``, ``eps_rel``
+    and ``max_iter`` where its method has them, and with ``warm_start`` start each
+    solve from the previous solution shifted one step (``[v_1 .. v_{Nh-1}, v_{Nh-1}]``).
+    Register it with :func:`register_solver`; ``MPCSettings(solver=NAME)`` selects it.
+    """
+
+    def solve(self, q: FloatArray) -> QPResult:
+        """Minimise for the linear term ``q`` ``(Nh * m,)``; never raise for a hard QP."""
+        ...
+
+
+SolverFactory = Callable[[CondensedMPC, MPCSettings], QPSolver]
+
+
+def shifted_plan(plan: FloatArray, n_inputs: int) -> FloatArray:
+    """A plan moved one step earlier, its last input repeated: the next warm start."""
+    return np.concatenate([plan[n_inputs:], plan[-n_inputs:]])
 
 
 class OSQPSolver:
@@ -267,9 +285,8 @@ class OSQPSolver:
     def solve(self, q: FloatArray) -> QPResult:
         self.solver.update(q=q)
         if self.warm_start and self._x is not None and self._y is not None:
-            m = self.m
-            x = np.concatenate([self._x[m:], self._x[-m:]])
-            y = np.concatenate([self._y[m:], self._y[-m:]])
+            x = shifted_plan(self._x, self.m)
+            y = shifted_plan(self._y, self.m)
             self.solver.warm_start(x=x, y=y)
         result = self.solver.solve(raise_error=False)
         status = result.info.status_val
@@ -286,20 +303,41 @@ class OSQPSolver:
         )
 
 
+QPSOLVERS_OPTIONS: dict[str, dict[str, str]] = {
+    "osqp": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iter"},
+    "proxqp": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iter"},
+    "piqp": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iter"},
+    "scs": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iters"},
+    "clarabel": {"eps_abs": "tol_gap_abs", "eps_rel": "tol_gap_rel", "max_iter": "max_iter"},
+}
+"""MPCSettings fields -> each ``qpsolvers`` backend's own option names. Backends not
+listed (active-set and interior-point methods such as quadprog, daqp, cvxopt) solve to
+their own exactness and take none of them."""
+
+
 class QpsolversSolver:
-    """Any ``qpsolvers`` backend by name (re-builds the problem each step: slower)."""
+    """Any ``qpsolvers`` backend by name (re-builds the problem each step: slower).
+
+    Passes the settings' tolerances and iteration limit under the backend's own names
+    (:data:`QPSOLVERS_OPTIONS`) and, with ``warm_start``, the previous plan shifted one
+    step as the initial guess.
+    """
 
     def __init__(self, problem: CondensedMPC, settings: MPCSettings) -> None:
         import qpsolvers
 
         if settings.solver not in qpsolvers.available_solvers:
             raise ValueError(
-                f"solver {settings.solver!r} is not installed; available: "
+                f"solver {settings.solver!r} is not installed; registered: "
+                f"{sorted(QP_SOLVERS)}; qpsolvers backends available: "
                 f"{sorted(qpsolvers.available_solvers)}"
             )
         self._qpsolvers = qpsolvers
         self.problem = problem
         self.name = settings.solver
+        self.warm_start = settings.warm_start
+        names = QPSOLVERS_OPTIONS.get(self.name, {})
+        self.options = {names[field]: getattr(settings, field) for field in names}
         self._x: FloatArray | None = None
 
     def solve(self, q: FloatArray) -> QPResult:
@@ -309,11 +347,16 @@ class QpsolversSolver:
             lb=self.problem.lower_bound,
             ub=self.problem.upper_bound,
         )
+        initial = None
+        if self.warm_start and self._x is not None:
+            initial = shifted_plan(self._x, self.problem.n_inputs)
         with warnings.catch_warnings():
             # sparse backends convert the dense H on every call: this path's known cost
             warnings.simplefilter("ignore", self._qpsolvers.warnings.SparseConversionWarning)
             warnings.simplefilter("ignore", PendingDeprecationWarning)
-            solution = self._qpsolvers.solve_problem(qp, solver=self.name, initvals=self._x)
+            solution = self._qpsolvers.solve_problem(
+                qp, solver=self.name, initvals=initial, **self.options
+            )
         x = solution.x
         success = bool(solution.found) and x is not None and bool(np.all(np.isfinite(x)))
         if success:
@@ -326,11 +369,26 @@ class QpsolversSolver:
         )
 
 
+QP_SOLVERS: dict[str, SolverFactory] = {}
+"""Registered solvers by ``MPCSettings.solver`` name. Any other name is looked up among
+the installed ``qpsolvers`` backends (:class:`QpsolversSolver`)."""
+
+
+def register_solver(name: str, factory: SolverFactory) -> None:
+    """Make ``MPCSettings(solver=name)`` build ``factory(problem, settings)``."""
+    if name in QP_SOLVERS:
+        raise ValueError(f"QP solver {name!r} is already registered")
+    QP_SOLVERS[name] = factory
+
+
 def make_solver(problem: CondensedMPC, settings: MPCSettings) -> QPSolver:
-    """OSQP for ``settings.solver == "osqp"``, otherwise the named qpsolvers backend."""
-    if settings.solver == "osqp":
-        return OSQPSolver(problem, settings)
-    return QpsolversSolver(problem, settings)
+    """The registered solver ``settings.solver`` (OSQP by default), otherwise the
+    ``qpsolvers`` backend of that name (``ValueError`` if it is not installed)."""
+    factory = QP_SOLVERS.get(settings.solver, QpsolversSolver)
+    return factory(problem, settings)
+
+
+register_solver("osqp", OSQPSolver)
 
 
 class MPCController:

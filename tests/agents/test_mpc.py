@@ -15,12 +15,15 @@ import pytest
 from agents import KoopmanModel, KoopmanMPCAgent, Predictor
 from agents.mpc.agent import SHAPE_OUTPUTS, TIP_OUTPUTS
 from agents.mpc.qp import (
+    QP_SOLVERS,
     CondensedMPC,
     MPCController,
     OSQPSolver,
     QPResult,
     QpsolversSolver,
     make_solver,
+    register_solver,
+    shifted_plan,
 )
 from agents.mpc.settings import MPCSettings
 
@@ -280,6 +283,48 @@ def test_max_iter_one_counts_as_failure(arm_model: KoopmanModel, arm_plant: Any)
     action = controller.step(_state(arm_model, arm_plant), arm_plant.y_rest[15:] + 0.1, v_last)
     np.testing.assert_array_equal(action, v_last)
     assert controller.n_failures == 1 and "max" in controller.last_status.lower()
+
+
+def test_qpsolvers_backend_honours_max_iter(arm_model: KoopmanModel, arm_plant: Any) -> None:
+    pytest.importorskip("qpsolvers")
+    problem = _problem(arm_model, TIP_OUTPUTS, max_iter=1, check_termination=1)
+    z0 = _state(arm_model, arm_plant)
+    q = problem.linear_term(z0, arm_plant.y_rest[15:] + 0.1, np.zeros(10))
+    assert not QpsolversSolver(problem, problem.settings).solve(q).success
+    relaxed = _problem(arm_model, TIP_OUTPUTS, max_iter=4000)
+    assert QpsolversSolver(relaxed, relaxed.settings).solve(q).success
+
+
+def test_shifted_plan_drops_the_first_input_and_repeats_the_last() -> None:
+    plan = np.arange(6.0)  # three steps of two inputs
+    np.testing.assert_array_equal(shifted_plan(plan, 2), [2.0, 3.0, 4.0, 5.0, 4.0, 5.0])
+
+
+class _UnconstrainedClipped:
+    """A registered test solver: the unconstrained minimiser, clipped to the box."""
+
+    def __init__(self, problem: CondensedMPC, settings: MPCSettings) -> None:
+        self.problem = problem
+
+    def solve(self, q: np.ndarray) -> QPResult:
+        x = np.clip(self.problem.unconstrained_solution(q), -1.0, 1.0)
+        return QPResult(x=x, success=True, status="solved", iterations=0)
+
+
+def test_a_registered_solver_is_selected_by_name(
+    arm_model: KoopmanModel, arm_plant: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(QP_SOLVERS, "clipped-test", _UnconstrainedClipped)
+    problem = _problem(arm_model, SHAPE_OUTPUTS, solver="clipped-test")
+    solver = make_solver(problem, problem.settings)
+    assert isinstance(solver, _UnconstrainedClipped)
+    z0 = _state(arm_model, arm_plant)
+    q = problem.linear_term(z0, arm_plant.y_rest[3:] + 0.001, np.zeros(10))
+    np.testing.assert_allclose(
+        solver.solve(q).x, np.clip(problem.unconstrained_solution(q), -1.0, 1.0)
+    )
+    with pytest.raises(ValueError, match="already registered"):
+        register_solver("osqp", _UnconstrainedClipped)
 
 
 # --------------------------------------------------------------------------- agent

@@ -298,3 +298,19 @@ def test_missing_or_corrupt_model_folder_raises_a_clear_error(
     with pytest.raises(PPOModelError, match=r"vecnormalize\.pkl: corrupt"):
         PPOAgent.load(corrupt_stats)
     assert issubclass(PPOModelError, ValueError)
+
+
+def test_softarm_evaluate_runs_a_trained_ppo_run(run_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "evaluate.json"
+    argv = ["evaluate", "--agent", "ppo", "--model", str(run_dir), "--target", "C"]
+    argv += ["--n-elements", "5", "--max-steps", "16", "--json", str(out)]
+    assert main(argv) == 0
+    document = json.loads(out.read_text())
+    agent = PPOAgent.load(run_dir)
+    env = make_env("C", ENV_KWARGS)
+    from agents.evaluation import evaluate
+
+    [record] = evaluate(agent, env, seeds=[0])
+    env.close()
+    assert document["agent"] == "ppo" and document["episodes_detail"][0]["steps"] == 16
+    assert document["final_error_m"] == pytest.approx(record.final_error_m, rel=1e-12)

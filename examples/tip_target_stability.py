@@ -18,12 +18,11 @@ import time
 
 import gymnasium as gym
 import numpy as np
-from scipy.optimize import least_squares
 
 import soft_shape_envs  # noqa: F401  (registers SoftArmShape-v0)
 from agents.mpc.strain_agent import fit_target_action
 from soft_shape_envs.config import RodConfig
-from soft_shape_envs.statics import steady_tracking_frames
+from soft_shape_envs.statics import fit_constant_action, steady_tracking_frames
 
 TIP_TARGET_M = np.array([0.1, 0.2, 0.3])
 MAX_TORQUE_DENSITY = 1000.0
@@ -46,10 +45,7 @@ def planar_fit(config: RodConfig) -> np.ndarray:
         return positions[5] - TIP_TARGET_M
 
     starts = [np.full(5, 0.5 * bound), np.full(5, -0.5 * bound), np.linspace(0, bound, 5)]
-    best = min(
-        (least_squares(miss, s, bounds=(-bound, bound)) for s in starts), key=lambda r: r.cost
-    )
-    return np.clip(action(best.x), -1.0, 1.0)
+    return np.clip(action(fit_constant_action(miss, starts, bound)), -1.0, 1.0)
 
 
 def hold(action: np.ndarray, config: RodConfig, seconds: float) -> np.ndarray:

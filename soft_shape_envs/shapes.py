@@ -19,11 +19,14 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from soft_shape_envs.actuation import SplineTorqueMap
 from soft_shape_envs.config import RodConfig
-from soft_shape_envs.statics import equilibrium_from_element_torques
+from soft_shape_envs.statics import (
+    equilibrium_from_element_torques,
+    fit_constant_action,
+    random_starts,
+)
 
 TangentAngle = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
@@ -99,14 +102,8 @@ def fit_letter(
     def residual(binormal: NDArray[np.float64]) -> NDArray[np.float64]:
         return (node_positions(planar_action(binormal)) - reference)[1:].ravel()
 
-    rng = np.random.default_rng(seed)
-    best = None
-    for _ in range(n_starts):
-        result = least_squares(residual, rng.uniform(-1.0, 1.0, 5), bounds=(-1.0, 1.0))
-        if best is None or result.cost < best.cost:
-            best = result
-    assert best is not None
-    action = planar_action(best.x)
+    binormal = fit_constant_action(residual, random_starts(n_starts, 5, seed))
+    action = planar_action(binormal)
     nodes = node_positions(action)
     tracking = config.tracking_nodes()
     node_errors = np.linalg.norm(nodes - reference, axis=1)

@@ -13,6 +13,7 @@ against PyElastica's long-time state.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -93,3 +94,42 @@ def steady_tracking_frames(
     elements = np.maximum(nodes - 1, 0)
     orientations = np.transpose(directors[:, :, elements], (2, 1, 0))
     return positions[:, nodes].T.copy(), orientations.copy()
+
+
+def random_starts(
+    n_starts: int, size: int, seed: int, include_zero: bool = False
+) -> list[NDArray[np.float64]]:
+    """Start points for :func:`fit_constant_action`: uniform in [-1, 1]^size from
+    ``np.random.default_rng(seed)`` (``n_starts`` in all; the first one is the zero
+    action when ``include_zero``)."""
+    rng = np.random.default_rng(seed)
+    starts = [np.zeros(size)] if include_zero else []
+    starts += [rng.uniform(-1.0, 1.0, size) for _ in range(n_starts - len(starts))]
+    return starts
+
+
+def fit_constant_action(
+    residual: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    starts: Sequence[NDArray[np.floating]],
+    bound: float = 1.0,
+) -> NDArray[np.float64]:
+    """Multi-start bounded least squares over constant actions (the shooting method).
+
+    The steady state is cheap (:func:`steady_tracking_frames`, milliseconds), so each
+    start is a full ``scipy.optimize.least_squares`` solve within ``[-bound, bound]``.
+
+    Args:
+        residual: parameters -> residual vector, e.g. the steady state's miss [m].
+        starts: initial parameters, one solve each.
+        bound: box bound on every parameter (1: the action space).
+
+    Returns:
+        The parameters of the solve with the least cost (the first of equal ones).
+    """
+    from scipy.optimize import least_squares
+
+    if not starts:
+        raise ValueError("fit_constant_action needs at least one start")
+    results = (least_squares(residual, start, bounds=(-bound, bound)) for start in starts)
+    best = min(results, key=lambda result: result.cost)
+    return np.asarray(best.x, dtype=np.float64)

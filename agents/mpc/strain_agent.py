@@ -15,7 +15,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from agents.koopman.edmd import KoopmanModel
 from agents.koopman.strain import (
@@ -28,7 +27,7 @@ from agents.mpc.agent import FloatArray, KoopmanMPCAgent
 from agents.mpc.settings import MPCSettings
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import OBSERVATION_LAYOUT
-from soft_shape_envs.statics import steady_tracking_frames
+from soft_shape_envs.statics import fit_constant_action, random_starts, steady_tracking_frames
 
 TIP_STRAIN_RIDGE = 1e-2
 """Weight of the segment strains [rad] in the tip-target fit: 10 actions for 3
@@ -72,15 +71,10 @@ def fit_target_action(
             return miss
         return np.concatenate([miss, ridge * segment_strains(orientations)])
 
-    rng = np.random.default_rng(seed)
-    starts = [np.zeros(10)] + [rng.uniform(-1.0, 1.0, 10) for _ in range(n_starts - 1)]
-    best = min(
-        (least_squares(residual, start, bounds=(-1.0, 1.0)) for start in starts),
-        key=lambda result: result.cost,
-    )
-    positions, _ = steady_tracking_frames(config, best.x, max_torque_density)
+    action = fit_constant_action(residual, random_starts(n_starts, 10, seed, include_zero=True))
+    positions, _ = steady_tracking_frames(config, action, max_torque_density)
     error = float(np.linalg.norm(positions[points] - goal, axis=1).mean())
-    return best.x, error
+    return action, error
 
 
 class StrainKoopmanMPCAgent(KoopmanMPCAgent):

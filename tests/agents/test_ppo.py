@@ -314,3 +314,32 @@ def test_softarm_evaluate_runs_a_trained_ppo_run(run_dir: Path, tmp_path: Path) 
     env.close()
     assert document["agent"] == "ppo" and document["episodes_detail"][0]["steps"] == 16
     assert document["final_error_m"] == pytest.approx(record.final_error_m, rel=1e-12)
+
+
+def test_ppo_reduces_the_tracking_error_on_a_tiny_tip_task(tmp_path: Path) -> None:
+    tip_target = (0.3, 0.0, 0.9)  # 0.32 m from the tip at rest
+    out = train_ppo(
+        "tip",
+        6144,
+        0,
+        4,
+        tmp_path / "tip",
+        hyperparams={
+            "n_steps": 64,
+            "batch_size": 64,
+            "n_epochs": 4,
+            "learning_rate": 1e-3,
+            "policy_kwargs": {"net_arch": [32]},
+        },
+        env_kwargs={"n_elements": 5, "max_episode_steps": 32, "tip_target": tip_target},
+        progress_bar=False,
+        eval_freq=1024,
+        checkpoint_freq=100_000,
+    )
+    curve = [
+        point["final_error_m"]
+        for point in json.loads((out / RUN_FILE).read_text())["learning_curve"]
+    ]
+    rest_distance_m = float(np.linalg.norm(np.subtract(tip_target, (0.0, 0.0, 1.0))))
+    assert curve[0] > 0.9 * rest_distance_m  # untrained: the arm barely moves
+    assert curve[-1] < 0.65 * rest_distance_m  # measured: 0.33 m -> 0.17 m in 6k steps

@@ -91,7 +91,7 @@ def test_process_split_equals_one_native_batch():
         native.close()
 
 
-def test_ppo_learns_on_the_native_vector_env():
+def test_ppo_trains_on_the_native_vector_env_and_sees_its_episodes():
     env = _vec_env("S", ENV_KWARGS, 4, seed=0, vector="native")
     try:
         model = PPO(

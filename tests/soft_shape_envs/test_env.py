@@ -181,13 +181,21 @@ def test_bad_actions_raise_value_error(make_env, action, message):
         env.step(action)
 
 
-def test_rgb_frame_has_the_right_shape_and_dtype(make_env):
+def test_rgb_frames_draw_the_arm_and_the_target(make_env):
     env = make_env(render_mode="rgb_array", target="U")
     env.reset(seed=0)
-    env.step(np.zeros(10, np.float32))
-    frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.shape[0] >= 200 and frame.std() > 0  # something was drawn
+    rest = env.render()
+    assert rest.dtype == np.uint8 and rest.shape == (480, 480, 3)
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.render(), rest)  # a state renders one way
+    for _ in range(20):
+        env.step(np.full(10, 0.3, np.float32))
+    bent = env.render()
+    changed = np.abs(rest.astype(int) - bent).sum(axis=2) > 0
+    assert changed.mean() > 0.002  # the arm moved: about 0.6 % of the pixels (1300)
+    other = make_env(render_mode="rgb_array", target="C")
+    other.reset(seed=0)
+    assert (other.render() != rest).any(axis=2).mean() > 0.001  # the target is drawn
 
 
 def test_flatten_observation_gives_a_flat_vector(make_env):

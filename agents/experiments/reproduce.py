@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,8 @@ from agents.identification import fit_model
 from agents.koopman.validation import plot_validation, validate
 from agents.mpc.agent import KoopmanMPCAgent, load_agent
 from soft_shape_envs import ENV_ID
+from soft_shape_envs.collect import CollectionProtocol
+from soft_shape_envs.config import RodConfig
 from soft_shape_envs.provenance import atomic_write_text, git_commit, write_json
 from soft_shape_envs.tasks import LETTERS, get_task
 
@@ -41,14 +44,67 @@ def _quiet(message: str) -> None:
     """The default log: nothing."""
 
 
-def reachable_targets(n_shapes: int, n_tips: int, seed: int) -> dict[str, Any]:
+STRAIN_DATA = (("piecewise_a600", 600.0, 3), ("piecewise_a1000", 1000.0, 4))
+"""Identification data of the strain lift: piecewise-constant actions (10 x 10 s
+each) at the amplitudes the letters (600 N*m/m) and the paper's tip target need."""
+
+
+def _strain_datasets() -> tuple[tuple[str, CollectionProtocol, int], ...]:
+    return tuple(
+        (
+            name,
+            CollectionProtocol(
+                kind="piecewise",
+                amplitude_n_m_per_m=amplitude,
+                duration_s=10.0,
+                n_train=10,
+                n_val=2,
+            ),
+            seed,
+        )
+        for name, amplitude, seed in STRAIN_DATA
+    )
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """What ``reproduce`` runs; the defaults are the paper's (and the published numbers).
+
+    Attributes:
+        rod: the arm, for the data and the control episodes.
+        protocol: the paper-lift dataset (seed 0).
+        strain_datasets: ``(folder name, protocol, seed)`` of the strain lift's data.
+        n_reachable: reachable shapes, large reachable shapes and tip targets, each.
+        episode_steps: control episode length (None: the env's 300 steps, 3 s).
+        bench_repeats: repeats of the Table II timing.
+    """
+
+    rod: RodConfig = field(default_factory=RodConfig)
+    protocol: CollectionProtocol = field(default_factory=CollectionProtocol)
+    strain_datasets: tuple[tuple[str, CollectionProtocol, int], ...] = field(
+        default_factory=_strain_datasets
+    )
+    n_reachable: int = 3
+    episode_steps: int | None = None
+    bench_repeats: int = 7
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """``gym.make`` kwargs every control episode shares."""
+        kwargs: dict[str, Any] = {"rod_config": self.rod}
+        if self.episode_steps is not None:
+            kwargs["max_episode_steps"] = self.episode_steps
+        return kwargs
+
+
+def reachable_targets(
+    n_shapes: int, n_tips: int, seed: int, config: RodConfig | None = None
+) -> dict[str, Any]:
     """Steady states of random constant actions (reachable by construction): shapes
     whose tip moved 5-15 cm, large shapes whose tip moved 35-45 cm, and tip set points
     5-30 cm from rest."""
-    from soft_shape_envs.config import RodConfig
     from soft_shape_envs.statics import steady_tracking_points
 
-    config = RodConfig()
+    config = RodConfig() if config is None else config
     rng = np.random.default_rng(seed)
     found: dict[str, list[np.ndarray]] = {"shapes": [], "large_shapes": [], "tips": []}
     wanted = {"shapes": n_shapes, "large_shapes": n_shapes, "tips": n_tips}
@@ -77,15 +133,19 @@ def _run(agent: KoopmanMPCAgent, **env_kwargs: Any) -> tuple[EpisodeRecord, dict
     return record, dict(agent.stats)
 
 
-def run_tasks(model_path: Path, n_reachable: int = 3, log: Log = _quiet) -> list[dict[str, Any]]:
+def run_tasks(
+    model_path: Path, config: ReproduceConfig | None = None, log: Log = _quiet
+) -> list[dict[str, Any]]:
     """Koopman-MPC on every task of the paper plus reachable shapes and tip targets."""
+    config = ReproduceConfig() if config is None else config
+    n_reachable = config.n_reachable
     agent = load_agent(model_path, max_torque_density=1000.0)
     rows: list[dict[str, Any]] = []
     cases: list[tuple[str, str, dict[str, Any]]] = [
         ("tip [0.1, 0.2, 0.3]", get_task("tip").kind, {"target": "tip"}),
         *((letter, get_task(letter).kind, {"target": letter}) for letter in LETTERS),
     ]
-    reachable = reachable_targets(n_reachable, n_reachable, seed=1)
+    reachable = reachable_targets(n_reachable, n_reachable, seed=1, config=config.rod)
     for k, points in enumerate(reachable["shapes"]):
         cases.append((f"reachable shape {k + 1}", "shape", {"target": points}))
     for k, points in enumerate(reachable["large_shapes"]):
@@ -94,7 +154,7 @@ def run_tasks(model_path: Path, n_reachable: int = 3, log: Log = _quiet) -> list
         cases.append((f"reachable tip {k + 1}", "tip", {"target": "tip", "tip_target": tuple(tip)}))
     for name, kind, kwargs in cases:
         start = time.perf_counter()
-        record, stats = _run(agent, **kwargs)
+        record, stats = _run(agent, **config.env_kwargs(), **kwargs)
         rows.append(
             {
                 "task": name,
@@ -226,11 +286,6 @@ def write_report(document: dict[str, Any], path: Path) -> None:
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-STRAIN_DATA = (("piecewise_a600", 600.0, 3), ("piecewise_a1000", 1000.0, 4))
-"""Identification data of the strain lift: piecewise-constant actions (10 x 10 s
-each) at the amplitudes the letters (600 N*m/m) and the paper's tip target need."""
-
-
 def _cell(row: dict[str, Any]) -> str:
     t1 = row["time_to_1cm_s"]
     return (
@@ -245,7 +300,7 @@ def reproduce(
     model_path: Path,
     bench: bool = True,
     log: Log = _quiet,
-    n_reachable: int = 3,
+    config: ReproduceConfig | None = None,
 ) -> dict[str, Any]:
     """Run the whole pipeline; returns the JSON document also written to ``out_dir``.
 
@@ -257,20 +312,21 @@ def reproduce(
             beside it as ``<stem>_strain.npz``.
         bench: time Table II (``bench_koopman.json``).
         log: called with each progress line (``print`` in ``softarm reproduce``).
-        n_reachable: reachable shapes, large shapes and tip targets each.
+        config: what to run (default: the paper's protocol and the published setup).
     """
-    from soft_shape_envs.collect import CollectionProtocol, collect
-    from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.collect import collect
     from soft_shape_envs.dataset import load_split
+
+    config = ReproduceConfig() if config is None else config
 
     def progress(done: int, total: int, eta_s: float) -> None:
         log(f"  trajectories {done}/{total}, ETA {eta_s:.0f} s")
 
     start = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
-    protocol = CollectionProtocol()
+    protocol = config.protocol
     log(f"1/6 data: {data_dir} (collected if missing, resumed if partial)")
-    collect(data_dir, RodConfig(), protocol, seed=0, progress=progress)
+    collect(data_dir, config.rod, protocol, seed=0, progress=progress)
     log(f"2/6 fit the paper's lift: {model_path}")
     model = fit_model([data_dir], "paper")
     model.save(model_path)
@@ -278,35 +334,28 @@ def reproduce(
     report = validate(model, load_split(data_dir, "val"))
     plot_validation(report, out_dir / "fig2_validation.png")
     log("4/6 control with the paper's lift")
-    rows = run_tasks(model_path, n_reachable, log)
+    rows = run_tasks(model_path, config, log)
     plot_figures(rows, out_dir)
     log("5/6 beyond the paper: the strain lift")
     strain_dirs = []
-    for name, amplitude, seed in STRAIN_DATA:
+    for name, strain_protocol, seed in config.strain_datasets:
         strain_dir = data_dir.parent / name
-        strain_protocol = CollectionProtocol(
-            kind="piecewise",
-            amplitude_n_m_per_m=amplitude,
-            duration_s=10.0,
-            n_train=10,
-            n_val=2,
-        )
-        collect(strain_dir, RodConfig(), strain_protocol, seed=seed, progress=progress)
+        collect(strain_dir, config.rod, strain_protocol, seed=seed, progress=progress)
         strain_dirs.append(strain_dir)
     strain_model_path = model_path.with_name(model_path.stem + "_strain.npz")
     fit_model(strain_dirs, "strain").save(strain_model_path)
-    strain_rows = run_tasks(strain_model_path, n_reachable, log)
+    strain_rows = run_tasks(strain_model_path, config, log)
     plot_figures(strain_rows, out_dir, suffix="_strain")
     table = ""
     if bench:
         log("6/6 Table II timing")
-        timing = bench_koopman(model_path, repeats=7)
+        timing = bench_koopman(model_path, repeats=config.bench_repeats)
         write_json(out_dir / "bench_koopman.json", timing)
         table = format_koopman_table(timing) + "\n"
         log(table)
     document = {
         "commit": git_commit(),
-        "protocol": protocol.__dict__,
+        "protocol": asdict(protocol),
         "validation": {k: v for k, v in report.items() if k != "trajectories"},
         "validation_per_trajectory_mean_rmse_m": [t["mean_rmse_m"] for t in report["trajectories"]],
         "tasks": rows,

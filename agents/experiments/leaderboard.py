@@ -1,5 +1,8 @@
 """The leaderboard: Koopman-MPC against SB3 PPO, zero and random actions.
 
+This module evaluates (it builds the agents through :mod:`agents.registry`, so PPO
+rows load torch); the statistics are :mod:`agents.experiments.statistics` and the
+tables and figures :mod:`agents.experiments.report`, neither of which needs torch.
 Every agent runs through the one evaluator (:func:`agents.evaluation.evaluate`) on
 the same env (``SoftArmShape-v0`` with the same kwargs) and the same reset seeds.
 Per (task, agent) the leaderboard reports:
@@ -12,11 +15,8 @@ Per (task, agent) the leaderboard reports:
 - the training budget: identification samples for Koopman-MPC, env steps for PPO, and
   training wall-clock where known.
 
-The statistical unit is a run: an agent's score on a task is the mean over its
-evaluation episodes, and PPO has one run per training seed, so its spread and CI
-reflect training-seed variability. An agent with a single run (Koopman-MPC, zero,
-random) uses its episodes as the units instead (with deterministic agents on fixed
-targets those are identical and the CI collapses to the value).
+The statistical unit is a run (PPO: one per training seed); see
+:mod:`agents.experiments.statistics`.
 
 Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
 ``leaderboard.json`` and the figures ``final_error.png``, ``learning_curves.png``,

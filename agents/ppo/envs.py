@@ -31,7 +31,7 @@ def make_env(target: Any, env_kwargs: Mapping[str, Any] | None = None) -> gym.En
     return gym.make(ENV_ID, target=target, **dict(env_kwargs or {}))
 
 
-_VEC_ENV_NAMES = {
+VEC_ENV_NAMES = {  # run.json config.vec_env per vector mode
     "native": "GymnasiumVecEnvAdapter(SoftArmShapeVectorEnv)",
     "split": "ProcessSplitVecEnv(SoftArmShapeVectorEnv per core)",
     "subproc": "SubprocVecEnv",

@@ -154,7 +154,8 @@ def load_hyperparams(
     return merged
 
 
-def _ppo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+def ppo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """SB3 ``PPO(...)`` keyword arguments (``activation_fn`` resolved to torch.nn)."""
     kwargs = {k: v for k, v in hyperparams.items() if k not in ("policy_kwargs", "normalize")}
     policy = dict(hyperparams.get("policy_kwargs", {}))
     if "activation_fn" in policy:
@@ -167,7 +168,8 @@ def _ppo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     return kwargs
 
 
-def _normalize_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+def normalize_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """``VecNormalize(...)`` keyword arguments; rewards are scaled with PPO's gamma."""
     kwargs = dict(hyperparams.get("normalize", {}))
     kwargs["gamma"] = float(hyperparams.get("gamma", 0.99))  # reward scaling discount
     return kwargs

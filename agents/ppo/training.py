@@ -18,17 +18,17 @@ from stable_baselines3.common.vec_env import VecNormalize
 from agents.ppo.agent import PPOAgent
 from agents.ppo.callbacks import ProgressBar, TrackingEvalCallback
 from agents.ppo.envs import (
-    _VEC_ENV_NAMES,
     EVAL_SEED_OFFSET,
+    VEC_ENV_NAMES,
     _vec_env,
     make_env,
 )
 from agents.ppo.hyperparams import (
     HYPERPARAMS_PATH,
     TASKS,
-    _normalize_kwargs,
-    _ppo_kwargs,
     load_hyperparams,
+    normalize_kwargs,
+    ppo_kwargs,
 )
 from agents.ppo.run import (
     MODEL_FILE,
@@ -139,7 +139,7 @@ def train_ppo(
         "policy": "MultiInputPolicy",
         "n_envs": n_envs,
         "vector": vector,
-        "vec_env": _VEC_ENV_NAMES[vector] if vector != "subproc" or n_envs > 1 else "DummyVecEnv",
+        "vec_env": VEC_ENV_NAMES[vector] if vector != "subproc" or n_envs > 1 else "DummyVecEnv",
         "hyperparams": resolved,
         "hyperparams_path": str(hyperparams_path),
         "eval_freq": eval_freq,
@@ -163,7 +163,7 @@ def train_ppo(
     if point is not None:
         document = _resumed_document(out, point, config, timesteps)
 
-    normalize = _normalize_kwargs(resolved)
+    normalize = normalize_kwargs(resolved)
     venv = _vec_env(target, env_kwargs, n_envs, seed, vector)
     if point is None:
         train_env = VecNormalize(venv, **normalize)
@@ -187,7 +187,7 @@ def train_ppo(
                 tensorboard_log=str(out / "tb"),
                 verbose=verbose,
                 device="cpu",
-                **_ppo_kwargs(resolved),
+                **ppo_kwargs(resolved),
             )
         else:
             model = PPO.load(

@@ -40,7 +40,10 @@ def test_env_suite_needs_no_torch_sb3_or_qp_solver() -> None:
 
 
 def test_agents_import_needs_no_torch() -> None:
-    assert heavy_modules_after("import agents, agents.cli, agents.experiments.report") == []
+    modules = (
+        "agents, agents.cli, agents.experiments.report, agents.ppo.run, agents.ppo.hyperparams"
+    )
+    assert heavy_modules_after(f"import {modules}") == []
 
 
 def test_module_id_form_registers_in_a_fresh_process() -> None:

@@ -13,10 +13,11 @@ from agents.registry import make_agent
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.tasks import TASK_NAMES
 
-Target = str | np.ndarray
+TargetSpec = str | np.ndarray
+"""A task name or (5, 3) tracking points [m]."""
 
 
-def parse_target(text: str) -> Target:
+def parse_target(text: str) -> TargetSpec:
     """A task name of the task table, or a ``.npy`` file of (5, 3) tracking points [m]."""
     if text in TASK_NAMES:
         return text
@@ -31,7 +32,7 @@ def parse_target(text: str) -> Target:
 
 def evaluate_agent(
     agent: str,
-    target: Target,
+    target: TargetSpec,
     model: Path | str | None = None,
     tip_target: Sequence[float] | None = None,
     episodes: int = 1,

@@ -54,6 +54,7 @@ def cmd_shapes(args: argparse.Namespace) -> int:
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
+    """Simulate an identification dataset (resumes an interrupted one)."""
     from soft_shape_envs.collect import CollectionProtocol, collect
     from soft_shape_envs.config import RodConfig
 
@@ -80,6 +81,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    """Print a benchmark table (and write its rows as JSON with --json)."""
     from soft_shape_envs.provenance import write_json
 
     document: dict[str, Any]

@@ -13,6 +13,7 @@ from soft_shape_envs.tasks import TASK_NAMES
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
+    """Fit a Koopman model of the named lift and save it."""
     from agents.identification import fit_model
 
     start = time.perf_counter()
@@ -28,6 +29,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    """Print (and optionally write) the open-loop validation error of a model."""
     from agents.koopman.edmd import KoopmanModel
     from agents.koopman.validation import plot_validation, validate
     from soft_shape_envs.dataset import load_split
@@ -52,6 +54,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Evaluate a registered agent on a task and print one summary line."""
     from agents.experiments.evaluate import evaluate_agent, format_summary, parse_target
     from soft_shape_envs.provenance import write_json
 
@@ -73,6 +76,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Run the paper's pipeline end to end, printing its progress."""
     from agents.experiments.reproduce import reproduce
 
     reproduce(

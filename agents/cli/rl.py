@@ -39,6 +39,7 @@ def _train_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def cmd_train_ppo(args: argparse.Namespace) -> int:
+    """Train (or resume) one PPO run and print its final evaluation."""
     from agents.ppo.run import read_run
     from agents.ppo.training import train_ppo
 
@@ -75,6 +76,7 @@ def parse_tasks(text: str) -> list[str]:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
+    """Train missing PPO runs if asked, rank every agent and print the rows."""
     from agents.experiments.leaderboard import run_leaderboard, train_missing_runs
     from agents.ppo.run import run_dirs
 

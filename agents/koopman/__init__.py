@@ -1,4 +1,4 @@
-"""Koopman models: observables (lifting) and EDMD regression."""
+"""Koopman models: observables (lifting), EDMD regression and the lift registry."""
 
 from agents.koopman.edmd import KoopmanModel, ModelFileError, NotFittedError
 from agents.koopman.lifting import (
@@ -9,15 +9,21 @@ from agents.koopman.lifting import (
     Shift,
     register_feature_function,
 )
+from agents.koopman.lifts import LIFTS, Lift, get_lift, lift_of, register_lift
 
 __all__ = [
     "ConcatObservable",
     "DelayLift",
     "FeatureObservable",
+    "LIFTS",
+    "Lift",
     "KoopmanModel",
     "ModelFileError",
     "NotFittedError",
     "Observable",
     "Shift",
+    "get_lift",
+    "lift_of",
     "register_feature_function",
+    "register_lift",
 ]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import soft_shape_envs  # noqa: F401  (registers the env)
-from agents.commands import fit_model
+from agents.identification import fit_model
 from agents.koopman.edmd import KoopmanModel
 from agents.mpc.adaptive import AdaptiveKoopmanMPCAgent, AdaptiveStrainKoopmanMPCAgent
 from agents.mpc.agent import SHAPE_OUTPUTS, KoopmanMPCAgent

@@ -101,13 +101,15 @@ def make_agent(
     return spec.factory(context)
 
 
-def _koopman_mpc(lift: str | None) -> Callable[[AgentContext], Predictor]:
+def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentContext], Predictor]:
     def build(context: AgentContext) -> Predictor:
         from agents.koopman.lifts import lift_of
         from agents.mpc.agent import load_agent
 
         assert context.source is not None
-        agent = load_agent(context.source, max_torque_density=context.max_torque_density)
+        agent = load_agent(
+            context.source, adaptive=adaptive, max_torque_density=context.max_torque_density
+        )
         found = lift_of(agent.model).name
         if lift is not None and found != lift:
             raise ValueError(f"{context.source}: a {found!r}-lift model, not a {lift!r}-lift one")
@@ -152,6 +154,26 @@ register_agent(
         _koopman_mpc("strain"),
         "model file",
         "tab:green",
+        "mpc",
+    )
+)
+register_agent(
+    AgentSpec(
+        "koopman-mpc-adaptive",
+        "Koopman-MPC whose model keeps learning online (recursive least squares), any lift",
+        _koopman_mpc(None, adaptive=True),
+        "model file",
+        "tab:cyan",
+        "mpc",
+    )
+)
+register_agent(
+    AgentSpec(
+        "koopman-mpc-strain-adaptive",
+        "the strain-lift Koopman-MPC whose model keeps learning online",
+        _koopman_mpc("strain", adaptive=True),
+        "model file",
+        "tab:olive",
         "mpc",
     )
 )

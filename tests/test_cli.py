@@ -43,6 +43,39 @@ def test_choices_come_from_the_registries(capsys: pytest.CaptureFixture[str]) ->
     assert "--target must be tip, C, S, U, random" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["evaluate", "--agent", "dqn"])
-    assert "choose from koopman-mpc, koopman-mpc-strain, ppo, zero, random" in " ".join(
-        capsys.readouterr().err.split()
-    ).replace("'", "")
+    from agents.registry import AGENTS
+
+    assert f"choose from {', '.join(AGENTS)}" in " ".join(capsys.readouterr().err.split()).replace(
+        "'", ""
+    )
+    assert "koopman-mpc-adaptive" in AGENTS
+
+
+def test_evaluate_on_a_perturbed_arm_is_one_command(tmp_path, capsys) -> None:
+    import json
+
+    from agents.experiments.evaluate import parse_env_overrides
+
+    assert parse_env_overrides(
+        ["gravity=true", "tip_mass_kg=0.05", "damping_model=uniform", "x=[1, 2]", "b=False"]
+    ) == {"gravity": True, "tip_mass_kg": 0.05, "damping_model": "uniform", "x": [1, 2], "b": False}
+    for bad in (["gravity"], ["=1"], ["a=1", "a=2"]):
+        with pytest.raises(ValueError, match="--env"):
+            parse_env_overrides(bad)
+
+    finals = {}
+    for name, extra in (
+        ("nominal", []),
+        ("payload", ["--env", "gravity=true", "--env", "tip_mass_kg=2"]),
+    ):
+        out = tmp_path / f"{name}.json"
+        command = ["evaluate", "--agent", "zero", "--target", "C", "--n-elements", "5"]
+        assert main([*command, "--max-steps", "20", "--json", str(out), *extra]) == 0
+        document = json.loads(out.read_text())
+        finals[name] = document["final_error_m"]
+    assert document["env_kwargs"]["tip_mass_kg"] == 2 and document["env_kwargs"]["gravity"] is True
+    # the payload's weight moved the arm: the zero agent's error changed
+    assert finals["payload"] != pytest.approx(finals["nominal"], abs=1e-6)
+    # a bad perturbation is a clear error, not a traceback
+    assert main([*command, "--env", "tip_mass_kg=-1"]) == 2
+    assert "tip_mass_kg" in capsys.readouterr().err

@@ -55,7 +55,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate a registered agent on a task and print one summary line."""
-    from agents.experiments.evaluate import evaluate_agent, format_summary, parse_target
+    from agents.experiments.evaluate import (
+        evaluate_agent,
+        format_summary,
+        parse_env_overrides,
+        parse_target,
+    )
     from soft_shape_envs.provenance import write_json
 
     document = evaluate_agent(
@@ -68,6 +73,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         n_elements=args.n_elements,
         max_steps=args.max_steps,
         task=args.target,
+        env_kwargs=parse_env_overrides(args.env),
     )
     if args.json:
         write_json(Path(args.json), document)
@@ -126,6 +132,15 @@ def register(sub: Any) -> None:
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--n-elements", type=int)
     ev.add_argument("--max-steps", type=int, help="episode length (default 300)")
+    ev.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any env argument, repeatable, e.g. --env youngs_modulus_pa=1.3e7 "
+        "--env gravity=true --env tip_mass_kg=0.05 --env observation_noise_std=0.001 "
+        "--env action_delay_steps=1 (values read as JSON where they parse)",
+    )
     ev.add_argument("--json")
     ev.set_defaults(func=cmd_evaluate)
 

@@ -108,6 +108,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
         tasks=tasks,
         seeds=[args.seed + i for i in range(args.episodes)],
         env_kwargs=env_kwargs,
+        adaptive=not args.no_adaptive,
     )
     for row in document["rows"]:
         print(
@@ -165,5 +166,10 @@ def register(sub: Any) -> None:
     board.add_argument("--seed", type=int, default=0, help="first evaluation reset seed")
     board.add_argument("--timesteps", type=int, help="train missing PPO runs with this budget")
     board.add_argument("--ppo-seeds", type=int, default=5, help="PPO training seeds per task")
+    board.add_argument(
+        "--no-adaptive",
+        action="store_true",
+        help="skip the adaptive Koopman-MPC rows (one per model file by default)",
+    )
     _add_training_options(board)
     board.set_defaults(func=cmd_leaderboard)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,33 @@ def parse_target(text: str) -> TargetSpec:
     return points
 
 
+def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings -> env kwargs; a value is read as JSON when it parses
+    (numbers, ``true``/``false``, ``null``, lists), as a Python-style boolean when it is
+    ``True``/``False``, and kept as a string otherwise.
+
+    Raises:
+        ValueError: an item has no ``=``, an empty key, or a key given twice.
+    """
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--env takes KEY=VALUE, got {item!r}")
+        if key in overrides:
+            raise ValueError(f"--env {key} is given twice")
+        if text in ("True", "False"):
+            value: Any = text == "True"
+        else:
+            try:
+                value = json.loads(text)
+            except json.JSONDecodeError:
+                value = text
+        overrides[key] = value
+    return overrides
+
+
 def evaluate_agent(
     agent: str,
     target: TargetSpec,
@@ -40,6 +68,7 @@ def evaluate_agent(
     n_elements: int | None = None,
     max_steps: int | None = None,
     task: str | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the registered ``agent`` for ``episodes`` episodes from reset seeds
     ``seed, seed + 1, ...``.
@@ -54,6 +83,8 @@ def evaluate_agent(
         n_elements: rod elements (default: the env's 50).
         max_steps: episode length (default: the env's 300).
         task: the task's label in the document (default: the name, or ``"custom"``).
+        env_kwargs: any other ``SoftArmShape-v0`` arguments (perturbations: RodConfig
+            fields, ``tip_mass_kg``, ``observation_noise_std``, ``action_delay_steps``).
 
     Returns:
         JSON-ready: the agent, task, model, env kwargs, :func:`agents.evaluation.summarise`
@@ -71,6 +102,10 @@ def evaluate_agent(
         kwargs["n_elements"] = n_elements
     if max_steps:
         kwargs["max_episode_steps"] = max_steps
+    clashes = sorted(set(env_kwargs or {}) & set(kwargs))
+    if clashes:
+        raise ValueError(f"env_kwargs repeat {clashes}, which have their own arguments")
+    kwargs.update(env_kwargs or {})
     env = gym.make(ENV_ID, **kwargs)
     try:
         max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]

@@ -58,9 +58,11 @@ LEADERBOARD_FORMAT = "softarm-leaderboard"
 LEADERBOARD_FORMAT_VERSION = 1
 
 
-def koopman_agent_name(metadata: Mapping[str, Any]) -> str:
-    """Leaderboard name of a Koopman-MPC row: one per lift (the lift registry's)."""
-    return lift_of(metadata).agent_name
+def koopman_agent_name(metadata: Mapping[str, Any], adaptive: bool = False) -> str:
+    """Leaderboard name of a Koopman-MPC row: one per lift and variant (the lift
+    registry's)."""
+    lift = lift_of(metadata)
+    return lift.adaptive_agent_name if adaptive else lift.agent_name
 
 
 def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
@@ -79,6 +81,7 @@ def _evaluate_task(
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
     random_seed: int,
+    adaptive: bool = True,
 ) -> list[AgentRun]:
     import gymnasium as gym
 
@@ -89,20 +92,23 @@ def _evaluate_task(
     runs: list[AgentRun] = []
     try:
         for koopman_model in koopman_models:
-            koopman = make_agent("koopman-mpc", koopman_model, max_torque)
-            metadata = koopman.model.metadata  # type: ignore[attr-defined]
-            runs.append(
-                AgentRun(
-                    agent=koopman_agent_name(metadata),
-                    task=task,
-                    run=Path(koopman_model).name,
-                    records=evaluate(koopman, env, seeds),
-                    source=str(koopman_model),
-                    training_samples=koopman_training_samples(metadata),
-                    training_samples_kind="identification samples",
-                    training_wall_clock_s=_koopman_wall_clock(metadata),
+            for variant in (
+                ("koopman-mpc", "koopman-mpc-adaptive") if adaptive else ("koopman-mpc",)
+            ):
+                koopman = make_agent(variant, koopman_model, max_torque)
+                metadata = koopman.model.metadata  # type: ignore[attr-defined]
+                runs.append(
+                    AgentRun(
+                        agent=koopman_agent_name(metadata, adaptive=variant != "koopman-mpc"),
+                        task=task,
+                        run=Path(koopman_model).name,
+                        records=evaluate(koopman, env, seeds),
+                        source=str(koopman_model),
+                        training_samples=koopman_training_samples(metadata),
+                        training_samples_kind="identification samples",
+                        training_wall_clock_s=_koopman_wall_clock(metadata),
+                    )
                 )
-            )
         for directory in ppo_dirs:
             agent = make_agent("ppo", directory, max_torque)
             info = agent.run_info  # type: ignore[attr-defined]
@@ -213,6 +219,7 @@ def run_leaderboard(
     random_seed: int = 0,
     n_bootstrap: int = 2000,
     plots: bool = True,
+    adaptive: bool = True,
 ) -> dict[str, Any]:
     """Evaluate every agent on every task and write the leaderboard files.
 
@@ -228,6 +235,8 @@ def run_leaderboard(
         random_seed: seed of the random-action baseline.
         n_bootstrap: bootstrap resamples of the 95 % CIs.
         plots: write the figures.
+        adaptive: also evaluate each Koopman model's adaptive variant
+            (``koopman-mpc-adaptive`` / ``koopman-mpc-strain-adaptive`` rows).
 
     Returns:
         The ``leaderboard.json`` document.
@@ -249,7 +258,7 @@ def run_leaderboard(
     runs: list[AgentRun] = []
     for task in tasks:
         dirs = [Path(d) for d in ppo_dirs.get(task, [])]
-        runs += _evaluate_task(task, models, dirs, seeds, env_kwargs, random_seed)
+        runs += _evaluate_task(task, models, dirs, seeds, env_kwargs, random_seed, adaptive)
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:
@@ -263,7 +272,9 @@ def run_leaderboard(
         return sorted(c for c in counts if c is not None)
 
     ppo_steps = sample_counts("ppo")
-    koopman_agents = {lift.agent_name for lift in LIFTS.values()}
+    koopman_agents = {
+        name for lift in LIFTS.values() for name in (lift.agent_name, lift.adaptive_agent_name)
+    }
     koopman_samples = sorted({c for agent in koopman_agents for c in sample_counts(agent)})
     document: dict[str, Any] = {
         "format": LEADERBOARD_FORMAT,

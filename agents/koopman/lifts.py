@@ -35,6 +35,9 @@ class Lift:
         model_data: trajectories -> ``(Y (T + 1, n_outputs), U (T, 10) [N*m/m])`` pairs.
         agent_class: ``"module:Class"`` of the Koopman-MPC agent for such a model.
         agent_name: the agent registry's (and the leaderboard's) name for that agent.
+        adaptive_agent_class: ``"module:Class"`` of its adaptive variant (the model
+            keeps learning online, :mod:`agents.mpc.adaptive`).
+        adaptive_agent_name: the registry's and leaderboard's name for that variant.
     """
 
     name: str
@@ -43,10 +46,13 @@ class Lift:
     model_data: ModelData
     agent_class: str
     agent_name: str
+    adaptive_agent_class: str
+    adaptive_agent_name: str
 
-    def load_agent_class(self) -> type[Any]:
-        """Import and return :attr:`agent_class`."""
-        module_name, _, class_name = self.agent_class.partition(":")
+    def load_agent_class(self, adaptive: bool = False) -> type[Any]:
+        """Import and return :attr:`agent_class` (:attr:`adaptive_agent_class`)."""
+        path = self.adaptive_agent_class if adaptive else self.agent_class
+        module_name, _, class_name = path.partition(":")
         return getattr(importlib.import_module(module_name), class_name)  # type: ignore[no-any-return]
 
 
@@ -100,6 +106,8 @@ register_lift(
         model_data=_position_data,
         agent_class="agents.mpc.agent:KoopmanMPCAgent",
         agent_name="koopman-mpc",
+        adaptive_agent_class="agents.mpc.adaptive:AdaptiveKoopmanMPCAgent",
+        adaptive_agent_name="koopman-mpc-adaptive",
     )
 )
 register_lift(
@@ -111,5 +119,7 @@ register_lift(
         model_data=strain_training_data,
         agent_class="agents.mpc.strain_agent:StrainKoopmanMPCAgent",
         agent_name="koopman-mpc-strain",
+        adaptive_agent_class="agents.mpc.adaptive:AdaptiveStrainKoopmanMPCAgent",
+        adaptive_agent_name="koopman-mpc-strain-adaptive",
     )
 )

@@ -100,21 +100,30 @@ class KoopmanMPCAgent:
         self._retired_counts = [0, 0]
 
     @classmethod
-    def load(cls, model_path: Path | str, **settings_overrides: Any) -> KoopmanMPCAgent:
+    def load(
+        cls, model_path: Path | str, adaptive: bool = False, **settings_overrides: Any
+    ) -> KoopmanMPCAgent:
         """Load a model file and build the agent; keyword arguments override MPCSettings.
 
         On the base class the model file selects the variant through its lift
         (:func:`agents.koopman.lifts.lift_of`): a strain-lift model (``softarm fit
         --lift strain``) gives a :class:`~agents.mpc.strain_agent.StrainKoopmanMPCAgent`.
-        On a subclass, that subclass is built.
+        ``adaptive=True`` gives the lift's adaptive variant (:mod:`agents.mpc.adaptive`;
+        its settings are the ``adaptation_*`` fields and ``recondense_every``). On a
+        subclass, that subclass is built.
         """
         model = KoopmanModel.load(model_path)
         settings = MPCSettings().with_overrides(**settings_overrides)
         agent_class: type[KoopmanMPCAgent] = cls
         if cls is KoopmanMPCAgent:
-            agent_class = lift_of(model).load_agent_class()
-            if not (isinstance(agent_class, type) and issubclass(agent_class, KoopmanMPCAgent)):
-                raise TypeError(f"lift agent class {agent_class!r} is not a KoopmanMPCAgent")
+            agent_class = lift_of(model).load_agent_class(adaptive)
+        elif adaptive:
+            raise ValueError(
+                f"adaptive=True picks the lift's adaptive class; call KoopmanMPCAgent.load, "
+                f"not {cls.__name__}.load"
+            )
+        if not (isinstance(agent_class, type) and issubclass(agent_class, KoopmanMPCAgent)):
+            raise TypeError(f"lift agent class {agent_class!r} is not a KoopmanMPCAgent")
         return agent_class(model, settings)
 
     # ------------------------------------------------------------------ control
@@ -291,10 +300,13 @@ class KoopmanMPCAgent:
             controller.solve_times_s.clear()
 
 
-def load_agent(model_path: Path | str, **settings_overrides: Any) -> KoopmanMPCAgent:
-    """The Koopman-MPC agent of a model file, of the class its lift registers.
+def load_agent(
+    model_path: Path | str, adaptive: bool = False, **settings_overrides: Any
+) -> KoopmanMPCAgent:
+    """The Koopman-MPC agent of a model file, of the class its lift registers
+    (its adaptive variant with ``adaptive=True``).
 
     Keyword arguments override :class:`~agents.mpc.settings.MPCSettings` fields (for
     example ``max_torque_density=1000.0``).
     """
-    return KoopmanMPCAgent.load(model_path, **settings_overrides)
+    return KoopmanMPCAgent.load(model_path, adaptive=adaptive, **settings_overrides)

@@ -161,9 +161,11 @@ def test_run_leaderboard_writes_tables_and_figures(
     pairs = [(row["task"], row["agent"]) for row in document["rows"]]
     assert pairs == [
         ("tip", "koopman-mpc"),
+        ("tip", "koopman-mpc-adaptive"),
         ("tip", "zero"),
         ("tip", "random"),
         ("C", "koopman-mpc"),
+        ("C", "koopman-mpc-adaptive"),
         ("C", "ppo"),
         ("C", "zero"),
         ("C", "random"),
@@ -190,13 +192,19 @@ def test_run_leaderboard_writes_tables_and_figures(
     assert saved["rows"] == json.loads(json.dumps(document["rows"]))
     with open(out / "leaderboard.csv", newline="") as handle:
         table = list(csv.DictReader(handle))
-    assert tuple(table[0]) == ROW_FIELDS and len(table) == 7
-    assert float(table[1]["final_error_m"]) == pytest.approx(rows["tip", "zero"]["final_error_m"])
+    assert tuple(table[0]) == ROW_FIELDS and len(table) == 9
+    assert float(table[2]["final_error_m"]) == pytest.approx(rows["tip", "zero"]["final_error_m"])
     markdown = (out / "leaderboard.md").read_text()
     assert GENERATED_HEADER in markdown.splitlines()[0]
     assert "| C | ppo |" in markdown and "60.0k" in markdown
-    [equal] = saved["equal_samples"]  # C: the Koopman model's 60k samples vs PPO's curve
-    assert equal["task"] == "C" and equal["ppo_env_steps"] == [64]
+    # C: the Koopman model's 60k samples (fixed and adaptive) vs PPO's curve
+    fixed, adaptive = saved["equal_samples"]
+    assert [fixed["koopman_agent"], adaptive["koopman_agent"]] == [
+        "koopman-mpc",
+        "koopman-mpc-adaptive",
+    ]
+    for equal in (fixed, adaptive):
+        assert equal["task"] == "C" and equal["ppo_env_steps"] == [64]
     assert "## At equal sample counts" in markdown and "| C | koopman-mpc | 60.0k |" in markdown
     for name in FIGURES:
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name

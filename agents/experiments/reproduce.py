@@ -2,7 +2,9 @@
 
 collect (or reuse) the default-protocol data -> fit the paper's lift by EDMD ->
 validate (Eq. 11, Fig. 2) -> Koopman-MPC on the paper's tip target, C, S, U, reachable
-shapes and reachable tip targets (Figs. 3-5) -> Table II timing -> ``reproduce.md``.
+shapes and reachable tip targets (Figs. 3-5) -> the same with the strain lift and with
+the adaptive variant of each -> the paper's tip target held for 10 s by every Koopman
+agent (``fig_tip_hold.png``) -> Table II timing -> ``reproduce.md``.
 
 The simulator side (``soft_shape_envs``) is imported inside the functions: importing
 ``agents`` never loads PyElastica.
@@ -11,16 +13,17 @@ The simulator side (``soft_shape_envs``) is imported inside the functions: impor
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.evaluation import EpisodeRecord, evaluate
+from agents.evaluation import SETTLE_THRESHOLD_M, EpisodeRecord, evaluate
 from agents.experiments.bench import bench_koopman, format_koopman_table
 from agents.identification import fit_model
+from agents.koopman.lifts import lift_of
 from agents.koopman.validation import plot_validation, validate
 from agents.mpc.agent import KoopmanMPCAgent, load_agent
 from soft_shape_envs import ENV_ID
@@ -77,6 +80,8 @@ class ReproduceConfig:
         n_reachable: reachable shapes, large reachable shapes and tip targets, each.
         episode_steps: control episode length (None: the env's 300 steps, 3 s).
         bench_repeats: repeats of the Table II timing.
+        hold_steps: length of the paper's tip target held by every Koopman agent, fixed
+            and adaptive (1000: 10 s).
     """
 
     rod: RodConfig = field(default_factory=RodConfig)
@@ -87,6 +92,7 @@ class ReproduceConfig:
     n_reachable: int = 3
     episode_steps: int | None = None
     bench_repeats: int = 7
+    hold_steps: int = 1000
 
     def env_kwargs(self) -> dict[str, Any]:
         """``gym.make`` kwargs every control episode shares."""
@@ -134,12 +140,16 @@ def _run(agent: KoopmanMPCAgent, **env_kwargs: Any) -> tuple[EpisodeRecord, dict
 
 
 def run_tasks(
-    model_path: Path, config: ReproduceConfig | None = None, log: Log = _quiet
+    model_path: Path,
+    config: ReproduceConfig | None = None,
+    log: Log = _quiet,
+    adaptive: bool = False,
 ) -> list[dict[str, Any]]:
-    """Koopman-MPC on every task of the paper plus reachable shapes and tip targets."""
+    """Koopman-MPC (``adaptive``: its adaptive variant) on every task of the paper plus
+    reachable shapes and tip targets."""
     config = ReproduceConfig() if config is None else config
     n_reachable = config.n_reachable
-    agent = load_agent(model_path, max_torque_density=1000.0)
+    agent = load_agent(model_path, adaptive=adaptive, max_torque_density=1000.0)
     rows: list[dict[str, Any]] = []
     cases: list[tuple[str, str, dict[str, Any]]] = [
         ("tip [0.1, 0.2, 0.3]", get_task("tip").kind, {"target": "tip"}),
@@ -172,6 +182,80 @@ def run_tasks(
             f"{record.error_at_0p5s_m * 100:.2f} cm, solve {stats['solve_ms_median']:.2f} ms"
         )
     return rows
+
+
+def run_tip_hold(
+    model_paths: Sequence[Path], config: ReproduceConfig | None = None, log: Log = _quiet
+) -> list[dict[str, Any]]:
+    """The paper's tip target for ``config.hold_steps`` steps, every model fixed and
+    adaptive: final error, time to 1 cm, the largest error after it and the control
+    time per step (one ``predict``: lift, model update, QP)."""
+    config = ReproduceConfig() if config is None else config
+    rows: list[dict[str, Any]] = []
+    for model_path in model_paths:
+        for adaptive in (False, True):
+            agent = load_agent(model_path, adaptive=adaptive, max_torque_density=1000.0)
+            kwargs = {**config.env_kwargs(), "max_episode_steps": config.hold_steps}
+            record, stats = _run(agent, target="tip", **kwargs)
+            errors = np.asarray(record.errors_m)
+            below = np.flatnonzero(errors < SETTLE_THRESHOLD_M)
+            name = koopman_row_name(agent.model.metadata, adaptive)
+            rows.append(
+                {
+                    "agent": name,
+                    "model": Path(model_path).name,
+                    "adaptive": adaptive,
+                    "final_error_m": record.final_error_m,
+                    "time_to_1cm_s": record.time_to_1cm_s,
+                    "max_error_after_1cm_m": float(errors[below[0] :].max())
+                    if below.size
+                    else None,
+                    "control_ms_median": record.control_ms_median,
+                    "control_ms_p95": record.control_ms_p95,
+                    "solver_failures": stats["failures"],
+                    "errors_m": record.errors_m,
+                }
+            )
+            t1 = record.time_to_1cm_s
+            log(
+                f"  {name}: tip held {config.hold_steps} steps: final "
+                f"{record.final_error_m * 100:.3f} cm, 1 cm at "
+                f"{'never' if t1 is None else f'{t1:.2f} s'}, control "
+                f"{record.control_ms_median:.2f} ms median / {record.control_ms_p95:.2f} ms p95"
+            )
+    return rows
+
+
+def koopman_row_name(metadata: dict[str, Any], adaptive: bool) -> str:
+    """The registry's name of a Koopman agent (lift and variant)."""
+    lift = lift_of(metadata)
+    return lift.adaptive_agent_name if adaptive else lift.agent_name
+
+
+def plot_tip_hold(rows: list[dict[str, Any]], path: Path) -> Path:
+    """Tip distance to the paper's set point over the held episode, every agent."""
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(7, 3.8), dpi=100)
+    ax = figure.add_subplot()
+    for row in rows:
+        times = np.arange(len(row["errors_m"])) * 0.01
+        ax.plot(
+            times,
+            row["errors_m"],
+            label=row["agent"],
+            linestyle="-" if row["adaptive"] else "--",
+            linewidth=1.8 if row["adaptive"] else 1.2,
+        )
+    ax.axhline(SETTLE_THRESHOLD_M, color="gray", linestyle=":", label="1 cm")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tip distance to [0.1, 0.2, 0.3] m [m]")
+    ax.set_yscale("log")
+    ax.set_title("The paper's tip target: fixed (dashed) and adaptive (solid) Koopman-MPC")
+    ax.legend(fontsize=7, loc="lower left")
+    figure.tight_layout()
+    figure.savefig(path)
+    return path
 
 
 def _distance_from_rest(record: EpisodeRecord) -> float:
@@ -251,13 +335,15 @@ def write_report(document: dict[str, Any], path: Path) -> None:
         f"{document['protocol']['amplitude_n_m_per_m']:g} N*m/m, 20 s each); default rod "
         "(50 elements, AnalyticalLinearDamper 10); Koopman-MPC with Nh = 25.",
         "",
-        "| figure | paper | ours: paper's lift | ours: strain lift |",
-        "|---|---|---|---|",
-        f"| validation min mean RMSE (Eq. 11) | 6.78e-4 m | {val['min_mean_rmse_m']:.2e} m | |",
-        f"| validation max mean RMSE (Eq. 11) | 35e-4 m | {val['max_mean_rmse_m']:.2e} m | |",
-        f"| RMSE at the 25-step horizon | - | {val['horizon_rmse_m']:.2e} m | |",
+        "| figure | paper | ours: paper's lift | ours: strain lift "
+        "| paper's lift, adaptive | strain lift, adaptive |",
+        "|---|---|---|---|---|---|",
+        f"| validation min mean RMSE (Eq. 11) | 6.78e-4 m | {val['min_mean_rmse_m']:.2e} m | | | |",
+        f"| validation max mean RMSE (Eq. 11) | 35e-4 m | {val['max_mean_rmse_m']:.2e} m | | | |",
+        f"| RMSE at the 25-step horizon | - | {val['horizon_rmse_m']:.2e} m | | | |",
     ]
-    strain = {row["task"]: row for row in document.get("strain_tasks", [])}
+    columns = ("strain_tasks", "adaptive_tasks", "strain_adaptive_tasks")
+    others = [{row["task"]: row for row in document.get(key, [])} for key in columns]
     for row in document["tasks"]:
         paper = {
             "tip [0.1, 0.2, 0.3]": "reached within 0.5 s",
@@ -265,23 +351,51 @@ def write_report(document: dict[str, Any], path: Path) -> None:
             "S": "< 5 cm",
             "U": "< 5 cm",
         }.get(row["task"], "-")
-        other = strain.get(row["task"])
+        cells = [_cell(other[row["task"]]) if row["task"] in other else "" for other in others]
         lines.append(
             f"| {row['task']} (tip of the target {row['distance_from_rest_m'] * 100:.0f} cm "
             f"from rest): error at 0.5 s / final / time to 1 cm | {paper} | {_cell(row)} | "
-            f"{_cell(other) if other else ''} |"
+            + " | ".join(cells)
+            + " |"
         )
-    cells = []
-    for rows in (document["tasks"], document.get("strain_tasks", [])):
+    solve_cells = []
+    for key in ("tasks", *columns):
+        rows = document.get(key, [])
         solve = [row["solve_ms_median"] for row in rows] or [float("nan")]
         p95 = [row["solve_ms_p95"] for row in rows] or [float("nan")]
-        cells.append(f"{max(solve):.2f} ms / {max(p95):.2f} ms")
-    lines.append(f"| MPC solve per step (median / p95, worst task) | - | {cells[0]} | {cells[1]} |")
+        solve_cells.append(f"{max(solve):.2f} ms / {max(p95):.2f} ms")
+    lines.append(
+        "| MPC solve per step (median / p95, worst task) | - | " + " | ".join(solve_cells) + " |"
+    )
+    hold = document.get("tip_hold", [])
+    if hold:
+        steps = len(hold[0]["errors_m"]) - 1
+        lines += [
+            "",
+            f"## The paper's tip target held for {steps / 100:g} s",
+            "",
+            "Every Koopman agent on `--target tip --max-steps "
+            f"{steps}` (`fig_tip_hold.png`); control time is one `predict` call (lift, "
+            "model update, re-condensing, QP).",
+            "",
+            "| agent | model | final error | time to 1 cm | largest error after it | "
+            "control per step (median / p95) |",
+            "|---|---|---:|---:|---:|---:|",
+        ]
+        for row in hold:
+            t1, after = row["time_to_1cm_s"], row["max_error_after_1cm_m"]
+            lines.append(
+                f"| {row['agent']} | {row['model']} | {row['final_error_m'] * 100:.3f} cm | "
+                f"{'never' if t1 is None else f'{t1:.2f} s'} | "
+                f"{'-' if after is None else f'{after * 100:.2f} cm'} | "
+                f"{row['control_ms_median']:.2f} / {row['control_ms_p95']:.2f} ms |"
+            )
     if document.get("bench"):
         lines += ["", "## Speed (Table II)", "", document["bench"]]
     lines += [
         "",
-        "Figures: `fig2_validation.png`, `fig3_tip.png`, `fig4_shapes.png`, `fig5_s_errors.png`.",
+        "Figures: `fig2_validation.png`, `fig3_tip.png`, `fig4_shapes.png`, `fig5_s_errors.png`"
+        " (`_strain` for the strain lift), `fig_tip_hold.png`.",
     ]
     atomic_write_text(path, "\n".join(lines) + "\n")
 
@@ -346,6 +460,12 @@ def reproduce(
     fit_model(strain_dirs, "strain").save(strain_model_path)
     strain_rows = run_tasks(strain_model_path, config, log)
     plot_figures(strain_rows, out_dir, suffix="_strain")
+    log("   adaptive Koopman-MPC (the model keeps learning online), both lifts")
+    adaptive_rows = run_tasks(model_path, config, log, adaptive=True)
+    strain_adaptive_rows = run_tasks(strain_model_path, config, log, adaptive=True)
+    log(f"   the paper's tip target held for {config.hold_steps} steps")
+    hold_rows = run_tip_hold([model_path, strain_model_path], config, log)
+    plot_tip_hold(hold_rows, out_dir / "fig_tip_hold.png")
     table = ""
     if bench:
         log("6/6 Table II timing")
@@ -360,6 +480,9 @@ def reproduce(
         "validation_per_trajectory_mean_rmse_m": [t["mean_rmse_m"] for t in report["trajectories"]],
         "tasks": rows,
         "strain_tasks": strain_rows,
+        "adaptive_tasks": adaptive_rows,
+        "strain_adaptive_tasks": strain_adaptive_rows,
+        "tip_hold": hold_rows,
         "bench": table,
         "wall_s": time.perf_counter() - start,
     }

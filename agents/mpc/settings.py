@@ -65,6 +65,25 @@ class MPCSettings:
             cm with it).
         polish: OSQP solution polishing (more accurate, slower).
         warm_start: start each solve from the previous solution shifted one step.
+        adaptation_forgetting: adaptive agents only (:mod:`agents.mpc.adaptive`): the
+            recursive least squares' forgetting factor (memory about 1 / (1 - lambda)
+            steps). Measured on the paper's tip target with the strain lift (50
+            elements, 10 s), one setting at a time from forgetting 0.99, prior variance
+            1, trace bound 100 and re-condensing every 10 steps: that start reached 1 cm
+            at 5.3 s and lost it again (4.6 cm at 10 s); forgetting 0.95 / 0.999 reached
+            1 cm at 3.9 s / 4.8 s and ended at 0.05 / 0.10 cm.
+        adaptation_prior_variance: the covariance P_0 = variance * I of the prior (the
+            identified model) on the scaled regressors. 1e-2 / 1e2 / 1e3 / 1e4 reached
+            1 cm at 2.25 / 2.43 / 2.46 / 2.35 s; from 1e2 up the error then stayed below
+            1 cm to 10 s (final 0.05-0.07 cm).
+        adaptation_dead_zone: skip transitions whose one-step prediction error (norm
+            over the regressed features) is below this; 0 learns from every step.
+        adaptation_max_trace: bound on trace(P) after each update (constant-trace
+            normalisation against covariance wind-up under low excitation; None:
+            unbounded). With prior 1e2, unbounded reached 1 cm only at 6.2 s.
+        recondense_every: rebuild the condensed QP from the adapted model every this
+            many control steps (each rebuild is a Hessian and an OSQP set-up). With
+            prior 1e2: every 1 / 5 / 10 steps reached 1 cm at 6.8 / 2.5 / 2.4 s.
     """
 
     horizon: int = 25
@@ -82,7 +101,7 @@ class MPCSettings:
     check_termination: int = 5
     disturbance_gain: float | None = None
     adaptation_forgetting: float = 0.99
-    adaptation_prior_variance: float = 1.0
+    adaptation_prior_variance: float = 1.0e4
     adaptation_dead_zone: float = 0.0
     adaptation_max_trace: float | None = 100.0
     recondense_every: int = 10
@@ -110,6 +129,15 @@ class MPCSettings:
             _check_float("disturbance_gain", self.disturbance_gain, strictly_positive=False)
         if self.disturbance_gain is not None and self.disturbance_gain > 1:
             raise ValueError(f"disturbance_gain must be in [0, 1], got {self.disturbance_gain!r}")
+        if not (0.0 < self.adaptation_forgetting <= 1.0):
+            raise ValueError(
+                f"adaptation_forgetting must be in (0, 1], got {self.adaptation_forgetting!r}"
+            )
+        _check_float("adaptation_prior_variance", self.adaptation_prior_variance, True)
+        _check_float("adaptation_dead_zone", self.adaptation_dead_zone, False)
+        if self.adaptation_max_trace is not None:
+            _check_float("adaptation_max_trace", self.adaptation_max_trace, True)
+        _check_int("recondense_every", self.recondense_every, low=1)
         for name in ("eps_abs", "eps_rel"):
             _check_float(name, getattr(self, name), strictly_positive=True)
         if self.max_torque_density is not None:

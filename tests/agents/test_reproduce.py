@@ -32,6 +32,7 @@ TINY = ReproduceConfig(
     ),
     n_reachable=1,
     episode_steps=10,
+    hold_steps=12,
 )
 
 
@@ -51,6 +52,7 @@ def test_reproduce_writes_the_report_the_figures_and_both_models(run) -> None:
     for suffix in ("", "_strain"):
         for figure in ("fig3_tip", "fig4_shapes", "fig5_s_errors"):
             assert (out / f"{figure}{suffix}.png").is_file()
+    assert (out / "fig_tip_hold.png").is_file()
     assert lift_of(KoopmanModel.load(model)).name == "paper"
     assert lift_of(KoopmanModel.load(model.with_name("k_strain.npz"))).name == "strain"
     assert [line[:3] for line in lines if line[1:3] == "/6"] == ["1/6", "2/6", "3/6", "4/6", "5/6"]
@@ -63,10 +65,28 @@ def test_reproduce_runs_every_task_with_both_lifts(run) -> None:
     _, _, _, document, _ = run
     expected = ["tip [0.1, 0.2, 0.3]", *LETTERS, "reachable shape 1", "large reachable shape 1"]
     expected.append("reachable tip 1")
-    for rows in (document["tasks"], document["strain_tasks"]):
+    for key in ("tasks", "strain_tasks", "adaptive_tasks", "strain_adaptive_tasks"):
+        rows = document[key]
         assert [row["task"] for row in rows] == expected
         assert all(row["steps"] == 10 and row["solver_failures"] == 0 for row in rows)
         assert all(len(row["errors_m"]) == 11 for row in rows)
+
+
+def test_reproduce_holds_the_tip_target_with_every_koopman_agent(run) -> None:
+    out, _, _, document, _ = run
+    hold = document["tip_hold"]
+    assert [row["agent"] for row in hold] == [
+        "koopman-mpc",
+        "koopman-mpc-adaptive",
+        "koopman-mpc-strain",
+        "koopman-mpc-strain-adaptive",
+    ]
+    for row in hold:
+        assert len(row["errors_m"]) == 13 and row["solver_failures"] == 0
+        assert row["control_ms_median"] > 0
+    markdown = (out / "reproduce.md").read_text()
+    assert "## The paper's tip target held for 0.12 s" in markdown
+    assert markdown.count("| koopman-mpc-strain-adaptive | k_strain.npz |") == 1
 
 
 def test_reproduce_reports_the_librarys_validation_numbers(run) -> None:

@@ -25,10 +25,14 @@ from soft_shape_envs.targets import (
     LETTERS,
     NAMED_TARGETS,
     PAPER_TIP_TARGET_M,
+    RANDOM_TARGET_SPLITS,
+    RandomTargetSplit,
     Target,
     custom_target,
     letter_target,
+    pool_target,
     random_target,
+    split_target_id,
     tip_target,
 )
 
@@ -121,6 +125,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     | `ctrl_cost_weight`   | float                   | `0.0001`          | weight of the action penalty |
     | `success_threshold_m`| float                   | `0.01`            | `is_success` threshold on `tracking_error_m` [m] |
     | `random_target_scale`| float                   | `0.3`             | `target="random"`: constant actions uniform in [-scale, scale]^10 |
+    | `random_target_split`| str                     | `"any"`           | `target="random"`: `"any"` (a fresh action each reset), `"train"` (pool targets never held out) or `"heldout"` (one of the 20 held-out pool targets) |
     | `observation_noise_std` | float                | `0.0`             | Gaussian noise on `observation` [m on positions; scales of the other blocks in `soft_shape_envs.perturbations`]; `achieved_goal`, reward and info stay noise-free |
     | `action_delay_steps` | int                     | `0`               | the action reaches the arm this many control steps late (zero torque before) |
     | `rod_config`         | RodConfig or None       | `None`            | the arm; None is Table I with 50 elements |
@@ -156,6 +161,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         ctrl_cost_weight: float = 1e-4,
         success_threshold_m: float = 0.01,
         random_target_scale: float = 0.3,
+        random_target_split: RandomTargetSplit = "any",
         observation_noise_std: float = 0.0,
         action_delay_steps: int = 0,
         rod_config: RodConfig | None = None,
@@ -175,6 +181,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             rod_overrides,
             observation_noise_std=observation_noise_std,
             action_delay_steps=action_delay_steps,
+            random_target_split=random_target_split,
         )
         self._settings = settings
         self.rod_config = settings.rod_config
@@ -182,6 +189,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self.ctrl_cost_weight = settings.ctrl_cost_weight
         self.success_threshold_m = settings.success_threshold_m
         self.random_target_scale = settings.random_target_scale
+        self.random_target_split = settings.random_target_split
         self.observation_noise_std = settings.observation_noise_std
         self.action_delay_steps = settings.action_delay_steps
         self.render_mode = render_mode
@@ -358,6 +366,7 @@ class TaskSettings:
     random_target_scale: float
     observation_noise_std: float = 0.0
     action_delay_steps: int = 0
+    random_target_split: RandomTargetSplit = "any"
 
     def noise_scales(self) -> NDArray[np.float64]:
         """(observation size,) noise standard deviation per observation entry."""
@@ -377,8 +386,13 @@ class TaskSettings:
             return tip_target(self.tip_target)
         if spec in LETTERS:
             return letter_target(spec, self.rod_config, self.max_torque_density)
-        return random_target(
-            self.rod_config, self.max_torque_density, rng, self.random_target_scale
+        if self.random_target_split == "any":
+            return random_target(
+                self.rod_config, self.max_torque_density, rng, self.random_target_scale
+            )
+        target_id = split_target_id(self.random_target_split, rng)
+        return pool_target(
+            self.rod_config, self.max_torque_density, self.random_target_scale, target_id
         )
 
 
@@ -395,6 +409,7 @@ def task_settings(
     rod_overrides: dict[str, Any],
     observation_noise_std: float = 0.0,
     action_delay_steps: int = 0,
+    random_target_split: str = "any",
 ) -> TaskSettings:
     """Check the env arguments (``ValueError`` naming a bad one) and bundle them."""
     config = _rod_config(rod_config, rod_overrides)
@@ -404,6 +419,11 @@ def task_settings(
     _check_positive("random_target_scale", random_target_scale)
     if random_target_scale > 1.0:
         raise ValueError(f"random_target_scale must be <= 1, got {random_target_scale}")
+    if random_target_split not in RANDOM_TARGET_SPLITS:
+        raise ValueError(
+            f"random_target_split must be one of {RANDOM_TARGET_SPLITS}, "
+            f"got {random_target_split!r}"
+        )
     if render_mode is not None and render_mode not in render_modes:
         raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
     return TaskSettings(
@@ -416,6 +436,7 @@ def task_settings(
         random_target_scale=float(random_target_scale),
         observation_noise_std=check_observation_noise_std(observation_noise_std),
         action_delay_steps=check_action_delay_steps(action_delay_steps),
+        random_target_split=random_target_split,  # type: ignore[arg-type]
     )
 
 

@@ -15,7 +15,7 @@ import json
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,6 +100,41 @@ def random_target(
     action = rng.uniform(-action_scale, action_scale, size=10)
     points = steady_tracking_points(config, action, max_torque_density)[1:]
     return Target(name="random", kind="shape", points_m=points, action=action)
+
+
+RANDOM_TARGET_POOL_SEED = 20261216
+"""Seed of the random-target pool: target ``i`` is the steady state of the constant
+action drawn by ``np.random.default_rng((RANDOM_TARGET_POOL_SEED, i))``."""
+HELDOUT_TARGET_STRIDE = 10
+"""Pool ids that are multiples of this are held out: never drawn for training."""
+N_HELDOUT_TARGETS = 20
+"""The held-out evaluation targets: pool ids 0, 10, ..., 190."""
+RandomTargetSplit = Literal["any", "train", "heldout"]
+RANDOM_TARGET_SPLITS: tuple[str, ...] = ("any", "train", "heldout")
+
+
+def pool_target(
+    config: RodConfig, max_torque_density: float, action_scale: float, target_id: int
+) -> Target:
+    """Target ``target_id`` of the random-target pool (see :data:`RANDOM_TARGET_POOL_SEED`)."""
+    rng = np.random.default_rng((RANDOM_TARGET_POOL_SEED, int(target_id)))
+    return random_target(config, max_torque_density, rng, action_scale)
+
+
+def heldout_target_ids() -> list[int]:
+    """Pool ids of the :data:`N_HELDOUT_TARGETS` held-out evaluation targets."""
+    return [HELDOUT_TARGET_STRIDE * k for k in range(N_HELDOUT_TARGETS)]
+
+
+def split_target_id(split: RandomTargetSplit, rng: np.random.Generator) -> int:
+    """A pool id of ``split`` drawn from ``rng``: ``"train"`` never a multiple of
+    :data:`HELDOUT_TARGET_STRIDE`, ``"heldout"`` one of :func:`heldout_target_ids`."""
+    if split == "heldout":
+        return HELDOUT_TARGET_STRIDE * int(rng.integers(N_HELDOUT_TARGETS))
+    if split == "train":
+        block = int(rng.integers(2**40))
+        return HELDOUT_TARGET_STRIDE * block + 1 + int(rng.integers(HELDOUT_TARGET_STRIDE - 1))
+    raise ValueError(f"split must be 'train' or 'heldout' to draw a pool id, got {split!r}")
 
 
 def tip_target(point_m: NDArray[np.floating] | tuple[float, float, float]) -> Target:

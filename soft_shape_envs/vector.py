@@ -33,7 +33,7 @@ from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.perturbations import ActionDelay, noise_generator
 from soft_shape_envs.physics import ArmSimulator
-from soft_shape_envs.targets import PAPER_TIP_TARGET_M, Target
+from soft_shape_envs.targets import PAPER_TIP_TARGET_M, RandomTargetSplit, Target
 
 Obs = dict[str, NDArray[np.float32]]
 
@@ -91,6 +91,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         ctrl_cost_weight: float = 1e-4,
         success_threshold_m: float = 0.01,
         random_target_scale: float = 0.3,
+        random_target_split: RandomTargetSplit = "any",
         observation_noise_std: float = 0.0,
         action_delay_steps: int = 0,
         rod_config: RodConfig | None = None,
@@ -121,6 +122,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             rod_overrides,
             observation_noise_std=observation_noise_std,
             action_delay_steps=action_delay_steps,
+            random_target_split=random_target_split,
         )
         settings = self._settings
         self.num_envs = num_envs

@@ -186,3 +186,45 @@ def test_bad_perturbations_raise_value_errors_naming_them(name, value):
             n_elements=5,
             **{name: value},
         )
+
+
+def test_random_targets_have_a_training_split_and_20_heldout_targets():
+    from soft_shape_envs.targets import (
+        HELDOUT_TARGET_STRIDE,
+        heldout_target_ids,
+        pool_target,
+        split_target_id,
+    )
+
+    rng = np.random.default_rng(0)
+    train_ids = [split_target_id("train", rng) for _ in range(2000)]
+    assert all(i % HELDOUT_TARGET_STRIDE for i in train_ids)  # never a held-out id
+    assert len(set(train_ids)) == 2000
+    heldout = heldout_target_ids()
+    assert heldout == list(range(0, 200, 10))
+    config = RodConfig(n_elements=10)
+    heldout_goals = {pool_target(config, 1000.0, 0.3, i).goal.tobytes(): i for i in heldout}
+    assert len(heldout_goals) == 20
+    kwargs = {"target": "random", "n_elements": 10}
+    train_env = gym.make("SoftArmShape-v0", random_target_split="train", **kwargs)
+    heldout_env = gym.make("SoftArmShape-v0", random_target_split="heldout", **kwargs)
+    seen = set()
+    for seed in range(40):
+        goal = train_env.reset(seed=seed)[0]["desired_goal"]
+        assert goal.tobytes() not in heldout_goals
+        np.testing.assert_array_equal(goal, train_env.reset(seed=seed)[0]["desired_goal"])
+        seen.add(heldout_goals[heldout_env.reset(seed=seed)[0]["desired_goal"].tobytes()])
+    assert len(seen) > 10  # the held-out env draws among the 20
+    with pytest.raises(ValueError, match="random_target_split"):
+        gym.make("SoftArmShape-v0", random_target_split="test", **kwargs)
+    # the vector env draws the same targets as single envs with the same seeds
+    vector = gym.make_vec(
+        "SoftArmShape-v0",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        random_target_split="heldout",
+        **kwargs,
+    )
+    goals = vector.reset(seed=[3, 4])[0]["desired_goal"]
+    for goal, seed in zip(goals, (3, 4), strict=True):
+        np.testing.assert_array_equal(goal, heldout_env.reset(seed=seed)[0]["desired_goal"])

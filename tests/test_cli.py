@@ -17,6 +17,7 @@ SUBCOMMANDS = [
     "reproduce",
     "train-ppo",
     "leaderboard",
+    "robustness",
 ]
 
 

@@ -1,0 +1,70 @@
+"""``softarm robustness``: the agents x tasks x perturbations grid."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    """Run (or resume) the robustness grid and print where its tables went."""
+    from agents.experiments.robustness import PERTURBATIONS, AgentEntry, run_robustness
+    from agents.koopman.edmd import KoopmanModel
+    from agents.koopman.lifts import lift_of
+
+    agents: list[AgentEntry] = []
+    for model_path in args.koopman_model:
+        lift = lift_of(KoopmanModel.load(Path(model_path)))
+        agents.append(AgentEntry(lift.agent_name, str(model_path)))
+        if not args.no_adaptive:
+            agents.append(AgentEntry(lift.adaptive_agent_name, str(model_path)))
+    agents += [AgentEntry("zero"), AgentEntry("random")]
+    perturbations = PERTURBATIONS
+    if args.perturbations:
+        names = args.perturbations.split(",")
+        unknown = sorted(set(names) - set(PERTURBATIONS))
+        if unknown:
+            raise ValueError(f"unknown perturbations {unknown}; known: {list(PERTURBATIONS)}")
+        perturbations = {name: PERTURBATIONS[name] for name in names}
+    env_kwargs: dict[str, Any] = {}
+    if args.n_elements:
+        env_kwargs["n_elements"] = args.n_elements
+
+    def progress(done: int, total: int, eta_s: float) -> None:
+        print(f"\rrobustness jobs: {done}/{total}  ETA {eta_s:6.0f} s", end="", file=sys.stderr)
+        if done == total:
+            print(file=sys.stderr)
+
+    document = run_robustness(
+        Path(args.out),
+        agents,
+        perturbations=perturbations,
+        n_heldout=args.heldout,
+        episodes=args.episodes,
+        env_kwargs=env_kwargs,
+        progress=progress,
+    )
+    print(f"{len(document['rows'])} cells -> {Path(args.out) / 'robustness.md'}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add robustness to the ``softarm`` parser."""
+    rob = sub.add_parser(
+        "robustness", help="agents x tasks x perturbed arms (stiffness, gravity, payload, ...)"
+    )
+    rob.add_argument("--out", default="results/robustness")
+    rob.add_argument(
+        "--koopman-model",
+        nargs="*",
+        default=[],
+        help="Koopman model files (each gets its fixed and adaptive rows)",
+    )
+    rob.add_argument("--no-adaptive", action="store_true", help="no adaptive Koopman rows")
+    rob.add_argument("--heldout", type=int, help="held-out pool targets (default all 20)")
+    rob.add_argument("--episodes", type=int, default=1, help="episodes per cell")
+    rob.add_argument("--perturbations", help="comma-separated subset of the grid's names")
+    rob.add_argument("--n-elements", type=int, help="rod elements (default 50)")
+    rob.set_defaults(func=cmd_robustness)

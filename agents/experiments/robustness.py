@@ -1,0 +1,390 @@
+"""``softarm robustness``: every agent x task x perturbation, one cell file each.
+
+Agents are identified or trained on the nominal arm only; each cell evaluates one of
+them on one task of one perturbed arm (:data:`PERTURBATIONS`, env arguments of
+``SoftArmShape-v0``). Tasks are the letters, the paper's tip target and the 20 held-out
+pool targets (:func:`soft_shape_envs.targets.heldout_target_ids`), all as their
+points on the *nominal* arm, so a perturbation changes the arm and never the goal.
+
+A job is one (agent, task) pair over every perturbation (the strain agent fits a
+target once and reuses it); jobs run on a process pool (or any
+``concurrent.futures.Executor``), and every cell is written atomically to
+``DIR/cells/<agent>/<run>/<task>/<perturbation>.json``: an interrupted grid resumes
+without recomputing finished cells, and the tables are made from the cell files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
+
+ROBUSTNESS_FORMAT = "softarm-robustness"
+ROBUSTNESS_FORMAT_VERSION = 1
+CELL_FORMAT_VERSION = 1
+SUCCESS_THRESHOLD_M = 0.01
+
+PERTURBATIONS: dict[str, dict[str, Any]] = {
+    "nominal": {},
+    "E x0.7": {"youngs_modulus_pa": 0.7e7},
+    "E x0.85": {"youngs_modulus_pa": 0.85e7},
+    "E x1.15": {"youngs_modulus_pa": 1.15e7},
+    "E x1.3": {"youngs_modulus_pa": 1.3e7},
+    "gravity": {"gravity": True},
+    "payload 0.05 kg": {"gravity": True, "tip_mass_kg": 0.05},
+    "payload 0.2 kg": {"gravity": True, "tip_mass_kg": 0.2},
+    "noise 1 mm": {"observation_noise_std": 1e-3},
+    "noise 5 mm": {"observation_noise_std": 5e-3},
+    "delay 1": {"action_delay_steps": 1},
+    "delay 3": {"action_delay_steps": 3},
+    "combined": {
+        "youngs_modulus_pa": 0.85e7,
+        "gravity": True,
+        "tip_mass_kg": 0.05,
+        "observation_noise_std": 1e-3,
+        "action_delay_steps": 1,
+    },
+}
+"""The perturbation grid: name -> env arguments (E = Young's modulus, 1e7 Pa nominal)."""
+
+Progress = Callable[[int, int, float], None]
+
+
+@dataclass(frozen=True)
+class AgentEntry:
+    """One agent of the grid: a registry name and what it is loaded from."""
+
+    name: str
+    source: str | None = None
+
+    @property
+    def run(self) -> str:
+        """The cell folder of this agent's source (``-`` for fixed baselines)."""
+        return "-" if self.source is None else Path(self.source).name
+
+
+def grid_tasks(n_heldout: int | None = None) -> dict[str, Any]:
+    """Task name -> ``target=`` of every task of the grid: the tip task by name, the
+    letters and the held-out targets as their (5, 3) points on the nominal arm."""
+    from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.targets import heldout_target_ids, letter_target, pool_target
+    from soft_shape_envs.tasks import BENCHMARK_TASKS, LETTERS
+
+    nominal = RodConfig()
+    tasks: dict[str, Any] = {}
+    for name in BENCHMARK_TASKS:
+        tasks[name] = letter_target(name, nominal, 1000.0).points_m if name in LETTERS else name
+    ids = heldout_target_ids()
+    for target_id in ids[:n_heldout] if n_heldout is not None else ids:
+        tasks[f"heldout-{target_id:03d}"] = pool_target(nominal, 1000.0, 0.3, target_id).points_m
+    return tasks
+
+
+def _cell_path(out_dir: Path, agent: AgentEntry, task: str, perturbation: str) -> Path:
+    safe = perturbation.replace(" ", "_").replace(".", "p")
+    return out_dir / "cells" / agent.name / agent.run / task / f"{safe}.json"
+
+
+def _job(
+    out_dir: str,
+    agent: AgentEntry,
+    task: str,
+    target: Any,
+    perturbations: Mapping[str, Mapping[str, Any]],
+    episodes: int,
+    env_kwargs: Mapping[str, Any],
+) -> int:
+    """Evaluate one agent on one task under every missing perturbation; cells written."""
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+    from agents.evaluation import evaluate, summarise
+    from agents.registry import make_agent
+    from soft_shape_envs import ENV_ID
+
+    root = Path(out_dir)
+    predictor = None
+    written = 0
+    for name, perturbation in perturbations.items():
+        path = _cell_path(root, agent, task, name)
+        if path.exists():
+            continue
+        kwargs = {**env_kwargs, **perturbation, "target": target}
+        env = gym.make(ENV_ID, **kwargs)
+        try:
+            if predictor is None or agent.source is None:
+                # a model-based agent restarts from its model every episode, so one
+                # instance serves every cell (and keeps its per-target caches); a
+                # baseline is rebuilt so that each cell's random stream is its own
+                max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+                predictor = make_agent(agent.name, agent.source, max_torque)
+            records = evaluate(predictor, env, seeds=list(range(episodes)))
+        finally:
+            env.close()
+        summary = summarise(records)
+        cell = {
+            "format_version": CELL_FORMAT_VERSION,
+            "agent": agent.name,
+            "run": agent.run,
+            "source": agent.source,
+            "task": task,
+            "perturbation": name,
+            "env_kwargs": {k: v for k, v in perturbation.items()},
+            "episodes": len(records),
+            "final_error_m": summary["final_error_m"],
+            "final_error_m_std": summary["final_error_m_std"],
+            "success_rate": float(
+                np.mean([r.final_error_m < SUCCESS_THRESHOLD_M for r in records])
+            ),
+            "diverged": summary["diverged"],
+            "time_to_1cm_s": summary["time_to_1cm_s"],
+            "control_ms_median": summary["control_ms_median"],
+        }
+        write_json(path, cell)
+        written += 1
+    return written
+
+
+def run_robustness(
+    out_dir: Path | str,
+    agents: Sequence[AgentEntry],
+    perturbations: Mapping[str, Mapping[str, Any]] | None = None,
+    n_heldout: int | None = None,
+    episodes: int = 1,
+    env_kwargs: Mapping[str, Any] | None = None,
+    executor: Executor | None = None,
+    progress: Progress | None = None,
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) the grid and write ``robustness.{md,csv,json}`` and the heat map.
+
+    Args:
+        out_dir: the grid folder (``cells/`` holds one file per finished cell).
+        agents: the agents (registry names with their model file or run folder).
+        perturbations: name -> env arguments (default :data:`PERTURBATIONS`).
+        n_heldout: held-out targets (default all 20).
+        episodes: evaluation episodes per cell (reset seeds 0, 1, ...; the noise of a
+            noisy arm differs between them).
+        env_kwargs: extra ``gym.make`` arguments of every cell (e.g. ``n_elements``).
+        executor: where jobs run (default a process pool on every core).
+        progress: called as ``progress(done, total, eta_s)`` after each job.
+        plots: write ``robustness.png``.
+
+    Returns:
+        The ``robustness.json`` document.
+    """
+    from agents.registry import get_agent_spec
+
+    out = Path(out_dir)
+    grid = dict(PERTURBATIONS if perturbations is None else perturbations)
+    for agent in agents:
+        spec = get_agent_spec(agent.name)  # ValueError for an unregistered name
+        if spec.source is not None and agent.source is None:
+            raise ValueError(f"agent {agent.name!r} needs a {spec.source}")
+    tasks = grid_tasks(n_heldout)
+    env_kwargs = dict(env_kwargs or {})
+    jobs = [
+        (agent, task, target)
+        for agent in agents
+        for task, target in tasks.items()
+        if any(not _cell_path(out, agent, task, p).exists() for p in grid)
+    ]
+    start = time.perf_counter()
+    own = executor is None
+    pool = executor or ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(len(jobs), 1)))
+    try:
+        futures = [
+            pool.submit(_job, str(out), agent, task, target, grid, episodes, env_kwargs)
+            for agent, task, target in jobs
+        ]
+        for done, future in enumerate(as_completed(futures), start=1):
+            future.result()
+            if progress is not None:
+                elapsed = time.perf_counter() - start
+                progress(done, len(jobs), elapsed / done * (len(jobs) - done))
+    finally:
+        if own:
+            pool.shutdown(cancel_futures=True)
+    cells = [
+        json.loads(_cell_path(out, agent, task, name).read_text())
+        for agent in agents
+        for task in tasks
+        for name in grid
+    ]
+    document = {
+        "format": ROBUSTNESS_FORMAT,
+        "format_version": ROBUSTNESS_FORMAT_VERSION,
+        "commit": git_commit(),
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "versions": package_versions(),
+        "config": {
+            "agents": [{"name": a.name, "source": a.source} for a in agents],
+            "tasks": list(tasks),
+            "perturbations": grid,
+            "episodes": episodes,
+            "env_kwargs": env_kwargs,
+            "heldout_targets": "pool ids 0, 10, ..., 190 of soft_shape_envs.targets "
+            "(RANDOM_TARGET_POOL_SEED), on the nominal arm",
+        },
+        "rows": cells,
+        "wall_clock_s": time.perf_counter() - start,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "robustness.json", document, sort_keys=True)
+    atomic_write_text(out / "robustness.csv", format_csv(cells))
+    atomic_write_text(out / "robustness.md", format_markdown(document))
+    if plots:
+        plot_heat_map(document, out / "robustness.png")
+    return document
+
+
+CSV_FIELDS = (
+    "agent",
+    "run",
+    "task",
+    "perturbation",
+    "final_error_m",
+    "success_rate",
+    "diverged",
+    "episodes",
+    "time_to_1cm_s",
+    "control_ms_median",
+)
+
+
+def format_csv(cells: Sequence[Mapping[str, Any]]) -> str:
+    lines = [",".join(CSV_FIELDS)]
+    for cell in cells:
+        lines.append(",".join("" if cell[f] is None else str(cell[f]) for f in CSV_FIELDS))
+    return "\n".join(lines) + "\n"
+
+
+def _groups(document: Mapping[str, Any]) -> dict[str, list[str]]:
+    tasks = document["config"]["tasks"]
+    heldout = [t for t in tasks if t.startswith("heldout-")]
+    named = [t for t in tasks if not t.startswith("heldout-")]
+    groups = {task: [task] for task in named}
+    if heldout:
+        groups[f"held-out ({len(heldout)})"] = heldout
+    return groups
+
+
+def summary_table(document: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One row per agent (and run) x task group x perturbation: mean final error over
+    the group's cells (held-out: also the worst), success rate, divergences."""
+    rows = []
+    agents = [AgentEntry(a["name"], a["source"]) for a in document["config"]["agents"]]
+    for agent, run in ((a.name, a.run) for a in agents):
+        for group, tasks in _groups(document).items():
+            for name in document["config"]["perturbations"]:
+                cells = [
+                    c
+                    for c in document["rows"]
+                    if c["agent"] == agent
+                    and c["run"] == run
+                    and c["task"] in tasks
+                    and c["perturbation"] == name
+                ]
+                errors = np.array([c["final_error_m"] for c in cells])
+                rows.append(
+                    {
+                        "agent": agent,
+                        "run": run,
+                        "group": group,
+                        "perturbation": name,
+                        "final_error_m": float(errors.mean()),
+                        "worst_final_error_m": float(errors.max()),
+                        "success_rate": float(np.mean([c["success_rate"] for c in cells])),
+                        "diverged": int(sum(c["diverged"] for c in cells)),
+                        "episodes": int(sum(c["episodes"] for c in cells)),
+                    }
+                )
+    return rows
+
+
+def format_markdown(document: Mapping[str, Any]) -> str:
+    """``robustness.md``: per agent, final error [cm] by task group and perturbation."""
+    perturbations = list(document["config"]["perturbations"])
+    rows = summary_table(document)
+    lines = [
+        "# Robustness: agents identified or trained on the nominal arm, off it",
+        "",
+        f"Generated by `softarm robustness` at commit `{document['commit']}`. Final mean "
+        "tracking error [cm] after one episode (300 steps, 3 s) per cell; a held-out cell "
+        "is the mean over the held-out targets (worst in brackets); `!` marks a cell with "
+        "a divergence. Perturbations: "
+        + "; ".join(
+            f"{name}: {', '.join(f'{k}={v}' for k, v in kwargs.items()) or 'Table I'}"
+            for name, kwargs in document["config"]["perturbations"].items()
+        )
+        + ".",
+        "",
+    ]
+    agents: list[tuple[str, str]] = []
+    for row in rows:
+        if (row["agent"], row["run"]) not in agents:
+            agents.append((row["agent"], row["run"]))
+    for agent, run in agents:
+        lines += [
+            f"## {agent}" + ("" if run == "-" else f" ({run})"),
+            "",
+            "| task | " + " | ".join(perturbations) + " |",
+            "|---|" + "---:|" * len(perturbations),
+        ]
+        mine = [r for r in rows if r["agent"] == agent and r["run"] == run]
+        for group in dict.fromkeys(r["group"] for r in mine):
+            cells = []
+            for name in perturbations:
+                [row] = [r for r in mine if r["group"] == group and r["perturbation"] == name]
+                text = f"{row['final_error_m'] * 100:.2f}"
+                if group.startswith("held-out"):
+                    text += f" ({row['worst_final_error_m'] * 100:.1f})"
+                if row["diverged"]:
+                    text += " !"
+                cells.append(text)
+            lines.append(f"| {group} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_heat_map(document: Mapping[str, Any], path: Path) -> Path:
+    """Heat map of the mean final error (log colour scale): rows agent x task group,
+    columns perturbations."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    perturbations = list(document["config"]["perturbations"])
+    rows = summary_table(document)
+    labels: list[str] = []
+    for row in rows:
+        label = f"{row['agent']} | {row['group']}"
+        if label not in labels:
+            labels.append(label)
+    values = np.full((len(labels), len(perturbations)), np.nan)
+    for row in rows:
+        i = labels.index(f"{row['agent']} | {row['group']}")
+        values[i, perturbations.index(row["perturbation"])] = row["final_error_m"] * 100
+    figure = Figure(figsize=(1.0 * len(perturbations) + 4, 0.28 * len(labels) + 2), dpi=100)
+    ax = figure.add_subplot()
+    image = ax.imshow(
+        np.clip(values, 1e-3, None), aspect="auto", cmap="viridis", norm=LogNorm(1e-3, 100)
+    )
+    ax.set_xticks(range(len(perturbations)), perturbations, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    for i in range(len(labels)):
+        for j in range(len(perturbations)):
+            ax.text(j, i, f"{values[i, j]:.2g}", ha="center", va="center", fontsize=5, color="w")
+    figure.colorbar(image, ax=ax, label="final tracking error [cm]")
+    ax.set_title("Final tracking error off the nominal arm")
+    figure.tight_layout()
+    figure.savefig(path)
+    return path

@@ -1,0 +1,97 @@
+"""The robustness grid: every cell evaluated once on the perturbed arm, tables and a
+heat map from the cell files, and a resumed grid that recomputes nothing finished."""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.experiments.robustness import (
+    PERTURBATIONS,
+    AgentEntry,
+    grid_tasks,
+    run_robustness,
+)
+from agents.koopman.edmd import KoopmanModel
+
+GRID = {name: PERTURBATIONS[name] for name in ("nominal", "payload 0.2 kg", "delay 3")}
+
+
+class CountingExecutor(ThreadPoolExecutor):
+    """A real executor that counts the jobs it ran."""
+
+    def __init__(self) -> None:
+        super().__init__(max_workers=1)
+        self.jobs = 0
+
+    def submit(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        self.jobs += 1
+        return super().submit(*args, **kwargs)
+
+
+def test_grid_tasks_are_the_benchmark_tasks_and_20_heldout_targets_on_the_nominal_arm():
+    tasks = grid_tasks()
+    assert list(tasks)[:4] == ["tip", "C", "S", "U"]
+    heldout = [name for name in tasks if name.startswith("heldout-")]
+    assert heldout == [f"heldout-{i:03d}" for i in range(0, 200, 10)]
+    assert tasks["tip"] == "tip"
+    for name in ("C", *heldout):
+        assert np.asarray(tasks[name]).shape == (5, 3)
+
+
+def test_robustness_grid_writes_every_cell_and_resumes(tmp_path: Path, arm_model: KoopmanModel):
+    model = tmp_path / "koopman.npz"
+    arm_model.save(model)
+    agents = [AgentEntry("koopman-mpc", str(model)), AgentEntry("zero"), AgentEntry("random")]
+    kwargs = {"n_elements": 5, "max_episode_steps": 30}
+    first = CountingExecutor()
+    document = run_robustness(
+        tmp_path / "grid", agents, GRID, n_heldout=2, env_kwargs=kwargs, executor=first
+    )
+    n_tasks = 4 + 2
+    assert first.jobs == len(agents) * n_tasks
+    assert len(document["rows"]) == len(agents) * n_tasks * len(GRID)
+    cells = {(c["agent"], c["task"], c["perturbation"]): c for c in document["rows"]}
+    for cell in cells.values():
+        assert cell["episodes"] == 1 and cell["diverged"] == 0
+        assert 0.0 <= cell["success_rate"] <= 1.0
+    # the perturbation reached the arm: the zero action sags under gravity and a payload
+    assert cells["zero", "C", "payload 0.2 kg"]["final_error_m"] != pytest.approx(
+        cells["zero", "C", "nominal"]["final_error_m"], abs=1e-6
+    )
+    # a 3-step delay leaves the zero agent where it was (zero is zero, late or not)
+    assert cells["zero", "C", "delay 3"]["final_error_m"] == pytest.approx(
+        cells["zero", "C", "nominal"]["final_error_m"], abs=1e-12
+    )
+    out = tmp_path / "grid"
+    for name in ("robustness.md", "robustness.csv", "robustness.json", "robustness.png"):
+        assert (out / name).is_file(), name
+    markdown = (out / "robustness.md").read_text()
+    assert "## koopman-mpc (koopman.npz)" in markdown and "| held-out (2) |" in markdown
+    assert len((out / "robustness.csv").read_text().splitlines()) == 1 + len(document["rows"])
+
+    # interrupted: one cell lost; the resumed grid runs its job only, other files unchanged
+    lost = next((out / "cells" / "random").rglob("*.json"))
+    kept = next((out / "cells" / "zero").rglob("*.json"))
+    kept_text = kept.read_text()
+    lost.unlink()
+    second = CountingExecutor()
+    again = run_robustness(out, agents, GRID, n_heldout=2, env_kwargs=kwargs, executor=second)
+    assert second.jobs == 1
+    assert kept.read_text() == kept_text and lost.is_file()
+
+    def results(rows: list) -> list:  # all but the wall time of predict
+        return [{k: v for k, v in row.items() if k != "control_ms_median"} for row in rows]
+
+    assert results(json.loads(json.dumps(again["rows"]))) == results(document["rows"])
+
+
+def test_robustness_rejects_unregistered_agents(tmp_path: Path):
+    with pytest.raises(ValueError, match="unknown agent 'sac'"):
+        run_robustness(tmp_path, [AgentEntry("sac")], GRID, n_heldout=1)
+    with pytest.raises(ValueError, match="needs a model file"):
+        run_robustness(tmp_path, [AgentEntry("koopman-mpc")], GRID, n_heldout=1)

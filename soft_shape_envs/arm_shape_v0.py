@@ -274,8 +274,9 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         Args:
             achieved_goal: (..., goal_dim) tracked points [m].
             desired_goal: (..., goal_dim) targets [m].
-            info: the step's info, a sequence of infos (one per batch row), or None
-                (no control term).
+            info: the step's info, a sequence of infos (one per batch row), or None.
+                Infos without ``reward_ctrl`` (SB3's ``HerReplayBuffer`` passes empty
+                dicts at its defaults) and None contribute no control term.
         """
         return compute_reward(achieved_goal, desired_goal, info)
 
@@ -479,14 +480,25 @@ def compute_reward(
     desired_goal: NDArray[np.floating],
     info: dict[str, Any] | list[dict[str, Any]] | NDArray[Any] | None,
 ) -> NDArray[np.float64] | float:
-    """``SoftArmShapeEnv.compute_reward`` (also for the vector env's dict-of-arrays info)."""
+    """``SoftArmShapeEnv.compute_reward`` (also for the vector env's dict-of-arrays info).
+
+    ``info`` may be one info dict, a sequence (or object array) of them, one per batch
+    row, or None. The control term ``reward_ctrl`` is added where an info holds it and
+    left out where it cannot be known: SB3's ``HerReplayBuffer`` (at its default
+    ``copy_info_dict=False``) passes empty dicts, so relabelled rewards are the tracking
+    term alone (the control term does not depend on the goal, so it cannot change which
+    relabelled goal is better).
+    """
     tracking = _tracking_reward(np.asarray(achieved_goal), np.asarray(desired_goal))
     if info is None:
         return tracking
     if isinstance(info, dict):
-        ctrl: Any = info["reward_ctrl"]
+        ctrl: Any = info.get("reward_ctrl", 0.0)
     else:
-        ctrl = np.array([item["reward_ctrl"] for item in info], dtype=np.float64)
+        ctrl = np.array(
+            [0.0 if item is None else item.get("reward_ctrl", 0.0) for item in info],
+            dtype=np.float64,
+        )
     return tracking + ctrl
 
 

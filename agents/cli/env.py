@@ -53,10 +53,26 @@ def cmd_shapes(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_executor_options(parser: argparse.ArgumentParser) -> None:
+    """``--executor {process,ray}`` and ``--ray-address`` (see soft_shape_envs.executors)."""
+    parser.add_argument(
+        "--executor",
+        choices=["process", "ray"],
+        default="process",
+        help="where the independent jobs run: a local process pool (default) or Ray "
+        "(pip install 'soft-shape-envs[ray]')",
+    )
+    parser.add_argument(
+        "--ray-address",
+        help="an existing Ray cluster ('auto', 'ray://HOST:10001'); default: a local Ray",
+    )
+
+
 def cmd_collect(args: argparse.Namespace) -> int:
     """Simulate an identification dataset (resumes an interrupted one)."""
     from soft_shape_envs.collect import CollectionProtocol, collect
     from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.executors import make_executor
 
     config = RodConfig(n_elements=args.n_elements)
     protocol = CollectionProtocol(
@@ -67,15 +83,20 @@ def cmd_collect(args: argparse.Namespace) -> int:
         n_val=args.n_val,
     )
     start = time.perf_counter()
-    collect(
-        Path(args.out),
-        config,
-        protocol,
-        seed=args.seed,
-        max_torque_density=args.max_torque_density,
-        progress=progress_printer("collect"),
-        arms_per_worker=args.arms_per_worker,
-    )
+    executor = make_executor(args.executor, ray_address=args.ray_address)
+    try:
+        collect(
+            Path(args.out),
+            config,
+            protocol,
+            seed=args.seed,
+            max_torque_density=args.max_torque_density,
+            executor=executor,
+            progress=progress_printer("collect"),
+            arms_per_worker=args.arms_per_worker,
+        )
+    finally:
+        executor.shutdown(cancel_futures=True)
     print(f"dataset -> {args.out} ({time.perf_counter() - start:.1f} s)")
     return 0
 
@@ -140,6 +161,7 @@ def register(sub: Any) -> None:
     coll.add_argument("--n-val", type=int, default=6)
     coll.add_argument("--n-elements", type=int, default=50)
     coll.add_argument("--max-torque-density", type=float, default=1000.0)
+    add_executor_options(coll)
     coll.add_argument(
         "--arms-per-worker",
         type=int,

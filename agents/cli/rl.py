@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
+from agents.cli.env import add_executor_options
 from agents.ppo.run import VECTOR_MODES
 from soft_shape_envs.tasks import BENCHMARK_TASKS, TASK_NAMES
 
@@ -77,23 +79,41 @@ def parse_tasks(text: str) -> list[str]:
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     """Train missing PPO runs if asked, rank every agent and print the rows."""
-    from agents.experiments.leaderboard import run_leaderboard, train_missing_runs
-    from agents.ppo.run import run_dirs
+    from agents.experiments.leaderboard import train_missing_runs
+    from soft_shape_envs.executors import make_executor
 
     tasks = parse_tasks(args.tasks)
     root = Path(args.ppo_root)
     env_kwargs = _env_kwargs(args)
-    if args.timesteps:
-        train_missing_runs(
-            root,
-            tasks,
-            args.ppo_seeds,
-            args.timesteps,
-            args.n_envs,
-            env_kwargs,
-            log=lambda line: print(line, file=sys.stderr),
-            **_train_options(args),
-        )
+    executor = make_executor(args.executor, ray_address=args.ray_address)
+    try:
+        if args.timesteps:
+            train_missing_runs(
+                root,
+                tasks,
+                args.ppo_seeds,
+                args.timesteps,
+                args.n_envs,
+                env_kwargs,
+                log=lambda line: print(line, file=sys.stderr),
+                executor=executor,
+                **_train_options(args),
+            )
+        return _rank(args, tasks, root, env_kwargs, executor)
+    finally:
+        executor.shutdown(cancel_futures=True)
+
+
+def _rank(
+    args: argparse.Namespace,
+    tasks: list[str],
+    root: Path,
+    env_kwargs: dict[str, Any],
+    executor: Executor,
+) -> int:
+    from agents.experiments.leaderboard import run_leaderboard
+    from agents.ppo.run import run_dirs
+
     ppo_dirs = {task: run_dirs(root, task) for task in tasks}
     for task, dirs in ppo_dirs.items():
         if not dirs:
@@ -109,6 +129,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
         seeds=[args.seed + i for i in range(args.episodes)],
         env_kwargs=env_kwargs,
         adaptive=not args.no_adaptive,
+        executor=executor,
     )
     for row in document["rows"]:
         print(
@@ -166,6 +187,7 @@ def register(sub: Any) -> None:
     board.add_argument("--seed", type=int, default=0, help="first evaluation reset seed")
     board.add_argument("--timesteps", type=int, help="train missing PPO runs with this budget")
     board.add_argument("--ppo-seeds", type=int, default=5, help="PPO training seeds per task")
+    add_executor_options(board)
     board.add_argument(
         "--no-adaptive",
         action="store_true",

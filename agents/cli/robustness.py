@@ -7,12 +7,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from agents.cli.env import add_executor_options
+
 
 def cmd_robustness(args: argparse.Namespace) -> int:
     """Run (or resume) the robustness grid and print where its tables went."""
     from agents.experiments.robustness import PERTURBATIONS, AgentEntry, run_robustness
     from agents.koopman.edmd import KoopmanModel
     from agents.koopman.lifts import lift_of
+    from soft_shape_envs.executors import make_executor
 
     agents: list[AgentEntry] = []
     for model_path in args.koopman_model:
@@ -37,15 +40,20 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         if done == total:
             print(file=sys.stderr)
 
-    document = run_robustness(
-        Path(args.out),
-        agents,
-        perturbations=perturbations,
-        n_heldout=args.heldout,
-        episodes=args.episodes,
-        env_kwargs=env_kwargs,
-        progress=progress,
-    )
+    executor = make_executor(args.executor, ray_address=args.ray_address)
+    try:
+        document = run_robustness(
+            Path(args.out),
+            agents,
+            perturbations=perturbations,
+            n_heldout=args.heldout,
+            episodes=args.episodes,
+            env_kwargs=env_kwargs,
+            executor=executor,
+            progress=progress,
+        )
+    finally:
+        executor.shutdown(cancel_futures=True)
     print(f"{len(document['rows'])} cells -> {Path(args.out) / 'robustness.md'}")
     return 0
 
@@ -67,4 +75,5 @@ def register(sub: Any) -> None:
     rob.add_argument("--episodes", type=int, default=1, help="episodes per cell")
     rob.add_argument("--perturbations", help="comma-separated subset of the grid's names")
     rob.add_argument("--n-elements", type=int, help="rod elements (default 50)")
+    add_executor_options(rob)
     rob.set_defaults(func=cmd_robustness)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
@@ -168,9 +169,14 @@ def train_missing_runs(
     n_envs: int,
     env_kwargs: Mapping[str, Any] | None = None,
     log: Callable[[str], None] | None = None,
+    executor: Executor | None = None,
     **train_options: Any,
 ) -> list[Path]:
     """Train the PPO runs ``ppo_root/<task>/seed_<s>`` that hold no model yet.
+
+    With an ``executor`` (a process pool, :class:`soft_shape_envs.executors.RayExecutor`)
+    the runs train as independent jobs, each writing its own run folder; without one
+    they train here, one after the other.
 
     Args:
         ppo_root: holds ``<task>/seed_<s>/`` run folders.
@@ -181,6 +187,7 @@ def train_missing_runs(
         env_kwargs: extra ``gym.make`` kwargs.
         log: called with one line per run before it trains.
         train_options: passed to :func:`agents.ppo.training.train_ppo`.
+        executor: where the runs train (None: in this process, in turn).
 
     Returns:
         The run folders trained by this call.
@@ -188,25 +195,25 @@ def train_missing_runs(
     from agents.ppo.run import MODEL_FILE
     from agents.ppo.training import train_ppo
 
-    trained = []
-    for task in tasks:
-        for seed in range(n_seeds):
-            directory = Path(ppo_root) / task / f"seed_{seed}"
-            if (directory / MODEL_FILE).is_file():
-                continue
-            if log is not None:
-                log(f"training PPO {task} seed {seed} -> {directory}")
-            train_ppo(
-                task,
-                timesteps,
-                seed,
-                n_envs,
-                directory,
-                env_kwargs=dict(env_kwargs or {}),
-                **train_options,
-            )
-            trained.append(directory)
-    return trained
+    missing = [
+        (task, seed, Path(ppo_root) / task / f"seed_{seed}")
+        for task in tasks
+        for seed in range(n_seeds)
+        if not (Path(ppo_root) / task / f"seed_{seed}" / MODEL_FILE).is_file()
+    ]
+    futures = []
+    for task, seed, directory in missing:
+        if log is not None:
+            log(f"training PPO {task} seed {seed} -> {directory}")
+        arguments = (task, timesteps, seed, n_envs, directory)
+        options = {"env_kwargs": dict(env_kwargs or {}), **train_options}
+        if executor is None:
+            train_ppo(*arguments, **options)
+        else:
+            futures.append(executor.submit(train_ppo, *arguments, **options))
+    for future in futures:
+        future.result()
+    return [directory for _, _, directory in missing]
 
 
 def run_leaderboard(
@@ -220,6 +227,7 @@ def run_leaderboard(
     n_bootstrap: int = 2000,
     plots: bool = True,
     adaptive: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Evaluate every agent on every task and write the leaderboard files.
 
@@ -237,6 +245,8 @@ def run_leaderboard(
         plots: write the figures.
         adaptive: also evaluate each Koopman model's adaptive variant
             (``koopman-mpc-adaptive`` / ``koopman-mpc-strain-adaptive`` rows).
+        executor: where the per-task evaluations run (None: here, in turn); the
+            document is the same either way but for wall-clock fields.
 
     Returns:
         The ``leaderboard.json`` document.
@@ -256,9 +266,17 @@ def run_leaderboard(
         models = [Path(m) for m in koopman_model]
     start = time.perf_counter()
     runs: list[AgentRun] = []
-    for task in tasks:
-        dirs = [Path(d) for d in ppo_dirs.get(task, [])]
-        runs += _evaluate_task(task, models, dirs, seeds, env_kwargs, random_seed, adaptive)
+    jobs = [
+        (task, models, [Path(d) for d in ppo_dirs.get(task, [])], seeds, env_kwargs)
+        for task in tasks
+    ]
+    if executor is None:
+        for job in jobs:
+            runs += _evaluate_task(*job, random_seed, adaptive)
+    else:  # one job per task; the results are gathered in task order
+        futures = [executor.submit(_evaluate_task, *job, random_seed, adaptive) for job in jobs]
+        for future in futures:
+            runs += future.result()
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:

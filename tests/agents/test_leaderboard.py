@@ -246,3 +246,44 @@ def test_leaderboard_rejects_a_ppo_run_of_another_task(
 ) -> None:
     with pytest.raises(ValueError, match="trained on task 'C'"):
         run_leaderboard(tmp_path, None, {"U": [ppo_run]}, tasks=("U",), env_kwargs=ENV_KWARGS)
+
+
+def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
+    tmp_path: Path, koopman_path: Path, local_ray
+) -> None:
+    """Training (task x seed) and evaluation (per task) as Ray tasks: the same run
+    folders' results and the same rows as the in-process grid."""
+    from agents.experiments.leaderboard import train_missing_runs
+    from agents.ppo.run import run_dirs
+    from soft_shape_envs.executors import RayExecutor
+
+    options = {"hyperparams": TINY, "progress_bar": False, "eval_freq": 32}
+    tasks = ("tip", "C")
+    executor = RayExecutor()
+    try:
+        trained = train_missing_runs(
+            tmp_path / "ray_runs", tasks, 1, 64, 1, ENV_KWARGS, executor=executor, **options
+        )
+        assert sorted(p.parent.name for p in trained) == ["C", "tip"]
+        local = train_missing_runs(tmp_path / "runs", tasks, 1, 64, 1, ENV_KWARGS, **options)
+        for ray_dir, local_dir in zip(sorted(trained), sorted(local), strict=True):
+            ours = json.loads((ray_dir / "run.json").read_text())["final_evaluation"]
+            theirs = json.loads((local_dir / "run.json").read_text())["final_evaluation"]
+            assert ours["final_error_m"] == theirs["final_error_m"]  # seeded: the same run
+        assert train_missing_runs(tmp_path / "ray_runs", tasks, 1, 64, 1, ENV_KWARGS) == []
+        ppo_dirs = {task: run_dirs(tmp_path / "ray_runs", task) for task in tasks}
+        kwargs = {"tasks": tasks, "env_kwargs": ENV_KWARGS, "n_bootstrap": 50, "plots": False}
+        on_ray = run_leaderboard(
+            tmp_path / "b1", koopman_path, ppo_dirs, executor=executor, **kwargs
+        )
+    finally:
+        executor.shutdown()
+    here = run_leaderboard(tmp_path / "b2", koopman_path, ppo_dirs, **kwargs)
+
+    def results(document: dict) -> list:
+        return [
+            (row["task"], row["agent"], row["final_error_m"], row["success_rate"])
+            for row in document["rows"]
+        ]
+
+    assert results(on_ray) == results(here) and len(results(here)) == 2 * 5

@@ -119,6 +119,7 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
 
 
 def _ppo(context: AgentContext) -> Predictor:
+    """An SB3 run folder (PPO, SAC or TD3: its run.json names the algorithm)."""
     from agents.ppo.agent import PPOAgent
 
     assert context.source is not None
@@ -184,6 +185,26 @@ register_agent(
         _ppo,
         "run folder",
         "tab:orange",
+        "rl",
+    )
+)
+register_agent(
+    AgentSpec(
+        "sac",
+        "a trained SB3 SAC run folder (softarm train --algo sac)",
+        _ppo,
+        "run folder",
+        "tab:purple",
+        "rl",
+    )
+)
+register_agent(
+    AgentSpec(
+        "td3",
+        "a trained SB3 TD3 run folder (softarm train --algo td3)",
+        _ppo,
+        "run folder",
+        "tab:brown",
         "rl",
     )
 )

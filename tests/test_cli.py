@@ -15,6 +15,7 @@ SUBCOMMANDS = [
     "validate",
     "evaluate",
     "reproduce",
+    "train",
     "train-ppo",
     "leaderboard",
     "robustness",

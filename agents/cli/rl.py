@@ -28,11 +28,11 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kwargs
 
 
-def _train_options(args: argparse.Namespace) -> dict[str, Any]:
-    from agents.ppo.hyperparams import HYPERPARAMS_PATH
+def _train_options(args: argparse.Namespace, algo: str = "ppo") -> dict[str, Any]:
+    from agents.ppo.hyperparams import hyperparams_path
 
     return {
-        "hyperparams_path": Path(args.hyperparams) if args.hyperparams else HYPERPARAMS_PATH,
+        "hyperparams_path": Path(args.hyperparams) if args.hyperparams else hyperparams_path(algo),
         "progress_bar": not args.no_progress,
         "eval_freq": args.eval_freq,
         "checkpoint_freq": args.checkpoint_freq,
@@ -40,12 +40,14 @@ def _train_options(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def cmd_train_ppo(args: argparse.Namespace) -> int:
-    """Train (or resume) one PPO run and print its final evaluation."""
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train (or resume) one SB3 run (PPO, SAC or TD3) and print its final evaluation."""
     from agents.ppo.run import read_run
-    from agents.ppo.training import train_ppo
+    from agents.ppo.training import train_rl
 
-    out = train_ppo(
+    algo = getattr(args, "algo", "ppo")
+    out = train_rl(
+        algo,
         args.target,
         args.timesteps,
         args.seed,
@@ -54,13 +56,14 @@ def cmd_train_ppo(args: argparse.Namespace) -> int:
         env_kwargs=_env_kwargs(args),
         overwrite=args.overwrite,
         resume=args.resume,
-        **_train_options(args),
+        **_train_options(args, algo),
     )
     run = read_run(out)
     final = run["final_evaluation"]
     rate = run["env_steps_per_s"]
     print(
-        f"PPO on {args.target}, seed {args.seed}: {run['budget']['env_steps']} env steps in "
+        f"{algo.upper()} on {args.target}, seed {args.seed}: {run['budget']['env_steps']} env "
+        f"steps in "
         f"{run['wall_clock_s']:.1f} s ({'n/a' if rate is None else f'{rate:.0f}'} env steps/s "
         f"without evaluation); final error {final['final_error_m'] * 100:.2f} cm, success "
         f"{final['success_rate']:.2f} -> {out}"
@@ -152,27 +155,36 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--n-elements", type=int, help="rod elements (default 50)")
     parser.add_argument("--max-steps", type=int, help="episode length (default 300)")
-    parser.add_argument("--hyperparams", help="YAML keyed by task (default hyperparams/ppo.yml)")
+    parser.add_argument("--hyperparams", help="YAML keyed by task (default hyperparams/<algo>.yml)")
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="env steps")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def register(sub: Any) -> None:
-    """Add train-ppo and leaderboard to the ``softarm`` parser."""
-    train = sub.add_parser("train-ppo", help="train the SB3 PPO baseline on one task")
-    train.add_argument("--target", choices=list(TASK_NAMES), default="tip")
-    train.add_argument("--timesteps", type=int, required=True, help="env steps")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--out", required=True, help="run folder")
-    train.add_argument("--overwrite", action="store_true", help="replace a model in --out")
-    train.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the run in --out (final model or newest checkpoint) up to --timesteps",
-    )
-    _add_training_options(train)
-    train.set_defaults(func=cmd_train_ppo)
+    """Add train, train-ppo and leaderboard to the ``softarm`` parser."""
+    from agents.ppo.hyperparams import ALGORITHMS
+
+    for name, help_text in (
+        ("train", "train an SB3 baseline (--algo ppo, sac or td3) on one task"),
+        ("train-ppo", "train the SB3 PPO baseline on one task (softarm train --algo ppo)"),
+    ):
+        train = sub.add_parser(name, help=help_text)
+        if name == "train":
+            train.add_argument("--algo", choices=list(ALGORITHMS), default="ppo")
+        train.add_argument("--target", choices=list(TASK_NAMES), default="tip")
+        train.add_argument("--timesteps", type=int, required=True, help="env steps")
+        train.add_argument("--seed", type=int, default=0)
+        train.add_argument("--out", required=True, help="run folder")
+        train.add_argument("--overwrite", action="store_true", help="replace a model in --out")
+        train.add_argument(
+            "--resume",
+            action="store_true",
+            help="continue the run in --out (final model or newest checkpoint, with its "
+            "replay buffer for SAC and TD3) up to --timesteps",
+        )
+        _add_training_options(train)
+        train.set_defaults(func=cmd_train)
 
     board = sub.add_parser("leaderboard", help="rank every registered agent on the tasks")
     board.add_argument("--out", default="results/leaderboard")

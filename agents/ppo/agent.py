@@ -15,7 +15,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.ppo.run import MODEL_FILE, RUN_FILE, RUN_FORMAT, VECNORMALIZE_FILE, PPOModelError
@@ -42,7 +42,8 @@ def _detached(normalizer: VecNormalize) -> VecNormalize:
 
 
 class PPOAgent:
-    """A trained SB3 PPO policy with its observation normalisation, as a Predictor.
+    """A trained SB3 policy (PPO, SAC or TD3; ``run.json`` names it) with its
+    observation normalisation, as a Predictor.
 
     Args:
         model: the SB3 PPO model (``MultiInputPolicy``).
@@ -55,7 +56,7 @@ class PPOAgent:
 
     def __init__(
         self,
-        model: PPO,
+        model: PPO | SAC | TD3,
         obs_normalizer: VecNormalize | None = None,
         run_info: Mapping[str, Any] | None = None,
     ) -> None:
@@ -97,8 +98,28 @@ class PPOAgent:
                     f"{path}: missing; a PPO model folder holds {MODEL_FILE} and "
                     f"{VECNORMALIZE_FILE} (written by `softarm train-ppo`)"
                 )
+        run_info: dict[str, Any] = {}
+        run_path = directory / RUN_FILE
+        if run_path.is_file():
+            try:
+                run_info = json.loads(run_path.read_text(encoding="utf-8"))
+            except (json.JSONDecodeError, UnicodeDecodeError) as error:
+                raise PPOModelError(f"{run_path}: corrupt run record ({error})") from error
+            if not isinstance(run_info, dict) or run_info.get("format") != RUN_FORMAT:
+                raise PPOModelError(f"{run_path}: not a {RUN_FORMAT} record")
+        algo = (run_info.get("config") or {}).get("algo", "ppo")
+        algorithm: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}.get(algo)
+        if algorithm is None:
+            raise PPOModelError(f"{run_path}: unknown algorithm {algo!r}")
+        # a predictor needs no replay buffer: load off-policy models with a one-entry
+        # plain buffer (a HerReplayBuffer would need the env, a full one the memory)
+        custom = (
+            {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
+            if algo != "ppo"
+            else None
+        )
         try:
-            model = PPO.load(model_path, device=device)
+            model = algorithm.load(model_path, device=device, custom_objects=custom)
         except Exception as error:  # unpickling can raise anything
             raise PPOModelError(
                 f"{model_path}: corrupt or unreadable SB3 model ({type(error).__name__}: {error})"
@@ -119,15 +140,6 @@ class PPOAgent:
                 f"{norm_path}: observation space {normalizer.observation_space} does not match "
                 f"the model's {model.observation_space}"
             )
-        run_info: dict[str, Any] = {}
-        run_path = directory / RUN_FILE
-        if run_path.is_file():
-            try:
-                run_info = json.loads(run_path.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as error:
-                raise PPOModelError(f"{run_path}: corrupt run record ({error})") from error
-            if not isinstance(run_info, dict) or run_info.get("format") != RUN_FORMAT:
-                raise PPOModelError(f"{run_path}: not a {RUN_FORMAT} record")
         if not isinstance(model.observation_space, gym.spaces.Dict):
             raise PPOModelError(f"{model_path}: the policy does not take a Dict observation")
         return cls(model, normalizer, run_info)

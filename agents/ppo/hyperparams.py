@@ -1,4 +1,7 @@
-"""PPO hyperparameters: plain YAML values keyed by task, checked before any training.
+"""RL hyperparameters: plain YAML values keyed by task, checked before any training.
+
+One file per algorithm, RL Zoo style: ``hyperparams/<algo>.yml`` (``ppo``, ``sac``,
+``td3``) with a ``default`` entry and one entry per task.
 
 Needs no torch: the ``activation_fn`` names resolve to ``torch.nn`` classes only when
 :func:`ppo_kwargs` builds SB3's arguments.
@@ -15,25 +18,74 @@ import yaml
 
 from soft_shape_envs.tasks import TASK_NAMES
 
-HYPERPARAMS_PATH = Path(__file__).resolve().parents[2] / "hyperparams" / "ppo.yml"
-"""The shipped hyperparameters, keyed by task (``default`` plus :data:`TASKS`)."""
+HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
+HYPERPARAMS_PATH = HYPERPARAMS_DIR / "ppo.yml"
+"""The shipped PPO hyperparameters, keyed by task (``default`` plus :data:`TASKS`)."""
+ALGORITHMS = ("ppo", "sac", "td3")
+"""The SB3 algorithms the suite trains (``softarm train --algo``)."""
+OFF_POLICY = frozenset({"sac", "td3"})
+"""Algorithms with a replay buffer (saved with checkpoints; HER on the goal task)."""
+
+
+def hyperparams_path(algo: str) -> Path:
+    """The shipped hyperparameter file of ``algo``."""
+    _check_algo(algo)
+    return HYPERPARAMS_DIR / f"{algo}.yml"
+
+
+def _check_algo(algo: str) -> None:
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
+
+
 TASKS = TASK_NAMES
 """The tasks PPO trains on (the task table's names)."""
 
-_INT_KEYS = frozenset({"n_steps", "batch_size", "n_epochs", "sde_sample_freq"})
-_FLOAT_KEYS = frozenset(
-    {
-        "learning_rate",
-        "gamma",
-        "gae_lambda",
-        "clip_range",
-        "ent_coef",
-        "vf_coef",
-        "max_grad_norm",
-        "target_kl",
-    }
-)
-_BOOL_KEYS = frozenset({"normalize_advantage", "use_sde"})
+_INT_KEYS_BY_ALGO = {
+    "ppo": frozenset({"n_steps", "batch_size", "n_epochs", "sde_sample_freq"}),
+    "sac": frozenset(
+        {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps"}
+    ),
+    "td3": frozenset(
+        {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps"}
+        | {"policy_delay"}
+    ),
+}
+_FLOAT_KEYS_BY_ALGO = {
+    "ppo": frozenset(
+        {
+            "learning_rate",
+            "gamma",
+            "gae_lambda",
+            "clip_range",
+            "ent_coef",
+            "vf_coef",
+            "max_grad_norm",
+            "target_kl",
+        }
+    ),
+    "sac": frozenset({"learning_rate", "gamma", "tau", "target_entropy"}),
+    "td3": frozenset(
+        {
+            "learning_rate",
+            "gamma",
+            "tau",
+            "target_policy_noise",
+            "target_noise_clip",
+            "action_noise_std",
+        }
+    ),
+}
+_BOOL_KEYS_BY_ALGO = {
+    "ppo": frozenset({"normalize_advantage", "use_sde"}),
+    "sac": frozenset({"use_sde"}),
+    "td3": frozenset(),
+}
+_INT_KEYS = _INT_KEYS_BY_ALGO["ppo"]
+_FLOAT_KEYS = _FLOAT_KEYS_BY_ALGO["ppo"]
+_BOOL_KEYS = _BOOL_KEYS_BY_ALGO["ppo"]
+_HER_KEYS = frozenset({"n_sampled_goal", "goal_selection_strategy"})
+_GOAL_STRATEGIES = ("future", "final", "episode")
 _POLICY_KEYS = frozenset(
     {"net_arch", "log_std_init", "activation_fn", "ortho_init", "full_std", "squash_output"}
 )
@@ -56,24 +108,38 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def check_hyperparams(hyperparams: Mapping[str, Any], source: str = "hyperparams") -> None:
+def check_hyperparams(
+    hyperparams: Mapping[str, Any], source: str = "hyperparams", algo: str = "ppo"
+) -> None:
     """Raise ``ValueError`` naming the first unknown key or badly typed value."""
-    known = _INT_KEYS | _FLOAT_KEYS | _BOOL_KEYS | {"policy_kwargs", "normalize"}
+    _check_algo(algo)
+    int_keys, float_keys = _INT_KEYS_BY_ALGO[algo], _FLOAT_KEYS_BY_ALGO[algo]
+    bool_keys = _BOOL_KEYS_BY_ALGO[algo]
+    known = int_keys | float_keys | bool_keys | {"policy_kwargs", "normalize"}
+    if algo in OFF_POLICY:
+        known |= {"her", "ent_coef"} if algo == "sac" else {"her"}
     for key, value in hyperparams.items():
         if key not in known:
             raise ValueError(
-                f"{source}: unknown PPO hyperparameter {key!r}; known: {sorted(known)}"
+                f"{source}: unknown {algo.upper()} hyperparameter {key!r}; known: {sorted(known)}"
             )
-        if key in _INT_KEYS and (not isinstance(value, int) or isinstance(value, bool)):
+        if key == "her":
+            _check_her(value, source)
+            continue
+        if key == "ent_coef" and algo == "sac":
+            if not (value == "auto" or _is_number(value)):
+                raise ValueError(f"{source}: ent_coef must be 'auto' or a number, got {value!r}")
+            continue
+        if key in int_keys and (not isinstance(value, int) or isinstance(value, bool)):
             raise ValueError(f"{source}: {key} must be an integer, got {value!r}")
-        if key in _INT_KEYS and key != "sde_sample_freq" and value < 1:
+        if key in int_keys and key not in ("sde_sample_freq", "learning_starts") and value < 1:
             raise ValueError(f"{source}: {key} must be >= 1, got {value}")
-        if key in _FLOAT_KEYS and not (_is_number(value) or (key == "target_kl" and value is None)):
+        if key in float_keys and not (_is_number(value) or (key == "target_kl" and value is None)):
             hint = (
                 " (write 3.0e-4: YAML 1.1 reads 3e-4 as a string)" if isinstance(value, str) else ""
             )
             raise ValueError(f"{source}: {key} must be a number, got {value!r}{hint}")
-        if key in _BOOL_KEYS and not isinstance(value, bool):
+        if key in bool_keys and not isinstance(value, bool):
             raise ValueError(f"{source}: {key} must be true or false, got {value!r}")
     policy = hyperparams.get("policy_kwargs", {})
     if not isinstance(policy, Mapping):
@@ -100,6 +166,21 @@ def check_hyperparams(hyperparams: Mapping[str, Any], source: str = "hyperparams
             )
 
 
+def _check_her(value: Any, source: str) -> None:
+    if isinstance(value, bool):
+        return
+    if not isinstance(value, Mapping) or not set(value) <= _HER_KEYS:
+        raise ValueError(
+            f"{source}: her must be true, false or a mapping of {sorted(_HER_KEYS)}, got {value!r}"
+        )
+    strategy = value.get("goal_selection_strategy", "future")
+    if strategy not in _GOAL_STRATEGIES:
+        raise ValueError(f"{source}: goal_selection_strategy must be one of {_GOAL_STRATEGIES}")
+    goals = value.get("n_sampled_goal", 4)
+    if not isinstance(goals, int) or isinstance(goals, bool) or goals < 1:
+        raise ValueError(f"{source}: n_sampled_goal must be a positive integer, got {goals!r}")
+
+
 def _check_net_arch(net_arch: Any, source: str) -> None:
     def layers_ok(layers: Any) -> bool:
         return isinstance(layers, list) and all(
@@ -117,6 +198,7 @@ def load_hyperparams(
     task: str,
     path: Path | str = HYPERPARAMS_PATH,
     overrides: Mapping[str, Any] | None = None,
+    algo: str = "ppo",
 ) -> dict[str, Any]:
     """The hyperparameters of ``task``: the file's ``default`` entry updated by the task's
     entry, then by ``overrides`` (nested mappings merge, other values replace).
@@ -128,7 +210,7 @@ def load_hyperparams(
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"PPO hyperparameter file not found: {path}")
+        raise FileNotFoundError(f"{algo.upper()} hyperparameter file not found: {path}")
     try:
         document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     except yaml.YAMLError as error:
@@ -149,7 +231,7 @@ def load_hyperparams(
         entry = entry or {}
         if not isinstance(entry, Mapping):
             raise ValueError(f"{source}: expected a mapping, got {entry!r}")
-        check_hyperparams(entry, source)
+        check_hyperparams(entry, source, algo)
         merged = _merge(merged, entry)
     return merged
 
@@ -165,6 +247,31 @@ def ppo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     if isinstance(policy.get("net_arch"), Mapping):
         policy["net_arch"] = dict(policy["net_arch"])
     kwargs["policy_kwargs"] = policy
+    return kwargs
+
+
+def algo_kwargs(algo: str, hyperparams: Mapping[str, Any], goal_task: bool) -> dict[str, Any]:
+    """SB3 keyword arguments of ``algo`` (``her``, ``action_noise_std`` and
+    ``activation_fn`` resolved to SB3 and torch objects)."""
+    _check_algo(algo)
+    if algo == "ppo":
+        return ppo_kwargs(hyperparams)
+    kwargs = ppo_kwargs({k: v for k, v in hyperparams.items() if k not in ("her",)})
+    policy = kwargs["policy_kwargs"]
+    if isinstance(policy.get("net_arch"), dict):
+        raise ValueError(f"{algo}: net_arch must be a list of layer sizes for SAC and TD3")
+    her = hyperparams.get("her", goal_task)
+    if her:
+        from stable_baselines3 import HerReplayBuffer
+
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+        kwargs["replay_buffer_kwargs"] = dict(her) if isinstance(her, Mapping) else {}
+    if algo == "td3":
+        std = kwargs.pop("action_noise_std", 0.1)
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(10), std * np.ones(10))
     return kwargs
 
 

@@ -14,6 +14,8 @@ RUN_FORMAT = "softarm-ppo-run"
 RUN_FORMAT_VERSION = 1
 MODEL_FILE = "model.zip"
 VECNORMALIZE_FILE = "vecnormalize.pkl"
+REPLAY_BUFFER_FILE = "replay_buffer.pkl"
+"""Off-policy runs (SAC, TD3): the replay buffer at the end, for ``--resume``."""
 RUN_FILE = "run.json"
 VectorMode = Literal["native", "split", "subproc"]
 VECTOR_MODES: tuple[str, ...] = ("native", "split", "subproc")

@@ -1,4 +1,11 @@
-"""``train_ppo``: one PPO run on one task, written to a run folder (resumable)."""
+"""``train_rl``: one SB3 run (PPO, SAC or TD3) on one task, written to a run folder
+(resumable); ``train_ppo`` is ``train_rl("ppo", ...)``.
+
+Off-policy runs (SAC, TD3) keep their replay buffer beside every checkpoint and beside
+the final model, so ``resume`` continues from the same buffer; on the goal-conditioned
+task (``target="random"``) they relabel with SB3's ``HerReplayBuffer`` (its defaults:
+``future`` goals, 4 per transition) unless the hyperparameters say ``her: false``.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
@@ -25,13 +32,16 @@ from agents.ppo.envs import (
 )
 from agents.ppo.hyperparams import (
     HYPERPARAMS_PATH,
+    OFF_POLICY,
     TASKS,
+    algo_kwargs,
     load_hyperparams,
     normalize_kwargs,
-    ppo_kwargs,
 )
+from agents.ppo.hyperparams import hyperparams_path as hyperparams_path_of
 from agents.ppo.run import (
     MODEL_FILE,
+    REPLAY_BUFFER_FILE,
     RUN_FILE,
     RUN_FORMAT,
     RUN_FORMAT_VERSION,
@@ -44,6 +54,8 @@ from agents.ppo.run import (
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import git_commit, json_ready, package_versions, write_json
 
+ALGORITHM_CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
+
 
 def train_ppo(
     target: str,
@@ -51,20 +63,35 @@ def train_ppo(
     seed: int,
     n_envs: int,
     out_dir: Path | str,
+    hyperparams_path: Path | str = HYPERPARAMS_PATH,
+    **options: Any,
+) -> Path:
+    """:func:`train_rl` with PPO (``softarm train-ppo``)."""
+    return train_rl("ppo", target, timesteps, seed, n_envs, out_dir, hyperparams_path, **options)
+
+
+def train_rl(
+    algo: str,
+    target: str,
+    timesteps: int,
+    seed: int,
+    n_envs: int,
+    out_dir: Path | str,
+    hyperparams_path: Path | str | None = None,
     hyperparams: Mapping[str, Any] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
     progress_bar: bool = True,
     eval_freq: int = 10_000,
     checkpoint_freq: int = 50_000,
     n_eval_episodes: int | None = None,
-    hyperparams_path: Path | str = HYPERPARAMS_PATH,
     overwrite: bool = False,
     torch_threads: int | None = 1,
     verbose: int = 0,
     vector: VectorMode = "native",
     resume: bool = False,
 ) -> Path:
-    """Train SB3 PPO on one task and write a run folder (see the module docstring).
+    """Train an SB3 algorithm on one task and write a run folder (see the package
+    docstring; ``algo`` is ``"ppo"``, ``"sac"`` or ``"td3"``).
 
     Reproducible from ``seed``: ``set_random_seed(seed)`` seeds Python, numpy and torch;
     training env ``i`` resets with ``seed + i`` and the evaluation env with
@@ -72,6 +99,7 @@ def train_ppo(
     worker steps only its own env.)
 
     Args:
+        algo: the SB3 algorithm (:data:`agents.ppo.hyperparams.ALGORITHMS`).
         target: the task, ``"tip"``, ``"C"``, ``"S"``, ``"U"`` or ``"random"``.
         timesteps: training budget in env steps (rounded up to whole rollouts of
             ``n_steps * n_envs``).
@@ -85,7 +113,8 @@ def train_ppo(
         checkpoint_freq: env steps between checkpoints.
         n_eval_episodes: episodes per evaluation; default 1 for fixed targets (env and
             policy are deterministic, more would repeat it) and 5 for ``"random"``.
-        hyperparams_path: the YAML file of hyperparameters keyed by task.
+        hyperparams_path: the YAML file of hyperparameters keyed by task (default the
+            shipped ``hyperparams/<algo>.yml``).
         overwrite: replace a model already in ``out_dir`` (otherwise ``ValueError``).
         torch_threads: ``torch.set_num_threads`` for this process (None: leave it).
         verbose: SB3 verbosity.
@@ -105,6 +134,10 @@ def train_ppo(
     Returns:
         ``out_dir``.
     """
+    if algo not in ALGORITHM_CLASSES:
+        raise ValueError(f"algo must be one of {tuple(ALGORITHM_CLASSES)}, got {algo!r}")
+    if hyperparams_path is None:
+        hyperparams_path = hyperparams_path_of(algo)
     if target not in TASKS:
         raise ValueError(f"target must be one of {TASKS}, got {target!r}")
     if vector not in VECTOR_MODES:
@@ -123,7 +156,7 @@ def train_ppo(
             f"{out} already holds a trained model; pass overwrite=True (--overwrite) to "
             f"replace it or resume=True (--resume) to train it further"
         )
-    resolved = load_hyperparams(target, hyperparams_path, hyperparams)
+    resolved = load_hyperparams(target, hyperparams_path, hyperparams, algo)
     env_kwargs = dict(env_kwargs or {})
     if n_eval_episodes is None:
         n_eval_episodes = 5 if target == "random" else 1
@@ -133,6 +166,7 @@ def train_ppo(
     set_random_seed(seed)
 
     config = {
+        "algo": algo,
         "env_id": ENV_ID,
         "target": target,
         "env_kwargs": env_kwargs,
@@ -159,7 +193,7 @@ def train_ppo(
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "learning_curve": [],
     }
-    point = _resume_point(out, config, seed, timesteps) if resume else None
+    point = _resume_point(out, config, seed, timesteps, algo) if resume else None
     if point is not None:
         document = _resumed_document(out, point, config, timesteps)
 
@@ -178,25 +212,30 @@ def train_ppo(
     start = time.perf_counter()
     previous_wall_clock_s = point.wall_clock_s if point else 0.0
     previous_eval_s = point.eval_wall_clock_s if point else 0.0
+    algorithm = ALGORITHM_CLASSES[algo]
+    off_policy = algo in OFF_POLICY
     try:
         if point is None:
-            model = PPO(
+            model = algorithm(
                 "MultiInputPolicy",
                 train_env,
                 seed=seed,
                 tensorboard_log=str(out / "tb"),
                 verbose=verbose,
                 device="cpu",
-                **ppo_kwargs(resolved),
+                **algo_kwargs(algo, resolved, goal_task=target == "random"),
             )
         else:
-            model = PPO.load(
+            model = algorithm.load(
                 point.model_path,
                 env=train_env,
                 device="cpu",
                 tensorboard_log=str(out / "tb"),
                 verbose=verbose,
             )
+            if off_policy:
+                assert point.replay_buffer_path is not None
+                model.load_replay_buffer(point.replay_buffer_path)
         start_steps = int(model.num_timesteps)
 
         def write_progress() -> None:
@@ -219,12 +258,13 @@ def train_ppo(
             CheckpointCallback(
                 save_freq=max(checkpoint_freq // n_envs, 1),
                 save_path=str(out / "checkpoints"),
-                name_prefix="ppo",
+                name_prefix=algo,
                 save_vecnormalize=True,
+                save_replay_buffer=off_policy,
             ),
         ]
         if progress_bar:
-            callbacks.append(ProgressBar(f"PPO {target} seed {seed}"))
+            callbacks.append(ProgressBar(f"{algo.upper()} {target} seed {seed}"))
         model.learn(
             total_timesteps=timesteps - start_steps,
             callback=CallbackList(callbacks),
@@ -232,6 +272,8 @@ def train_ppo(
         )
         wall_clock_s = time.perf_counter() - start
         PPOAgent(model, train_env).save(out)
+        if off_policy:
+            model.save_replay_buffer(out / REPLAY_BUFFER_FILE)
     finally:
         train_env.close()
         eval_env.close()
@@ -256,7 +298,16 @@ def train_ppo(
     return out
 
 
-_RESUME_KEYS = ("env_id", "target", "env_kwargs", "policy", "n_envs", "vector", "hyperparams")
+_RESUME_KEYS = (
+    "algo",
+    "env_id",
+    "target",
+    "env_kwargs",
+    "policy",
+    "n_envs",
+    "vector",
+    "hyperparams",
+)
 """Config entries a resumed run must share with the run it continues."""
 
 
@@ -267,6 +318,7 @@ class _ResumePoint:
     env_steps: int
     model_path: Path
     normalizer_path: Path
+    replay_buffer_path: Path | None
     document: dict[str, Any]
     curve: list[dict[str, Any]]
     wall_clock_s: float
@@ -278,9 +330,12 @@ def _plain(value: Any) -> Any:
     return json.loads(json.dumps(json_ready(value)))
 
 
-def _resume_point(out: Path, config: Mapping[str, Any], seed: int, timesteps: int) -> _ResumePoint:
-    """Find what :func:`train_ppo` resumes from, checking that the call matches the run."""
+def _resume_point(
+    out: Path, config: Mapping[str, Any], seed: int, timesteps: int, algo: str
+) -> _ResumePoint:
+    """Find what :func:`train_rl` resumes from, checking that the call matches the run."""
     previous = read_run(out)
+    previous["config"].setdefault("algo", "ppo")  # runs from before SAC and TD3
     if previous.get("seed") != seed:
         raise ValueError(f"{out}: the run was trained with seed {previous.get('seed')}, not {seed}")
     for key in _RESUME_KEYS:
@@ -290,22 +345,27 @@ def _resume_point(out: Path, config: Mapping[str, Any], seed: int, timesteps: in
                 f"{out}: cannot resume with another {key}: the run has {theirs!r}, "
                 f"this call {ours!r}"
             )
-    candidates: list[tuple[int, Path, Path]] = []
+    off_policy = algo in OFF_POLICY
+    candidates: list[tuple[int, Path, Path, Path | None]] = []
     if previous.get("status") == "complete":
         model, normalizer = out / MODEL_FILE, out / VECNORMALIZE_FILE
-        if model.is_file() and normalizer.is_file():
-            candidates.append((int(previous["budget"]["env_steps"]), model, normalizer))
-    for model in (out / "checkpoints").glob("ppo_*_steps.zip"):
+        buffer = out / REPLAY_BUFFER_FILE if off_policy else None
+        if model.is_file() and normalizer.is_file() and (buffer is None or buffer.is_file()):
+            candidates.append((int(previous["budget"]["env_steps"]), model, normalizer, buffer))
+    for model in (out / "checkpoints").glob(f"{algo}_*_steps.zip"):
         label = model.stem.split("_")[1]
-        normalizer = model.with_name(f"ppo_vecnormalize_{label}_steps.pkl")
-        if label.isdigit() and normalizer.is_file():
-            candidates.append((int(label), model, normalizer))
+        normalizer = model.with_name(f"{algo}_vecnormalize_{label}_steps.pkl")
+        buffer = model.with_name(f"{algo}_replay_buffer_{label}_steps.pkl") if off_policy else None
+        if label.isdigit() and normalizer.is_file() and (buffer is None or buffer.is_file()):
+            candidates.append((int(label), model, normalizer, buffer))
     if not candidates:
+        extra = f" and {algo}_replay_buffer_<steps>_steps.pkl" if off_policy else ""
         raise PPOModelError(
             f"{out}: nothing to resume from: no {MODEL_FILE} of a complete run and no "
-            f"checkpoints/ppo_<steps>_steps.zip with its ppo_vecnormalize_<steps>_steps.pkl"
+            f"checkpoints/{algo}_<steps>_steps.zip with its "
+            f"{algo}_vecnormalize_<steps>_steps.pkl{extra}"
         )
-    steps, model, normalizer = max(candidates)
+    steps, model, normalizer, buffer = max(candidates, key=lambda c: c[0])
     if steps >= timesteps:
         raise ValueError(
             f"{out}: already trained for {steps} env steps; pass more timesteps than that to "
@@ -319,6 +379,7 @@ def _resume_point(out: Path, config: Mapping[str, Any], seed: int, timesteps: in
         env_steps=steps,
         model_path=model,
         normalizer_path=normalizer,
+        replay_buffer_path=buffer,
         document=previous,
         curve=curve,
         wall_clock_s=float(previous.get("wall_clock_s") or 0.0),

@@ -113,7 +113,7 @@ class PPOAgent:
             raise PPOModelError(f"{run_path}: unknown algorithm {algo!r}")
         # a predictor needs no replay buffer: load off-policy models with a one-entry
         # plain buffer (a HerReplayBuffer would need the env, a full one the memory)
-        custom = (
+        custom: dict[str, Any] | None = (
             {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
             if algo != "ppo"
             else None

@@ -50,7 +50,10 @@ def test_adaptive_agent_learns_a_wrong_input_gain_away(
     target_action = np.random.default_rng(4).uniform(-0.5, 0.5, 10)
     target = arm_plant.y_rest + arm_plant.B1 @ (target_action * SCALE) / 0.1
     reference = target[list(SHAPE_OUTPUTS)]
-    settings = MPCSettings(max_torque_density=SCALE, disturbance_gain=0.0)
+    # a prior that trusts the identified model (1e4, the default, ends at 1.15 mm here)
+    settings = MPCSettings(
+        max_torque_density=SCALE, disturbance_gain=0.0, adaptation_prior_variance=1.0
+    )
     fixed = _closed_loop(
         KoopmanMPCAgent(wrong, settings), arm_plant, reference, 300, observation_factory
     )

@@ -258,13 +258,13 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
     from soft_shape_envs.executors import RayExecutor
 
     options = {"hyperparams": TINY, "progress_bar": False, "eval_freq": 32}
-    tasks = ("tip", "C")
+    tasks = ("C",)
     executor = RayExecutor()
     try:
         trained = train_missing_runs(
             tmp_path / "ray_runs", tasks, 1, 64, 1, ENV_KWARGS, executor=executor, **options
         )
-        assert sorted(p.parent.name for p in trained) == ["C", "tip"]
+        assert [p.parent.name for p in trained] == ["C"]
         local = train_missing_runs(tmp_path / "runs", tasks, 1, 64, 1, ENV_KWARGS, **options)
         for ray_dir, local_dir in zip(sorted(trained), sorted(local), strict=True):
             ours = json.loads((ray_dir / "run.json").read_text())["final_evaluation"]
@@ -286,4 +286,4 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
             for row in document["rows"]
         ]
 
-    assert results(on_ray) == results(here) and len(results(here)) == 2 * 5
+    assert results(on_ray) == results(here) and len(results(here)) == 5

@@ -91,7 +91,7 @@ def test_robustness_grid_writes_every_cell_and_resumes(tmp_path: Path, arm_model
 
 
 def test_robustness_rejects_unregistered_agents(tmp_path: Path):
-    with pytest.raises(ValueError, match="unknown agent 'sac'"):
-        run_robustness(tmp_path, [AgentEntry("sac")], GRID, n_heldout=1)
+    with pytest.raises(ValueError, match="unknown agent 'dqn'"):
+        run_robustness(tmp_path, [AgentEntry("dqn")], GRID, n_heldout=1)
     with pytest.raises(ValueError, match="needs a model file"):
         run_robustness(tmp_path, [AgentEntry("koopman-mpc")], GRID, n_heldout=1)

@@ -23,12 +23,14 @@ from soft_shape_envs.perturbations import (
 from soft_shape_envs.physics import ArmSimulator
 from soft_shape_envs.targets import (
     LETTERS,
+    N_HELDOUT_TARGETS,
     NAMED_TARGETS,
     PAPER_TIP_TARGET_M,
     RANDOM_TARGET_SPLITS,
     RandomTargetSplit,
     Target,
     custom_target,
+    heldout_target_ids,
     letter_target,
     pool_target,
     random_target,
@@ -125,7 +127,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     | `ctrl_cost_weight`   | float                   | `0.0001`          | weight of the action penalty |
     | `success_threshold_m`| float                   | `0.01`            | `is_success` threshold on `tracking_error_m` [m] |
     | `random_target_scale`| float                   | `0.3`             | `target="random"`: constant actions uniform in [-scale, scale]^10 |
-    | `random_target_split`| str                     | `"any"`           | `target="random"`: `"any"` (a fresh action each reset), `"train"` (pool targets never held out) or `"heldout"` (one of the 20 held-out pool targets) |
+    | `random_target_split`| str                     | `"any"`           | `target="random"`: `"any"` (a fresh action each reset), `"train"` (pool targets never held out) or `"heldout"` (one of the 20 held-out pool targets: number `seed % 20` on `reset(seed=...)`) |
     | `observation_noise_std` | float                | `0.0`             | Gaussian noise on `observation` [m on positions; scales of the other blocks in `soft_shape_envs.perturbations`]; `achieved_goal`, reward and info stay noise-free |
     | `action_delay_steps` | int                     | `0`               | the action reaches the arm this many control steps late (zero torque before) |
     | `rod_config`         | RodConfig or None       | `None`            | the arm; None is Table I with 50 elements |
@@ -215,8 +217,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
 
     # -- task ---------------------------------------------------------------------------
 
-    def _make_target(self, rng: np.random.Generator) -> Target:
-        return self._settings.make_target(rng)
+    def _make_target(self, rng: np.random.Generator, seed: int | None = None) -> Target:
+        return self._settings.make_target(rng, seed)
 
     # -- gymnasium API ------------------------------------------------------------------
 
@@ -227,7 +229,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         if seed is not None or self._noise_rng is None:
             self._noise_rng = noise_generator(self.np_random)
         if isinstance(self.target_spec, str) and self.target_spec == "random":
-            self.target = self._make_target(self.np_random)
+            self.target = self._make_target(self.np_random, seed)
         self._sim.reset()
         self._delay.clear()
         self._previous_action = np.zeros(ACTION_DIM)
@@ -378,8 +380,10 @@ class TaskSettings:
         """True if every reset draws a new target."""
         return isinstance(self.target_spec, str) and self.target_spec == "random"
 
-    def make_target(self, rng: np.random.Generator) -> Target:
-        """The target of the spec; ``"random"`` draws from ``rng``."""
+    def make_target(self, rng: np.random.Generator, seed: int | None = None) -> Target:
+        """The target of the spec; ``"random"`` draws from ``rng``, except the held-out
+        split on a seeded reset, which takes held-out target ``seed % 20`` (so reset
+        seeds 0..19 enumerate them)."""
         spec = self.target_spec
         if isinstance(spec, np.ndarray):
             return custom_target(spec)
@@ -391,7 +395,10 @@ class TaskSettings:
             return random_target(
                 self.rod_config, self.max_torque_density, rng, self.random_target_scale
             )
-        target_id = split_target_id(self.random_target_split, rng)
+        if self.random_target_split == "heldout" and seed is not None:
+            target_id = heldout_target_ids()[seed % N_HELDOUT_TARGETS]
+        else:
+            target_id = split_target_id(self.random_target_split, rng)
         return pool_target(
             self.rod_config, self.max_torque_density, self.random_target_scale, target_id
         )

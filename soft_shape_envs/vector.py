@@ -321,7 +321,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             if settings.random:
                 rng = self._rngs[i]
                 assert rng is not None
-                self.targets[i] = settings.make_target(rng)
+                self.targets[i] = settings.make_target(rng, seed)
                 self._goals[i] = self.targets[i].goal
         self._sim.reset(indices)
         self._delay.clear(indices)

@@ -72,11 +72,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def parse_tasks(text: str) -> list[str]:
-    """A comma-separated subset of the task table's names."""
+    """A comma-separated subset of the task table's names and ``heldout``."""
+    names = (*TASK_NAMES, "heldout")
     tasks = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [t for t in tasks if t not in TASK_NAMES]
+    bad = [t for t in tasks if t not in names]
     if bad or not tasks:
-        raise ValueError(f"--tasks must be a comma-separated subset of {TASK_NAMES}, got {text!r}")
+        raise ValueError(f"--tasks must be a comma-separated subset of {names}, got {text!r}")
     return tasks
 
 
@@ -117,7 +118,8 @@ def _rank(
     from agents.experiments.leaderboard import run_leaderboard
     from agents.ppo.run import run_dirs
 
-    ppo_dirs = {task: run_dirs(root, task) for task in tasks}
+    # the held-out task is evaluated with the runs trained on the goal task
+    ppo_dirs = {task: run_dirs(root, "random" if task == "heldout" else task) for task in tasks}
     for task, dirs in ppo_dirs.items():
         if not dirs:
             print(
@@ -194,7 +196,11 @@ def register(sub: Any) -> None:
         help="fitted Koopman model(s) (.npz), one row per lift; omit: no MPC rows",
     )
     board.add_argument("--ppo-root", default="runs/ppo", help="holds <task>/seed_<s>/ run folders")
-    board.add_argument("--tasks", default=",".join(BENCHMARK_TASKS), help="comma-separated")
+    board.add_argument(
+        "--tasks",
+        default=",".join((*BENCHMARK_TASKS, "heldout")),
+        help="comma-separated; heldout: the 20 held-out targets of the goal task",
+    )
     board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")
     board.add_argument("--seed", type=int, default=0, help="first evaluation reset seed")
     board.add_argument("--timesteps", type=int, help="train missing PPO runs with this budget")

@@ -55,6 +55,13 @@ from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tasks import BENCHMARK_TASKS
 
+HELDOUT_TASK = "heldout"
+"""The goal-conditioned task on the 20 held-out pool targets (``target="random"``,
+``random_target_split="heldout"``, reset seeds 0..19: every target once); its RL runs
+are those trained on ``"random"`` (the training split)."""
+LEADERBOARD_TASKS = (*BENCHMARK_TASKS, HELDOUT_TASK)
+"""The leaderboard's default tasks."""
+
 LEADERBOARD_FORMAT = "softarm-leaderboard"
 LEADERBOARD_FORMAT_VERSION = 1
 
@@ -88,7 +95,13 @@ def _evaluate_task(
 
     import soft_shape_envs  # noqa: F401  (registers the env)
 
-    env = gym.make(ENV_ID, target=task, **env_kwargs)
+    if task == HELDOUT_TASK:
+        from soft_shape_envs.targets import N_HELDOUT_TARGETS
+
+        env = gym.make(ENV_ID, target="random", random_target_split="heldout", **env_kwargs)
+        seeds = list(range(N_HELDOUT_TARGETS))  # one episode per held-out target
+    else:
+        env = gym.make(ENV_ID, target=task, **env_kwargs)
     max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
     runs: list[AgentRun] = []
     try:
@@ -114,7 +127,8 @@ def _evaluate_task(
             agent = make_agent("ppo", directory, max_torque)
             info = agent.run_info  # type: ignore[attr-defined]
             trained_on = (info.get("config") or {}).get("target")
-            if trained_on is not None and trained_on != task:
+            expected = "random" if task == HELDOUT_TASK else task
+            if trained_on is not None and trained_on != expected:
                 raise ValueError(
                     f"{directory}: PPO run trained on task {trained_on!r}, not {task!r}"
                 )
@@ -195,9 +209,11 @@ def train_missing_runs(
     from agents.ppo.run import MODEL_FILE
     from agents.ppo.training import train_ppo
 
+    # the held-out task is evaluated with the runs trained on the goal task
+    training_tasks = list(dict.fromkeys("random" if t == HELDOUT_TASK else t for t in tasks))
     missing = [
         (task, seed, Path(ppo_root) / task / f"seed_{seed}")
-        for task in tasks
+        for task in training_tasks
         for seed in range(n_seeds)
         if not (Path(ppo_root) / task / f"seed_{seed}" / MODEL_FILE).is_file()
     ]
@@ -220,7 +236,7 @@ def run_leaderboard(
     out_dir: Path | str,
     koopman_model: Path | str | Sequence[Path | str] | None,
     ppo_dirs: Mapping[str, Sequence[Path | str]],
-    tasks: Sequence[str] = BENCHMARK_TASKS,
+    tasks: Sequence[str] = LEADERBOARD_TASKS,
     seeds: Sequence[int] = (0,),
     env_kwargs: Mapping[str, Any] | None = None,
     random_seed: int = 0,
@@ -237,7 +253,9 @@ def run_leaderboard(
             strain-lift model gets its own ``koopman-mpc-strain`` rows.
         ppo_dirs: task -> PPO run folders (one per training seed; see
             :func:`agents.ppo.run.run_dirs`). A task without runs has no PPO row.
-        tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"`` (or ``"random"``).
+        tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"``, :data:`HELDOUT_TASK` (the
+            20 held-out targets, one episode each; its PPO runs are the ``"random"``
+            ones) or ``"random"``.
         seeds: reset seeds of the evaluation episodes (the same for every agent).
         env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
         random_seed: seed of the random-action baseline.

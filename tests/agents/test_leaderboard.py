@@ -287,3 +287,28 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
         ]
 
     assert results(on_ray) == results(here) and len(results(here)) == 5
+
+
+def test_the_heldout_task_is_one_episode_on_each_of_the_20_heldout_targets(
+    tmp_path: Path, koopman_path: Path
+) -> None:
+    document = run_leaderboard(
+        tmp_path / "heldout",
+        koopman_path,
+        {},
+        tasks=("heldout",),
+        env_kwargs=ENV_KWARGS,
+        n_bootstrap=50,
+        plots=False,
+        adaptive=False,
+    )
+    rows = {row["agent"]: row for row in document["rows"]}
+    assert set(rows) == {"koopman-mpc", "zero", "random"}
+    for row in rows.values():
+        assert row["task"] == "heldout" and row["episodes"] == 20 and row["runs"] == 1
+        assert (
+            row["final_error_m_ci_low"] <= row["final_error_m_iqm"] <= row["final_error_m_ci_high"]
+        )
+    [zero] = [run for run in document["runs"] if run["agent"] == "zero"]
+    goals = {tuple(np.round(np.ravel(r["desired_m"]), 6)) for r in zero["episodes"]}
+    assert len(goals) == 20  # every held-out target once

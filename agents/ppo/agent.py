@@ -7,7 +7,6 @@ pickle; loading either can run arbitrary code. Load only files you trust.
 from __future__ import annotations
 
 import copy
-import json
 import pickle
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,8 +17,11 @@ import numpy as np
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.ppo.run import MODEL_FILE, RUN_FILE, RUN_FORMAT, VECNORMALIZE_FILE, PPOModelError
+from agents.ppo.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, PPOModelError, read_run
 from soft_shape_envs.provenance import atomic_write_bytes
+
+ALGORITHM_CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
+"""``run.json``'s ``config.algo`` -> the SB3 class of the run's model."""
 
 
 def _detached(normalizer: VecNormalize) -> VecNormalize:
@@ -98,19 +100,11 @@ class PPOAgent:
                     f"{path}: missing; a PPO model folder holds {MODEL_FILE} and "
                     f"{VECNORMALIZE_FILE} (written by `softarm train-ppo`)"
                 )
-        run_info: dict[str, Any] = {}
-        run_path = directory / RUN_FILE
-        if run_path.is_file():
-            try:
-                run_info = json.loads(run_path.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as error:
-                raise PPOModelError(f"{run_path}: corrupt run record ({error})") from error
-            if not isinstance(run_info, dict) or run_info.get("format") != RUN_FORMAT:
-                raise PPOModelError(f"{run_path}: not a {RUN_FORMAT} record")
+        run_info = read_run(directory) if (directory / RUN_FILE).is_file() else {}
         algo = (run_info.get("config") or {}).get("algo", "ppo")
-        algorithm: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}.get(algo)
+        algorithm = ALGORITHM_CLASSES.get(algo)
         if algorithm is None:
-            raise PPOModelError(f"{run_path}: unknown algorithm {algo!r}")
+            raise PPOModelError(f"{directory / RUN_FILE}: unknown algorithm {algo!r}")
         # a predictor needs no replay buffer: load off-policy models with a one-entry
         # plain buffer (a HerReplayBuffer would need the env, a full one the memory)
         custom: dict[str, Any] | None = (

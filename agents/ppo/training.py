@@ -17,12 +17,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.ppo.agent import PPOAgent
+from agents.ppo.agent import ALGORITHM_CLASSES, PPOAgent
 from agents.ppo.callbacks import ProgressBar, TrackingEvalCallback
 from agents.ppo.envs import (
     EVAL_SEED_OFFSET,
@@ -53,8 +52,6 @@ from agents.ppo.run import (
 )
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import git_commit, json_ready, package_versions, write_json
-
-ALGORITHM_CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
 
 
 def train_ppo(

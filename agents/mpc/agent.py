@@ -96,6 +96,7 @@ class KoopmanMPCAgent:
         self._problems: dict[tuple[int, ...], CondensedMPC] = {}
         self._controllers: dict[int, MPCController] = {}
         self._histories: dict[int, _History] = {}
+        self._filter_states: dict[int, FloatArray] = {}
         self._retired_times: list[float] = []
         self._retired_counts = [0, 0]
 
@@ -131,6 +132,26 @@ class KoopmanMPCAgent:
     def reset(self) -> None:
         """Forget every env's history (controllers and their warm starts are kept)."""
         self._histories.clear()
+        self._filter_states.clear()
+
+    def _filtered(self, flat: FloatArray, starts: NDArray[np.bool_]) -> FloatArray:
+        """The observation estimator (``MPCSettings.observation_filter_gain`` g < 1):
+        ``x_hat <- x_hat + g (x - x_hat)`` per env on everything but the previous action
+        (the agent's own command), restarted at the observation on episode start."""
+        gain = self.settings.observation_filter_gain
+        if gain == 1.0:
+            return flat
+        out = flat.copy()
+        sensed = OBSERVATION_LAYOUT.slices["previous_action"].start
+        for i in range(flat.shape[0]):
+            state = self._filter_states.get(i)
+            if starts[i] or state is None:
+                state = flat[i, :sensed].copy()
+            else:
+                state = state + gain * (flat[i, :sensed] - state)
+            self._filter_states[i] = state
+            out[i, :sensed] = state
+        return out
 
     def predict(
         self,
@@ -174,6 +195,7 @@ class KoopmanMPCAgent:
         if episode_start is not None:
             starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).ravel(), (n_envs,))
 
+        flat = self._filtered(flat, starts)
         outputs = self._outputs(flat)
         previous = OBSERVATION_LAYOUT.previous_action(flat)
         actions = np.empty((n_envs, ACTION_DIM), dtype=np.float32)

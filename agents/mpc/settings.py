@@ -81,6 +81,15 @@ class MPCSettings:
         adaptation_max_trace: bound on trace(P) after each update (constant-trace
             normalisation against covariance wind-up under low excitation; None:
             unbounded). With prior 1e2, unbounded reached 1 cm only at 6.2 s.
+        observation_filter_gain: the agent's observation estimator, a first-order
+            filter ``x_hat += g (x - x_hat)`` on the sensed observation (not the previous
+            action) before the lift; 1 (the default) is no filter. Measured with
+            ``python examples/noise_filter.py`` (C / U / held-out target 0, 3 s, final
+            error [cm]): with 1 mm position noise the adaptive strain agent goes from
+            1.18 / 2.71 / 0.18 unfiltered to 0.07 / 0.15 / 0.11 at g = 0.25; with 5 mm
+            from 61 / 49 / 4.5 to 3.3 / 1.7 / 0.96. The fixed strain agent prefers 0.5
+            (5 mm: 1.74 / 2.27 / 1.35 -> 1.00 / 0.76 / 1.05) and loses at 0.25 (3-7 cm):
+            the lag is a dynamics its fixed model does not have.
         recondense_every: rebuild the condensed QP from the adapted model every this
             many control steps (each rebuild is a Hessian and an OSQP set-up). With
             prior 1e2: every 1 / 5 / 10 steps reached 1 cm at 6.8 / 2.5 / 2.4 s.
@@ -105,6 +114,7 @@ class MPCSettings:
     adaptation_dead_zone: float = 0.0
     adaptation_max_trace: float | None = 100.0
     recondense_every: int = 10
+    observation_filter_gain: float = 1.0
     polish: bool = False
     warm_start: bool = True
 
@@ -138,6 +148,13 @@ class MPCSettings:
         if self.adaptation_max_trace is not None:
             _check_float("adaptation_max_trace", self.adaptation_max_trace, True)
         _check_int("recondense_every", self.recondense_every, low=1)
+        if not (
+            isinstance(self.observation_filter_gain, (int, float))
+            and 0.0 < self.observation_filter_gain <= 1.0
+        ):
+            raise ValueError(
+                f"observation_filter_gain must be in (0, 1], got {self.observation_filter_gain!r}"
+            )
         for name in ("eps_abs", "eps_rel"):
             _check_float(name, getattr(self, name), strictly_positive=True)
         if self.max_torque_density is not None:

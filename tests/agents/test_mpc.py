@@ -486,3 +486,30 @@ def test_agents_never_import_pyelastica() -> None:
     )
     root = Path(__file__).resolve().parents[2]
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
+
+
+def test_observation_filter_is_a_first_order_estimator_restarted_each_episode(
+    arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
+) -> None:
+    from soft_shape_envs.layout import OBSERVATION_LAYOUT
+
+    agent = _agent(arm_model, observation_filter_gain=0.25)
+    reference = arm_plant.y_rest[list(SHAPE_OUTPUTS)]
+    rng = np.random.default_rng(0)
+    sensed = OBSERVATION_LAYOUT.slices["previous_action"].start
+    deviations = []
+    for k in range(400):
+        noisy = arm_plant.y_rest + rng.normal(0.0, 1e-3, 18)
+        obs = observation_factory(noisy, np.zeros(10), reference)
+        agent.predict(obs, episode_start=np.array([k == 0]))
+        state = agent._filter_states[0]
+        if k == 0:  # an episode starts from the observation itself
+            np.testing.assert_allclose(state, obs["observation"][:sensed], rtol=0, atol=0)
+        deviations.append(state[:18] - arm_plant.y_rest)
+    # a first-order filter of gain g passes sqrt(g / (2 - g)) of white noise: 0.38
+    ratio = np.std(deviations[50:]) / 1e-3
+    assert ratio == pytest.approx(np.sqrt(0.25 / 1.75), rel=0.1)
+    agent.predict(obs, episode_start=np.array([True]))
+    np.testing.assert_array_equal(agent._filter_states[0], obs["observation"][:sensed])
+    with pytest.raises(ValueError, match="observation_filter_gain"):
+        MPCSettings(observation_filter_gain=0.0)

@@ -16,15 +16,16 @@ with a locally right model can hold an open-loop-unstable equilibrium.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from agents.koopman.edmd import KoopmanModel
 from agents.koopman.online import RecursiveLeastSquares, RLSSettings
-from agents.mpc.agent import TIP_OUTPUTS, FloatArray, KoopmanMPCAgent, _History
-from agents.mpc.qp import CondensedMPC, MPCController, make_solver
+from agents.mpc.agent import FloatArray, KoopmanMPCAgent, _History
+from agents.mpc.qp import CondensedMPC, MPCController
 from agents.mpc.settings import MPCSettings
 from agents.mpc.strain_agent import StrainKoopmanMPCAgent
 
@@ -41,22 +42,16 @@ class _OnlineModel:
 
 
 class AdaptiveMixin:
-    """Online model updates for a :class:`KoopmanMPCAgent` (mixed in before it)."""
+    """Online model updates for a :class:`KoopmanMPCAgent` (mixed in before it): the
+    base agent's ``_transition``, ``_problem`` and ``_model_changed`` hooks answer from
+    each env's adapted model."""
 
     model: KoopmanModel
     settings: MPCSettings
     max_torque_density: float
-    disturbance_gain: float
-    _histories: dict[int, _History]
     _controllers: dict[int, MPCController]
-    _retired_times: list[float]
-    _retired_counts: list[int]
-
-    def _retire(self, controller: MPCController) -> None:
-        """Keep a dropped controller's solve statistics."""
-        self._retired_times.extend(controller.solve_times_s)
-        self._retired_counts[0] += controller.n_solves
-        self._retired_counts[1] += controller.n_failures
+    _retire: Callable[[MPCController], None]
+    _condense: Callable[[FloatArray, FloatArray, tuple[int, ...]], CondensedMPC]
 
     def _init_adaptation(self) -> None:
         model = self.model
@@ -113,18 +108,22 @@ class AdaptiveMixin:
         history: _History = super()._update_history(  # type: ignore[misc]
             env_index, y, previous_action, start
         )
-        # predict() calls _update_disturbance for this env next (it gets no index)
-        self._current_env = env_index
         return history
 
     def _update_disturbance(
-        self, history: _History, z0: FloatArray, y: FloatArray, previous_action: FloatArray
+        self,
+        env_index: int,
+        history: _History,
+        z0: FloatArray,
+        y: FloatArray,
+        previous_action: FloatArray,
     ) -> FloatArray | None:
         """Learn from the transition ``(z_{k-1}, u_{k-1}) -> z_k``, then the offset-free
         estimate (on the adapted model)."""
-        online = self._online_model(self._current_env)
-        u_prev = previous_action * self.max_torque_density
+        online = self._online_model(env_index)
+        online.steps_since_condense += 1
         if history.lifted is not None:
+            u_prev = previous_action * self.max_torque_density
             x = np.concatenate([history.lifted, u_prev])
             if online.rls.update(x, np.asarray(z0)[self._regressed]):
                 theta = online.rls.theta_
@@ -132,47 +131,26 @@ class AdaptiveMixin:
                 online.A[self._regressed] = theta[:, :nb]
                 online.B[self._regressed] = theta[:, nb:]
                 online.changed = True
-        gain = self.disturbance_gain
-        if gain == 0:
-            history.lifted = np.asarray(z0, dtype=np.float64)
-            return None
-        C = self.model.C_
-        assert C is not None
-        if history.lifted is None or history.disturbance is None:
-            history.disturbance = np.zeros(C.shape[0])
-        else:
-            predicted = C @ (online.A @ history.lifted + online.B @ u_prev)
-            history.disturbance = history.disturbance + gain * (y - predicted - history.disturbance)
-        history.lifted = np.asarray(z0, dtype=np.float64)
-        return history.disturbance
+        disturbance: FloatArray | None = super()._update_disturbance(  # type: ignore[misc]
+            env_index, history, z0, y, previous_action
+        )
+        return disturbance
 
-    def _controller(self, env_index: int, tracked: tuple[int, ...]) -> MPCController:
-        """The env's controller, re-condensed from its adapted model every
-        ``recondense_every`` steps once the model has changed."""
+    def _transition(self, env_index: int) -> tuple[FloatArray, FloatArray]:
         online = self._online_model(env_index)
-        controller = self._controllers.get(env_index)
-        online.steps_since_condense += 1
-        same_task = controller is not None and controller.problem.tracked_outputs == tracked
-        stale = online.changed and online.steps_since_condense >= self.settings.recondense_every
-        if controller is not None and same_task and not stale:
-            return controller
-        settings = self.settings
-        if tracked == TIP_OUTPUTS:
-            settings = replace(settings, input_weight=settings.tip_input_weight)
-        C = self.model.C_
-        assert C is not None
-        problem = CondensedMPC(online.A, online.B, C, tracked, settings, self.max_torque_density)
+        return online.A, online.B
+
+    def _model_changed(self, env_index: int) -> bool:
+        """Re-condense every ``recondense_every`` control steps once the model has changed."""
+        online = self._online_model(env_index)
+        return online.changed and online.steps_since_condense >= self.settings.recondense_every
+
+    def _problem(self, env_index: int, tracked: tuple[int, ...]) -> CondensedMPC:
+        """A QP of the env's own adapted model (never shared between envs)."""
+        online = self._online_model(env_index)
         online.steps_since_condense = 0
         online.changed = False
-        solver = make_solver(problem, self.settings)
-        if controller is not None and same_task:
-            controller.rebuild(problem, solver)  # keeps the warm start and the stats
-            return controller
-        if controller is not None:  # the task changed for this env: keep its stats
-            self._retire(controller)
-        controller = MPCController(problem, solver)
-        self._controllers[env_index] = controller
-        return controller
+        return self._condense(online.A, online.B, tracked)
 
 
 class AdaptiveKoopmanMPCAgent(AdaptiveMixin, KoopmanMPCAgent):

@@ -203,7 +203,7 @@ class KoopmanMPCAgent:
             history = self._update_history(i, outputs[i], previous[i], bool(starts[i]))
             extras = self._extras(flat[i])
             z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
-            disturbance = self._update_disturbance(history, z0, outputs[i], previous[i])
+            disturbance = self._update_disturbance(i, history, z0, outputs[i], previous[i])
             tracked, reference = self._tracking(goal[i])
             controller = self._controller(i, tracked)
             actions[i] = controller.step(z0, reference, previous[i], disturbance)
@@ -235,27 +235,39 @@ class KoopmanMPCAgent:
         self._histories[env_index] = history
         return history
 
+    def _transition(self, env_index: int) -> tuple[FloatArray, FloatArray]:
+        """``(A, B)`` env ``env_index`` predicts with: the identified model here."""
+        A, B = self.model.A_, self.model.B_
+        assert A is not None and B is not None
+        return A, B
+
     def _update_disturbance(
-        self, history: _History, z0: FloatArray, y: FloatArray, previous_action: FloatArray
+        self,
+        env_index: int,
+        history: _History,
+        z0: FloatArray,
+        y: FloatArray,
+        previous_action: FloatArray,
     ) -> FloatArray | None:
         """Offset-free MPC: filter the model's one-step output prediction error.
 
         ``d <- d + g (y_k - C (A z_{k-1} + B u_{k-1}))`` with ``g`` the
         ``disturbance_gain``; ``d`` starts at 0 each episode. None when the gain is 0.
+        Records ``z_k`` as the history's lifted state either way.
         """
+        lifted, history.lifted = history.lifted, np.asarray(z0, dtype=np.float64)
         gain = self.disturbance_gain
         if gain == 0:
             return None
-        model = self.model
-        A, B, C = model.A_, model.B_, model.C_
-        assert A is not None and B is not None and C is not None
-        if history.lifted is None or history.disturbance is None:
+        C = self.model.C_
+        assert C is not None
+        if lifted is None or history.disturbance is None:
             history.disturbance = np.zeros(C.shape[0])
         else:
+            A, B = self._transition(env_index)
             u_prev = previous_action * self.max_torque_density
-            predicted = C @ (A @ history.lifted + B @ u_prev)
+            predicted = C @ (A @ lifted + B @ u_prev)
             history.disturbance = history.disturbance + gain * (y - predicted - history.disturbance)
-        history.lifted = np.asarray(z0, dtype=np.float64)
         return history.disturbance
 
     def _extras(self, flat: FloatArray) -> dict[str, FloatArray] | None:
@@ -269,24 +281,49 @@ class KoopmanMPCAgent:
         }
         return {name: available[name]() for name in sources}
 
-    def _controller(self, env_index: int, tracked: tuple[int, ...]) -> MPCController:
-        controller = self._controllers.get(env_index)
-        if controller is not None and controller.problem.tracked_outputs == tracked:
-            return controller
-        if controller is not None:  # the task changed for this env: keep its stats
-            self._retired_times.extend(controller.solve_times_s)
-            self._retired_counts[0] += controller.n_solves
-            self._retired_counts[1] += controller.n_failures
+    def _condense(self, A: FloatArray, B: FloatArray, tracked: tuple[int, ...]) -> CondensedMPC:
+        """The condensed QP of ``(A, B)`` for the tracked outputs (the tip task's input
+        weight when only the tip is tracked)."""
+        C = self.model.C_
+        assert C is not None
+        settings = self.settings
+        if tracked == TIP_OUTPUTS:
+            settings = replace(settings, input_weight=settings.tip_input_weight)
+        return CondensedMPC(A, B, C, tracked, settings, self.max_torque_density)
+
+    def _problem(self, env_index: int, tracked: tuple[int, ...]) -> CondensedMPC:
+        """The QP env ``env_index`` solves: one per tracked outputs, shared by the envs."""
         problem = self._problems.get(tracked)
         if problem is None:
-            A, B, C = self.model.A_, self.model.B_, self.model.C_
-            assert A is not None and B is not None and C is not None
-            settings = self.settings
-            if tracked == TIP_OUTPUTS:
-                settings = replace(settings, input_weight=settings.tip_input_weight)
-            problem = CondensedMPC(A, B, C, tracked, settings, self.max_torque_density)
+            problem = self._condense(*self._transition(env_index), tracked)
             self._problems[tracked] = problem
-        controller = MPCController(problem, make_solver(problem, self.settings))
+        return problem
+
+    def _model_changed(self, env_index: int) -> bool:
+        """True when env ``env_index``'s QP must be rebuilt from its model: never here."""
+        return False
+
+    def _retire(self, controller: MPCController) -> None:
+        """Keep a dropped controller's solve statistics."""
+        self._retired_times.extend(controller.solve_times_s)
+        self._retired_counts[0] += controller.n_solves
+        self._retired_counts[1] += controller.n_failures
+
+    def _controller(self, env_index: int, tracked: tuple[int, ...]) -> MPCController:
+        controller = self._controllers.get(env_index)
+        same_task = controller is not None and controller.problem.tracked_outputs == tracked
+        if same_task and not self._model_changed(env_index):
+            assert controller is not None
+            return controller
+        problem = self._problem(env_index, tracked)
+        solver = make_solver(problem, self.settings)
+        if same_task:  # the model changed: the new QP keeps the warm start and the stats
+            assert controller is not None
+            controller.rebuild(problem, solver)
+            return controller
+        if controller is not None:  # the task changed for this env: keep its stats
+            self._retire(controller)
+        controller = MPCController(problem, solver)
         self._controllers[env_index] = controller
         return controller
 

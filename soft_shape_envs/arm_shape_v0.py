@@ -15,6 +15,7 @@ from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.perturbations import (
     ActionDelay,
+    add_noise,
     check_action_delay_steps,
     check_observation_noise_std,
     noise_generator,
@@ -322,8 +323,9 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         sensed = _copy_obs(observation)
         if self.observation_noise_std > 0:
             assert self._noise_rng is not None  # set by reset
-            noise = self._noise_rng.standard_normal(self._noise_scales.shape) * self._noise_scales
-            sensed["observation"] = (sensed["observation"] + noise).astype(np.float32)
+            sensed["observation"] = add_noise(
+                sensed["observation"], self._noise_scales, self._noise_rng
+            )
         return sensed
 
     def _observation(self) -> dict[str, NDArray[np.float32]]:

@@ -59,6 +59,14 @@ def noise_scales(std_m: float, length_m: float) -> NDArray[np.float64]:
     return scales
 
 
+def add_noise(
+    observation: NDArray[np.float32], scales: NDArray[np.float64], rng: np.random.Generator
+) -> NDArray[np.float32]:
+    """One env's ``observation`` vector as sensed: Gaussian noise of ``scales`` added."""
+    noise = rng.standard_normal(scales.shape) * scales
+    return (observation + noise).astype(np.float32)
+
+
 def noise_generator(np_random: np.random.Generator) -> np.random.Generator:
     """The observation-noise generator of an env whose ``np_random`` was just seeded:
     a child of the same seed, independent of ``np_random``'s stream."""

@@ -31,7 +31,7 @@ from soft_shape_envs.arm_shape_v0 import (
 )
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
-from soft_shape_envs.perturbations import ActionDelay, noise_generator
+from soft_shape_envs.perturbations import ActionDelay, add_noise, noise_generator
 from soft_shape_envs.physics import ArmSimulator
 from soft_shape_envs.targets import PAPER_TIP_TARGET_M, RandomTargetSplit, Target
 
@@ -347,8 +347,9 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             for i in rows:
                 rng = self._noise_rngs[i]
                 assert rng is not None  # set by reset
-                noise = rng.standard_normal(self._noise_scales.shape) * self._noise_scales
-                sensed["observation"][i] = (sensed["observation"][i] + noise).astype(np.float32)
+                sensed["observation"][i] = add_noise(
+                    sensed["observation"][i], self._noise_scales, rng
+                )
         return sensed
 
     def _observation(self) -> Obs:

@@ -20,9 +20,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     agents: list[AgentEntry] = []
     for model_path in args.koopman_model:
         lift = lift_of(KoopmanModel.load(Path(model_path)))
-        agents.append(AgentEntry(lift.agent_name, str(model_path)))
-        if not args.no_adaptive:
-            agents.append(AgentEntry(lift.adaptive_agent_name, str(model_path)))
+        variants = (False,) if args.no_adaptive else (False, True)
+        agents += [AgentEntry(lift.registry_name(a), str(model_path)) for a in variants]
     agents += [AgentEntry("zero"), AgentEntry("random")]
     perturbations = PERTURBATIONS
     if args.perturbations:

@@ -69,8 +69,7 @@ LEADERBOARD_FORMAT_VERSION = 1
 def koopman_agent_name(metadata: Mapping[str, Any], adaptive: bool = False) -> str:
     """Leaderboard name of a Koopman-MPC row: one per lift and variant (the lift
     registry's)."""
-    lift = lift_of(metadata)
-    return lift.adaptive_agent_name if adaptive else lift.agent_name
+    return lift_of(metadata).registry_name(adaptive)
 
 
 def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
@@ -308,9 +307,7 @@ def run_leaderboard(
         return sorted(c for c in counts if c is not None)
 
     ppo_steps = sample_counts("ppo")
-    koopman_agents = {
-        name for lift in LIFTS.values() for name in (lift.agent_name, lift.adaptive_agent_name)
-    }
+    koopman_agents = {lift.registry_name(a) for lift in LIFTS.values() for a in (False, True)}
     koopman_samples = sorted({c for agent in koopman_agents for c in sample_counts(agent)})
     document: dict[str, Any] = {
         "format": LEADERBOARD_FORMAT,

@@ -199,7 +199,7 @@ def run_tip_hold(
             record, stats = _run(agent, target="tip", **kwargs)
             errors = np.asarray(record.errors_m)
             below = np.flatnonzero(errors < SETTLE_THRESHOLD_M)
-            name = koopman_row_name(agent.model.metadata, adaptive)
+            name = lift_of(agent.model.metadata).registry_name(adaptive)
             rows.append(
                 {
                     "agent": name,
@@ -224,12 +224,6 @@ def run_tip_hold(
                 f"{record.control_ms_median:.2f} ms median / {record.control_ms_p95:.2f} ms p95"
             )
     return rows
-
-
-def koopman_row_name(metadata: dict[str, Any], adaptive: bool) -> str:
-    """The registry's name of a Koopman agent (lift and variant)."""
-    lift = lift_of(metadata)
-    return lift.adaptive_agent_name if adaptive else lift.agent_name
 
 
 def plot_tip_hold(rows: list[dict[str, Any]], path: Path) -> Path:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.experiments.report import format_csv
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 
 ROBUSTNESS_FORMAT = "softarm-robustness"
@@ -140,7 +141,7 @@ def _job(
             "source": agent.source,
             "task": task,
             "perturbation": name,
-            "env_kwargs": {k: v for k, v in perturbation.items()},
+            "env_kwargs": dict(perturbation),
             "episodes": len(records),
             "final_error_m": summary["final_error_m"],
             "final_error_m_std": summary["final_error_m_std"],
@@ -244,7 +245,7 @@ def run_robustness(
     }
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "robustness.json", document, sort_keys=True)
-    atomic_write_text(out / "robustness.csv", format_csv(cells))
+    atomic_write_text(out / "robustness.csv", format_csv(cells, CSV_FIELDS))
     atomic_write_text(out / "robustness.md", format_markdown(document))
     if plots:
         plot_heat_map(document, out / "robustness.png")
@@ -263,13 +264,6 @@ CSV_FIELDS = (
     "time_to_1cm_s",
     "control_ms_median",
 )
-
-
-def format_csv(cells: Sequence[Mapping[str, Any]]) -> str:
-    lines = [",".join(CSV_FIELDS)]
-    for cell in cells:
-        lines.append(",".join("" if cell[f] is None else str(cell[f]) for f in CSV_FIELDS))
-    return "\n".join(lines) + "\n"
 
 
 def _groups(document: Mapping[str, Any]) -> dict[str, list[str]]:

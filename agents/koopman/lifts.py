@@ -49,6 +49,10 @@ class Lift:
     adaptive_agent_class: str
     adaptive_agent_name: str
 
+    def registry_name(self, adaptive: bool = False) -> str:
+        """The agent registry's name of this lift's agent (or of its adaptive variant)."""
+        return self.adaptive_agent_name if adaptive else self.agent_name
+
     def load_agent_class(self, adaptive: bool = False) -> type[Any]:
         """Import and return :attr:`agent_class` (:attr:`adaptive_agent_class`)."""
         path = self.adaptive_agent_class if adaptive else self.agent_class

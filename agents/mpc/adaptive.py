@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -167,10 +166,3 @@ class AdaptiveStrainKoopmanMPCAgent(AdaptiveMixin, StrainKoopmanMPCAgent):
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         super().__init__(model, settings)
         self._init_adaptation()
-
-
-def adaptive_agent(model: KoopmanModel, settings: MPCSettings, **_: Any) -> KoopmanMPCAgent:
-    """The adaptive variant for a model file's lift."""
-    if model.metadata.get("lift") == "strain":
-        return AdaptiveStrainKoopmanMPCAgent(model, settings)
-    return AdaptiveKoopmanMPCAgent(model, settings)

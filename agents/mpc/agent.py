@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from agents.koopman.edmd import KoopmanModel
 from agents.koopman.lifts import lift_of
+from agents.mpc.latency import ActuationDelay, smith_prediction
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
 from soft_shape_envs.layout import (
@@ -97,6 +98,9 @@ class KoopmanMPCAgent:
         self._controllers: dict[int, MPCController] = {}
         self._histories: dict[int, _History] = {}
         self._filter_states: dict[int, FloatArray] = {}
+        self._delay = ActuationDelay(
+            self.settings.action_delay_steps, self.settings.max_action_delay_steps, ACTION_DIM
+        )
         self._retired_times: list[float] = []
         self._retired_counts = [0, 0]
 
@@ -133,6 +137,7 @@ class KoopmanMPCAgent:
         """Forget every env's history (controllers and their warm starts are kept)."""
         self._histories.clear()
         self._filter_states.clear()
+        self._delay.reset()
 
     def _filtered(self, flat: FloatArray, starts: NDArray[np.bool_]) -> FloatArray:
         """The observation estimator (``MPCSettings.observation_filter_gain`` g < 1):
@@ -200,14 +205,52 @@ class KoopmanMPCAgent:
         previous = OBSERVATION_LAYOUT.previous_action(flat)
         actions = np.empty((n_envs, ACTION_DIM), dtype=np.float32)
         for i in range(n_envs):
-            history = self._update_history(i, outputs[i], previous[i], bool(starts[i]))
+            applied = self._applied_input(i, outputs[i], previous[i], bool(starts[i]))
+            history = self._update_history(i, outputs[i], applied, bool(starts[i]))
             extras = self._extras(flat[i])
             z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
-            disturbance = self._update_disturbance(i, history, z0, outputs[i], previous[i])
+            disturbance = self._update_disturbance(i, history, z0, outputs[i], applied)
             tracked, reference = self._tracking(goal[i])
             controller = self._controller(i, tracked)
-            actions[i] = controller.step(z0, reference, previous[i], disturbance)
+            actions[i] = controller.step(
+                self._plan_start(i, z0), reference, previous[i], disturbance
+            )
         return (actions[0] if single else actions), state
+
+    def _applied_input(
+        self, env_index: int, y: FloatArray, last_command: FloatArray, start: bool
+    ) -> FloatArray:
+        """The normalised input the arm executed during the last step: the last command,
+        or with an actuation delay k (:mod:`agents.mpc.latency`) the one sent k steps
+        before it, k assumed or estimated here from the newest transition."""
+        if not self._delay.active:
+            return last_command
+        self._delay.record(env_index, last_command, start)
+        history = self._histories.get(env_index)
+        if self._delay.estimating and not start and history is not None:
+            if history.lifted is not None:
+                A, B = self._transition(env_index)
+                C = self.model.C_
+                assert C is not None
+                free = C @ (A @ history.lifted)
+                if history.disturbance is not None:
+                    free = free + history.disturbance
+                self._delay.score(env_index, y, free, C @ B, self.max_torque_density)
+        return self._delay.applied(env_index)
+
+    def _plan_start(self, env_index: int, z0: FloatArray) -> FloatArray:
+        """The lifted state the QP plans from: ``z0``, or with an actuation delay its
+        Smith prediction over the commands still in flight."""
+        if not self._delay.active or self._delay.delay(env_index) == 0:
+            return z0
+        A, B = self._transition(env_index)
+        in_flight = self._delay.in_flight(env_index) * self.max_torque_density
+        return smith_prediction(A, B, z0, in_flight)
+
+    def action_delay_steps(self, env_index: int = 0) -> int:
+        """The actuation delay [control steps] env ``env_index`` is controlled with
+        (assumed, or the current estimate; 0 for the plain agent)."""
+        return self._delay.delay(env_index)
 
     def _outputs(self, flat: FloatArray) -> FloatArray:
         """Model outputs y_k from observations: (n_envs, 118) -> (n_envs, n_y)."""

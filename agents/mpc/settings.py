@@ -90,6 +90,13 @@ class MPCSettings:
             from 61 / 49 / 4.5 to 3.3 / 1.7 / 0.96. The fixed strain agent prefers 0.5
             (5 mm: 1.74 / 2.27 / 1.35 -> 1.00 / 0.76 / 1.05) and loses at 0.25 (3-7 cm):
             the lag is a dynamics its fixed model does not have.
+        action_delay_steps: the actuation delay k [control steps] the agent compensates
+            (:mod:`agents.mpc.latency`): its model pairs each transition with the
+            command sent k steps earlier, and the QP plans from the Smith prediction
+            k steps ahead. 0 (the default): commands act at once, the paper's MPC.
+        max_action_delay_steps: estimate the delay per episode in ``0 .. max`` from
+            the model's one-step prediction errors instead (0: use
+            ``action_delay_steps``).
         recondense_every: rebuild the condensed QP from the adapted model every this
             many control steps (each rebuild is a Hessian and an OSQP set-up). With
             prior 1e2: every 1 / 5 / 10 steps reached 1 cm at 6.8 / 2.5 / 2.4 s.
@@ -115,6 +122,8 @@ class MPCSettings:
     adaptation_max_trace: float | None = 100.0
     recondense_every: int = 10
     observation_filter_gain: float = 1.0
+    action_delay_steps: int = 0
+    max_action_delay_steps: int = 0
     polish: bool = False
     warm_start: bool = True
 
@@ -148,6 +157,8 @@ class MPCSettings:
         if self.adaptation_max_trace is not None:
             _check_float("adaptation_max_trace", self.adaptation_max_trace, True)
         _check_int("recondense_every", self.recondense_every, low=1)
+        _check_int("action_delay_steps", self.action_delay_steps, low=0)
+        _check_int("max_action_delay_steps", self.max_action_delay_steps, low=0)
         if not (
             isinstance(self.observation_filter_gain, (int, float))
             and 0.0 < self.observation_filter_gain <= 1.0

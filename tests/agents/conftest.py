@@ -1,15 +1,20 @@
-"""Synthetic plants and observations for the agents tests (no PyElastica)."""
+"""Synthetic plants and observations for the agents tests, and one small identified
+model of the real arm (session-scoped: its data collection runs PyElastica once)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from agents.identification import fit_model
 from agents.koopman.edmd import KoopmanModel
+from soft_shape_envs.collect import CollectionProtocol, collect
+from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import OBSERVATION_LAYOUT
 
 FloatArray = NDArray[np.float64]
@@ -146,3 +151,19 @@ def delay_plant(rng: np.random.Generator) -> DelayPlant:
 @pytest.fixture
 def input_factory() -> Callable[..., FloatArray]:
     return piecewise_constant_inputs
+
+
+@pytest.fixture(scope="session")
+def small_arm_strain_model(tmp_path_factory: pytest.TempPathFactory) -> KoopmanModel:
+    """A strain-lift model of a 20-element arm from a tiny identification set: two
+    piecewise-constant datasets of 4 x 5 s at 600 and 1000 N*m/m."""
+    root = tmp_path_factory.mktemp("small_arm")
+    dirs: list[Path] = []
+    for amplitude, seed in ((600.0, 3), (1000.0, 4)):
+        protocol = CollectionProtocol(
+            kind="piecewise", amplitude_n_m_per_m=amplitude, duration_s=5.0, n_train=4, n_val=0
+        )
+        collect(root / f"a{amplitude:.0f}", RodConfig(n_elements=20), protocol, seed=seed)
+        dirs.append(root / f"a{amplitude:.0f}")
+    model: KoopmanModel = fit_model(dirs, "strain")
+    return model

@@ -6,21 +6,17 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pytest
 
 import soft_shape_envs  # noqa: F401  (registers the env)
-from agents.identification import fit_model
 from agents.koopman.edmd import KoopmanModel
 from agents.mpc.adaptive import AdaptiveKoopmanMPCAgent, AdaptiveStrainKoopmanMPCAgent
 from agents.mpc.agent import SHAPE_OUTPUTS, KoopmanMPCAgent
 from agents.mpc.settings import MPCSettings
 from agents.mpc.strain_agent import StrainKoopmanMPCAgent, fit_target_action
-from soft_shape_envs.collect import CollectionProtocol, collect
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.targets import PAPER_TIP_TARGET_M
 
@@ -88,22 +84,6 @@ def test_episode_start_and_reset_restore_the_identified_model(
     agent.reset()
     assert agent._online == {}
     assert agent.stats["n_solves"] == 71  # the solve statistics survive both
-
-
-@pytest.fixture(scope="module")
-def small_arm_strain_model(tmp_path_factory: pytest.TempPathFactory) -> KoopmanModel:
-    """A strain-lift model of a 20-element arm from a tiny identification set: two
-    piecewise-constant datasets of 4 x 5 s at 600 and 1000 N*m/m."""
-    root = tmp_path_factory.mktemp("small_arm")
-    dirs: list[Path] = []
-    for amplitude, seed in ((600.0, 3), (1000.0, 4)):
-        protocol = CollectionProtocol(
-            kind="piecewise", amplitude_n_m_per_m=amplitude, duration_s=5.0, n_train=4, n_val=0
-        )
-        collect(root / f"a{amplitude:.0f}", RodConfig(n_elements=20), protocol, seed=seed)
-        dirs.append(root / f"a{amplitude:.0f}")
-    model: KoopmanModel = fit_model(dirs, "strain")
-    return model
 
 
 def _tip_errors(agent: Any, steps: int) -> np.ndarray:

@@ -120,7 +120,7 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
 
 def _ppo(context: AgentContext) -> Predictor:
     """An SB3 run folder (PPO, SAC or TD3: its run.json names the algorithm)."""
-    from agents.ppo.agent import PPOAgent
+    from agents.rl.agent import PPOAgent
 
     assert context.source is not None
     return PPOAgent.load(context.source)

@@ -40,9 +40,7 @@ def test_env_suite_needs_no_torch_sb3_or_qp_solver() -> None:
 
 
 def test_agents_import_needs_no_torch() -> None:
-    modules = (
-        "agents, agents.cli, agents.experiments.report, agents.ppo.run, agents.ppo.hyperparams"
-    )
+    modules = "agents, agents.cli, agents.experiments.report, agents.rl.run, agents.rl.hyperparams"
     assert heavy_modules_after(f"import {modules}") == []
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.env import add_executor_options
-from agents.ppo.run import VECTOR_MODES
+from agents.rl.run import VECTOR_MODES
 from soft_shape_envs.tasks import BENCHMARK_TASKS, TASK_NAMES
 
 
@@ -29,10 +29,11 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _train_options(args: argparse.Namespace, algo: str = "ppo") -> dict[str, Any]:
-    from agents.ppo.hyperparams import hyperparams_path
+    from agents.rl.hyperparams import hyperparams_path, resolve_hyperparams
 
+    chosen = resolve_hyperparams(args.hyperparams) if args.hyperparams else hyperparams_path(algo)
     return {
-        "hyperparams_path": Path(args.hyperparams) if args.hyperparams else hyperparams_path(algo),
+        "hyperparams_path": chosen,
         "progress_bar": not args.no_progress,
         "eval_freq": args.eval_freq,
         "checkpoint_freq": args.checkpoint_freq,
@@ -42,8 +43,8 @@ def _train_options(args: argparse.Namespace, algo: str = "ppo") -> dict[str, Any
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Train (or resume) one SB3 run (PPO, SAC or TD3) and print its final evaluation."""
-    from agents.ppo.run import read_run
-    from agents.ppo.training import train_rl
+    from agents.rl.run import read_run
+    from agents.rl.training import train_rl
 
     algo = getattr(args, "algo", "ppo")
     out = train_rl(
@@ -116,7 +117,7 @@ def _rank(
     executor: Executor,
 ) -> int:
     from agents.experiments.leaderboard import run_leaderboard
-    from agents.ppo.run import run_dirs
+    from agents.rl.run import run_dirs
 
     # the held-out task is evaluated with the runs trained on the goal task
     ppo_dirs = {task: run_dirs(root, "random" if task == "heldout" else task) for task in tasks}
@@ -157,7 +158,11 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--n-elements", type=int, help="rod elements (default 50)")
     parser.add_argument("--max-steps", type=int, help="episode length (default 300)")
-    parser.add_argument("--hyperparams", help="YAML keyed by task (default hyperparams/<algo>.yml)")
+    parser.add_argument(
+        "--hyperparams",
+        help="YAML keyed by task: a path or a shipped name such as ppo_native8 "
+        "(default: the shipped <algo>.yml)",
+    )
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="env steps")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -165,7 +170,7 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
 
 def register(sub: Any) -> None:
     """Add train, train-ppo and leaderboard to the ``softarm`` parser."""
-    from agents.ppo.hyperparams import ALGORITHMS
+    from agents.rl.hyperparams import ALGORITHMS
 
     for name, help_text in (
         ("train", "train an SB3 baseline (--algo ppo, sac or td3) on one task"),

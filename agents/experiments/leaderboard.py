@@ -199,14 +199,14 @@ def train_missing_runs(
         n_envs: parallel arms per run.
         env_kwargs: extra ``gym.make`` kwargs.
         log: called with one line per run before it trains.
-        train_options: passed to :func:`agents.ppo.training.train_ppo`.
+        train_options: passed to :func:`agents.rl.training.train_ppo`.
         executor: where the runs train (None: in this process, in turn).
 
     Returns:
         The run folders trained by this call.
     """
-    from agents.ppo.run import MODEL_FILE
-    from agents.ppo.training import train_ppo
+    from agents.rl.run import MODEL_FILE
+    from agents.rl.training import train_ppo
 
     # the held-out task is evaluated with the runs trained on the goal task
     training_tasks = list(dict.fromkeys("random" if t == HELDOUT_TASK else t for t in tasks))
@@ -251,7 +251,7 @@ def run_leaderboard(
         koopman_model: fitted Koopman model file(s) (``None``: no Koopman-MPC rows); a
             strain-lift model gets its own ``koopman-mpc-strain`` rows.
         ppo_dirs: task -> PPO run folders (one per training seed; see
-            :func:`agents.ppo.run.run_dirs`). A task without runs has no PPO row.
+            :func:`agents.rl.run.run_dirs`). A task without runs has no PPO row.
         tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"``, :data:`HELDOUT_TASK` (the
             20 held-out targets, one episode each; its PPO runs are the ``"random"``
             ones) or ``"random"``.

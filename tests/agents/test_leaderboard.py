@@ -23,7 +23,7 @@ from agents.experiments.statistics import (
     koopman_training_samples,
 )
 from agents.koopman.edmd import KoopmanModel
-from agents.ppo import train_ppo
+from agents.rl import train_ppo
 
 torch.set_num_threads(1)
 
@@ -254,7 +254,7 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
     """Training (task x seed) and evaluation (per task) as Ray tasks: the same run
     folders' results and the same rows as the in-process grid."""
     from agents.experiments.leaderboard import train_missing_runs
-    from agents.ppo.run import run_dirs
+    from agents.rl.run import run_dirs
     from soft_shape_envs.executors import RayExecutor
 
     options = {"hyperparams": TINY, "progress_bar": False, "eval_freq": 32}

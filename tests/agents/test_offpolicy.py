@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.ppo import PPOAgent
-from agents.ppo.training import train_rl
+from agents.rl import PPOAgent
+from agents.rl.training import train_rl
 
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
 TINY = {

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from agents.cli import main
-from agents.ppo import (
+from agents.rl import (
     HYPERPARAMS_PATH,
     MODEL_FILE,
     RUN_FILE,

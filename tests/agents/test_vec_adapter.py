@@ -12,7 +12,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from agents.ppo import _vec_env, make_env, make_native_vec_env
+from agents.rl import _vec_env, make_env, make_native_vec_env
 from agents.vec_adapter import GymnasiumVecEnvAdapter, ProcessSplitVecEnv
 
 torch.set_num_threads(1)

@@ -1,4 +1,4 @@
-# SB3 PPO hyperparameters for SoftArmShape-v0, keyed by task (read by agents/ppo.py).
+# SB3 PPO hyperparameters for SoftArmShape-v0, keyed by task (read by agents/rl.py).
 #
 # Plain values only: nothing here is eval'd. `default` applies to every task; a task's
 # entry overrides it key by key (nested mappings merge). `activation_fn` is a name

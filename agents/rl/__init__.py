@@ -3,7 +3,7 @@
 Modules by seam: ``hyperparams`` (the YAML file, no torch), ``run`` (the run folder,
 no torch), ``envs`` (SB3 vector envs), ``agent`` (``PPOAgent``), ``callbacks`` and
 ``training`` (``train_ppo``). The names below are imported on first use, so
-``import agents.ppo.run`` stays free of torch.
+``import agents.rl.run`` stays free of torch.
 
 Policy: SB3's ``MultiInputPolicy`` on the env's Dict observation. Its
 ``CombinedExtractor`` flattens and concatenates the three Box keys, so the network
@@ -63,8 +63,8 @@ __all__ = sorted(name for name in _EXPORTS if not name.startswith("_"))
 def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
-        raise AttributeError(f"module 'agents.ppo' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"agents.ppo.{module}"), name)
+        raise AttributeError(f"module 'agents.rl' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"agents.rl.{module}"), name)
 
 
 def __dir__() -> list[str]:

@@ -10,7 +10,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.ppo.agent import PPOAgent
+from agents.rl.agent import PPOAgent
 
 
 class ProgressBar(BaseCallback):

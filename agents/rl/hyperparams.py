@@ -1,7 +1,9 @@
 """RL hyperparameters: plain YAML values keyed by task, checked before any training.
 
-One file per algorithm, RL Zoo style: ``hyperparams/<algo>.yml`` (``ppo``, ``sac``,
-``td3``) with a ``default`` entry and one entry per task.
+One file per algorithm, RL Zoo style: ``<algo>.yml`` (``ppo``, ``sac``, ``td3``) with a
+``default`` entry and one entry per task, plus variants such as ``ppo_native8.yml``.
+They ship inside the package (``agents/rl/hyperparams/``, package data), so a wheel
+install finds them; :func:`resolve_hyperparams` takes a shipped name or a path.
 
 Needs no torch: the ``activation_fn`` names resolve to ``torch.nn`` classes only when
 :func:`ppo_kwargs` builds SB3's arguments.
@@ -18,7 +20,7 @@ import yaml
 
 from soft_shape_envs.tasks import TASK_NAMES
 
-HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 HYPERPARAMS_PATH = HYPERPARAMS_DIR / "ppo.yml"
 """The shipped PPO hyperparameters, keyed by task (``default`` plus :data:`TASKS`)."""
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -31,6 +33,30 @@ def hyperparams_path(algo: str) -> Path:
     """The shipped hyperparameter file of ``algo``."""
     _check_algo(algo)
     return HYPERPARAMS_DIR / f"{algo}.yml"
+
+
+def shipped_hyperparams() -> list[str]:
+    """Names of the shipped hyperparameter files (``ppo``, ``ppo_native8``, ...)."""
+    return sorted(path.stem for path in HYPERPARAMS_DIR.glob("*.yml"))
+
+
+def resolve_hyperparams(name_or_path: str | Path) -> Path:
+    """A hyperparameter file from a path, or from the name of a shipped file
+    (``"ppo_native8"`` or ``"ppo_native8.yml"``).
+
+    Raises:
+        FileNotFoundError: neither a file nor a shipped name (the message lists them).
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    shipped = HYPERPARAMS_DIR / (path.name if path.suffix == ".yml" else f"{path.name}.yml")
+    if path.parent == Path(".") and shipped.is_file():
+        return shipped
+    raise FileNotFoundError(
+        f"hyperparameter file not found: {name_or_path} (a path, or a shipped name: "
+        f"{', '.join(shipped_hyperparams())})"
+    )
 
 
 def _check_algo(algo: str) -> None:

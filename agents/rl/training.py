@@ -21,15 +21,15 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.ppo.agent import ALGORITHM_CLASSES, PPOAgent
-from agents.ppo.callbacks import ProgressBar, TrackingEvalCallback
-from agents.ppo.envs import (
+from agents.rl.agent import ALGORITHM_CLASSES, PPOAgent
+from agents.rl.callbacks import ProgressBar, TrackingEvalCallback
+from agents.rl.envs import (
     EVAL_SEED_OFFSET,
     VEC_ENV_NAMES,
     _vec_env,
     make_env,
 )
-from agents.ppo.hyperparams import (
+from agents.rl.hyperparams import (
     HYPERPARAMS_PATH,
     OFF_POLICY,
     TASKS,
@@ -37,8 +37,8 @@ from agents.ppo.hyperparams import (
     load_hyperparams,
     normalize_kwargs,
 )
-from agents.ppo.hyperparams import hyperparams_path as hyperparams_path_of
-from agents.ppo.run import (
+from agents.rl.hyperparams import hyperparams_path as hyperparams_path_of
+from agents.rl.run import (
     MODEL_FILE,
     REPLAY_BUFFER_FILE,
     RUN_FILE,
@@ -96,7 +96,7 @@ def train_rl(
     worker steps only its own env.)
 
     Args:
-        algo: the SB3 algorithm (:data:`agents.ppo.hyperparams.ALGORITHMS`).
+        algo: the SB3 algorithm (:data:`agents.rl.hyperparams.ALGORITHMS`).
         target: the task, ``"tip"``, ``"C"``, ``"S"``, ``"U"`` or ``"random"``.
         timesteps: training budget in env steps (rounded up to whole rollouts of
             ``n_steps * n_envs``).
@@ -111,7 +111,7 @@ def train_rl(
         n_eval_episodes: episodes per evaluation; default 1 for fixed targets (env and
             policy are deterministic, more would repeat it) and 5 for ``"random"``.
         hyperparams_path: the YAML file of hyperparameters keyed by task (default the
-            shipped ``hyperparams/<algo>.yml``).
+            shipped ``agents/rl/hyperparams/<algo>.yml``).
         overwrite: replace a model already in ``out_dir`` (otherwise ``ValueError``).
         torch_threads: ``torch.set_num_threads`` for this process (None: leave it).
         verbose: SB3 verbosity.

@@ -17,7 +17,7 @@ import numpy as np
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.ppo.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, PPOModelError, read_run
+from agents.rl.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, PPOModelError, read_run
 from soft_shape_envs.provenance import atomic_write_bytes
 
 ALGORITHM_CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}

@@ -11,7 +11,7 @@ import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from agents.ppo.run import VECTOR_MODES
+from agents.rl.run import VECTOR_MODES
 from agents.vec_adapter import GymnasiumVecEnvAdapter, ProcessSplitVecEnv
 from soft_shape_envs import ENV_ID
 

@@ -22,6 +22,13 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         lift = lift_of(KoopmanModel.load(Path(model_path)))
         variants = (False,) if args.no_adaptive else (False, True)
         agents += [AgentEntry(lift.registry_name(a), str(model_path)) for a in variants]
+    for spec in args.rl_root:
+        algo, sep, root = spec.partition("=")
+        if not sep or not root:
+            raise ValueError(f"--rl-root takes ALGO=DIR (for example ppo=runs/ppo), got {spec!r}")
+        if not Path(root).is_dir():
+            raise FileNotFoundError(f"--rl-root {algo}: no such folder {root}")
+        agents.append(AgentEntry(algo, root, seed=args.rl_seed))
     agents += [AgentEntry("zero"), AgentEntry("random")]
     perturbations = PERTURBATIONS
     if args.perturbations:
@@ -70,6 +77,15 @@ def register(sub: Any) -> None:
         help="Koopman model files (each gets its fixed and adaptive rows)",
     )
     rob.add_argument("--no-adaptive", action="store_true", help="no adaptive Koopman rows")
+    rob.add_argument(
+        "--rl-root",
+        action="append",
+        default=[],
+        metavar="ALGO=DIR",
+        help="RL runs DIR/<task>/seed_<s>/ of a registered agent (ppo, sac, td3), "
+        "trained on the nominal arm; repeatable",
+    )
+    rob.add_argument("--rl-seed", type=int, default=0, help="the RL runs' seed (default 0)")
     rob.add_argument("--heldout", type=int, help="held-out pool targets (default all 20)")
     rob.add_argument("--episodes", type=int, default=1, help="episodes per cell")
     rob.add_argument("--perturbations", help="comma-separated subset of the grid's names")

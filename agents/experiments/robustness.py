@@ -10,11 +10,15 @@ A job is one (agent, task) pair over every perturbation (the strain agent fits a
 target once and reuses it); jobs run on a process pool (or any
 ``concurrent.futures.Executor``), and every cell is written atomically to
 ``DIR/cells/<agent>/<run>/<task>/<perturbation>.json``: an interrupted grid resumes
-without recomputing finished cells, and the tables are made from the cell files.
+without recomputing finished cells, and the tables are made from the cell files. A
+cell records its agent's settings (``MPCSettings`` for the Koopman agents); a cell
+whose settings differ from the agent's current ones (its defaults changed) is
+recomputed, never reused.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -62,15 +66,43 @@ Progress = Callable[[int, int, float], None]
 
 @dataclass(frozen=True)
 class AgentEntry:
-    """One agent of the grid: a registry name and what it is loaded from."""
+    """One agent of the grid: a registry name and what it is loaded from.
+
+    Attributes:
+        name: the agent registry name (``koopman-mpc-strain``, ``ppo``, ``zero``, ...).
+        source: its model file; for an RL agent (``seed`` given) the root of its runs,
+            ``<source>/<task>/seed_<seed>/`` per training task (the held-out targets
+            use the goal-conditioned ``random`` run).
+        seed: the RL training seed; None for an agent with one source for every task.
+    """
 
     name: str
     source: str | None = None
+    seed: int | None = None
 
     @property
     def run(self) -> str:
         """The cell folder of this agent's source (``-`` for fixed baselines)."""
-        return "-" if self.source is None else Path(self.source).name
+        if self.source is None:
+            return "-"
+        name = Path(self.source).name
+        return name if self.seed is None else f"{name}-seed_{self.seed}"
+
+    def source_for(self, task: str) -> str | None:
+        """What the agent is loaded from on ``task``."""
+        if self.source is None or self.seed is None:
+            return self.source
+        trained_on = "random" if task.startswith("heldout-") else task
+        return str(Path(self.source) / trained_on / f"seed_{self.seed}")
+
+    def covers(self, task: str) -> bool:
+        """False for an RL agent whose run for ``task`` holds no final model yet."""
+        if self.seed is None:
+            return True
+        from agents.rl.run import MODEL_FILE
+
+        source = self.source_for(task)
+        return source is not None and (Path(source) / MODEL_FILE).is_file()
 
 
 def grid_tasks(n_heldout: int | None = None) -> dict[str, Any]:
@@ -95,6 +127,47 @@ def _cell_path(out_dir: Path, agent: AgentEntry, task: str, perturbation: str) -
     return out_dir / "cells" / agent.name / agent.run / task / f"{safe}.json"
 
 
+def agent_settings(predictor: Any) -> dict[str, Any]:
+    """The settings a cell records for its agent (JSON values): the predictor's
+    ``settings`` dataclass, or {} for an agent without one (baselines, RL runs)."""
+    settings = getattr(predictor, "settings", None)
+    if not dataclasses.is_dataclass(settings) or isinstance(settings, type):
+        return {}
+    document: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(settings)))
+    return document
+
+
+def _is_current(path: Path, settings: Mapping[str, Any]) -> bool:
+    """True when the cell file exists and was computed with these agent settings."""
+    if not path.is_file():
+        return False
+    return bool(json.loads(path.read_text()).get("agent_settings", {}) == settings)
+
+
+def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
+    from agents.registry import make_agent
+
+    max_torque = float(env.unwrapped.max_torque_density)
+    return make_agent(agent.name, agent.source_for(task), max_torque)
+
+
+def _current_settings(agent: AgentEntry, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The settings of ``agent`` as the grid would build it (one env and one load); {}
+    for RL runs, whose run folders are their record."""
+    if agent.seed is not None:
+        return {}
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+    from soft_shape_envs import ENV_ID
+
+    env = gym.make(ENV_ID, **env_kwargs)
+    try:
+        return agent_settings(_build_agent(agent, "nominal", env))
+    finally:
+        env.close()
+
+
 def _job(
     out_dir: str,
     agent: AgentEntry,
@@ -104,21 +177,22 @@ def _job(
     episodes: int,
     env_kwargs: Mapping[str, Any],
     commit: str = "",
+    settings: Mapping[str, Any] | None = None,
 ) -> int:
     """Evaluate one agent on one task under every missing perturbation; cells written."""
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)
     from agents.evaluation import evaluate, summarise
-    from agents.registry import make_agent
     from soft_shape_envs import ENV_ID
 
     root = Path(out_dir)
     predictor = None
     written = 0
+    settings = dict(settings or {})
     for name, perturbation in perturbations.items():
         path = _cell_path(root, agent, task, name)
-        if path.exists():
+        if _is_current(path, settings):
             continue
         kwargs = {**env_kwargs, **perturbation, "target": target}
         env = gym.make(ENV_ID, **kwargs)
@@ -127,8 +201,7 @@ def _job(
                 # a model-based agent restarts from its model every episode, so one
                 # instance serves every cell (and keeps its per-target caches); a
                 # baseline is rebuilt so that each cell's random stream is its own
-                max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
-                predictor = make_agent(agent.name, agent.source, max_torque)
+                predictor = _build_agent(agent, task, env)
             records = evaluate(predictor, env, seeds=list(range(episodes)))
         finally:
             env.close()
@@ -138,7 +211,7 @@ def _job(
             "commit": commit,
             "agent": agent.name,
             "run": agent.run,
-            "source": agent.source,
+            "source": agent.source_for(task),
             "task": task,
             "perturbation": name,
             "env_kwargs": dict(perturbation),
@@ -151,6 +224,7 @@ def _job(
             "diverged": summary["diverged"],
             "time_to_1cm_s": summary["time_to_1cm_s"],
             "control_ms_median": summary["control_ms_median"],
+            "agent_settings": agent_settings(predictor),
         }
         write_json(path, cell)
         written += 1
@@ -195,19 +269,33 @@ def run_robustness(
         if spec.source is not None and agent.source is None:
             raise ValueError(f"agent {agent.name!r} needs a {spec.source}")
     tasks = grid_tasks(n_heldout)
+    covered = {agent: [task for task in tasks if agent.covers(task)] for agent in agents}
     env_kwargs = dict(env_kwargs or {})
+    settings = {agent: _current_settings(agent, env_kwargs) for agent in agents}
     jobs = [
         (agent, task, target)
         for agent in agents
         for task, target in tasks.items()
-        if any(not _cell_path(out, agent, task, p).exists() for p in grid)
+        if task in covered[agent]
+        and any(not _is_current(_cell_path(out, agent, task, p), settings[agent]) for p in grid)
     ]
     start = time.perf_counter()
     own = executor is None
     pool = executor or ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(len(jobs), 1)))
     try:
         futures = [
-            pool.submit(_job, str(out), agent, task, target, grid, episodes, env_kwargs, commit)
+            pool.submit(
+                _job,
+                str(out),
+                agent,
+                task,
+                target,
+                grid,
+                episodes,
+                env_kwargs,
+                commit,
+                settings[agent],
+            )
             for agent, task, target in jobs
         ]
         for done, future in enumerate(as_completed(futures), start=1):
@@ -221,7 +309,7 @@ def run_robustness(
     cells = [
         json.loads(_cell_path(out, agent, task, name).read_text())
         for agent in agents
-        for task in tasks
+        for task in covered[agent]
         for name in grid
     ]
     document = {
@@ -232,7 +320,7 @@ def run_robustness(
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "versions": package_versions(),
         "config": {
-            "agents": [{"name": a.name, "source": a.source} for a in agents],
+            "agents": [{"name": a.name, "source": a.source, "seed": a.seed} for a in agents],
             "tasks": list(tasks),
             "perturbations": grid,
             "episodes": episodes,
@@ -280,7 +368,9 @@ def summary_table(document: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One row per agent (and run) x task group x perturbation: mean final error over
     the group's cells (held-out: also the worst), success rate, divergences."""
     rows = []
-    agents = [AgentEntry(a["name"], a["source"]) for a in document["config"]["agents"]]
+    agents = [
+        AgentEntry(a["name"], a["source"], a.get("seed")) for a in document["config"]["agents"]
+    ]
     for agent, run in ((a.name, a.run) for a in agents):
         for group, tasks in _groups(document).items():
             for name in document["config"]["perturbations"]:
@@ -292,6 +382,8 @@ def summary_table(document: Mapping[str, Any]) -> list[dict[str, Any]]:
                     and c["task"] in tasks
                     and c["perturbation"] == name
                 ]
+                if not cells:  # an RL agent with no run for this task
+                    continue
                 errors = np.array([c["final_error_m"] for c in cells])
                 rows.append(
                     {
@@ -321,7 +413,9 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "resumed grid keeps finished cells). Final mean "
         "tracking error [cm] after one episode (300 steps, 3 s) per cell; a held-out cell "
         "is the mean over the held-out targets (worst in brackets); `!` marks a cell with "
-        "a divergence. Perturbations: "
+        "a divergence. An RL agent's row evaluates its run of each task (trained on the "
+        "nominal arm; the held-out targets use its goal-conditioned `random` run); `-`: "
+        "no such run. Perturbations: "
         + "; ".join(
             f"{name}: {', '.join(f'{k}={v}' for k, v in kwargs.items()) or 'Table I'}"
             for name, kwargs in document["config"]["perturbations"].items()
@@ -341,10 +435,14 @@ def format_markdown(document: Mapping[str, Any]) -> str:
             "|---|" + "---:|" * len(perturbations),
         ]
         mine = [r for r in rows if r["agent"] == agent and r["run"] == run]
-        for group in dict.fromkeys(r["group"] for r in mine):
+        for group in _groups(document):
             cells = []
             for name in perturbations:
-                [row] = [r for r in mine if r["group"] == group and r["perturbation"] == name]
+                found = [r for r in mine if r["group"] == group and r["perturbation"] == name]
+                if not found:
+                    cells.append("-")
+                    continue
+                [row] = found
                 text = f"{row['final_error_m'] * 100:.2f}"
                 if group.startswith("held-out"):
                     text += f" ({row['worst_final_error_m'] * 100:.1f})"

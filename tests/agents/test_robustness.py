@@ -89,9 +89,46 @@ def test_robustness_grid_writes_every_cell_and_resumes(tmp_path: Path, arm_model
 
     assert results(json.loads(json.dumps(again["rows"]))) == results(document["rows"])
 
+    # a cell computed with other agent settings (older defaults) is recomputed
+    stale = next((out / "cells" / "koopman-mpc").rglob("*.json"))
+    cell = json.loads(stale.read_text())
+    assert cell["agent_settings"]["horizon"] == 25  # MPCSettings, recorded
+    cell["agent_settings"]["horizon"] = 10
+    stale.write_text(json.dumps(cell))
+    third = CountingExecutor()
+    run_robustness(out, agents, GRID, n_heldout=2, env_kwargs=kwargs, executor=third)
+    assert third.jobs == 1
+    assert json.loads(stale.read_text())["agent_settings"]["horizon"] == 25
+
 
 def test_robustness_rejects_unregistered_agents(tmp_path: Path):
     with pytest.raises(ValueError, match="unknown agent 'dqn'"):
         run_robustness(tmp_path, [AgentEntry("dqn")], GRID, n_heldout=1)
     with pytest.raises(ValueError, match="needs a model file"):
         run_robustness(tmp_path, [AgentEntry("koopman-mpc")], GRID, n_heldout=1)
+
+
+def test_an_rl_agent_is_evaluated_with_its_run_of_each_task(tmp_path: Path) -> None:
+    """An RL row uses ``root/<task>/seed_<s>``; a task with no run is left out ("-")."""
+    from agents.rl import train_ppo
+
+    root = tmp_path / "ppo"
+    env_kwargs = {"n_elements": 5, "max_episode_steps": 10}
+    tiny = {"n_steps": 16, "batch_size": 16, "n_epochs": 1, "policy_kwargs": {"net_arch": [8]}}
+    train_ppo(
+        "C", 16, 3, 1, root / "C" / "seed_3", hyperparams=tiny, env_kwargs=env_kwargs,
+        progress_bar=False, eval_freq=16,
+    )  # fmt: skip
+    agents = [AgentEntry("ppo", str(root), seed=3), AgentEntry("zero")]
+    grid = {"nominal": {}, "delay 1": PERTURBATIONS["delay 1"]}
+    document = run_robustness(
+        tmp_path / "grid", agents, grid, n_heldout=1, env_kwargs=env_kwargs,
+        executor=CountingExecutor(), plots=False,
+    )  # fmt: skip
+    ppo_cells = [c for c in document["rows"] if c["agent"] == "ppo"]
+    assert {(c["task"], c["run"]) for c in ppo_cells} == {("C", "ppo-seed_3")}
+    assert {c["source"] for c in ppo_cells} == {str(root / "C" / "seed_3")}
+    assert len(ppo_cells) == 2 and all(c["episodes"] == 1 for c in ppo_cells)
+    markdown = (tmp_path / "grid" / "robustness.md").read_text()
+    section = markdown.split("## ppo (ppo-seed_3)")[1].split("## zero")[0]
+    assert "| C | " in section and "| tip | - | - |" in section

@@ -38,8 +38,6 @@ class _OnlineModel:
     rls: RecursiveLeastSquares
     steps_since_condense: int = 0
     changed: bool = False
-    z_bar: FloatArray | None = None  # prefiltered lifted state (prefilter gain < 1)
-    u_bar: FloatArray | None = None  # prefiltered input [N*m/m]
 
 
 class AdaptiveMixin:
@@ -125,8 +123,8 @@ class AdaptiveMixin:
         online.steps_since_condense += 1
         if history.lifted is not None:
             u_prev = previous_action * self.max_torque_density
-            x, target = self._regression_data(online, history.lifted, u_prev, np.asarray(z0))
-            if online.rls.update(x, target):
+            x = np.concatenate([history.lifted, u_prev])
+            if online.rls.update(x, np.asarray(z0)[self._regressed]):
                 theta = online.rls.theta_
                 nb = online.A.shape[0]
                 online.A[self._regressed] = theta[:, :nb]
@@ -136,27 +134,6 @@ class AdaptiveMixin:
             env_index, history, z0, y, previous_action
         )
         return disturbance
-
-    def _regression_data(
-        self, online: _OnlineModel, z_prev: FloatArray, u_prev: FloatArray, z: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """The transition the estimator learns from: ``([z_{k-1}; u_{k-1}], z_k)``, or
-        with ``adaptation_prefilter_gain`` g < 1 the same transition of the signals
-        passed through one first-order filter ``s_bar += g (s - s_bar)``. A linear
-        model maps filtered inputs to filtered states exactly as it maps the raw ones
-        (the filter commutes with it), so the estimate keeps its target while the
-        sensor noise in regressors and targets is averaged down; the controller still
-        sees the raw, unlagged state."""
-        gain = self.settings.adaptation_prefilter_gain
-        if gain == 1.0:
-            return np.concatenate([z_prev, u_prev]), z[self._regressed]
-        if online.z_bar is None or online.u_bar is None:
-            online.z_bar, online.u_bar = z_prev.copy(), u_prev.copy()
-        else:
-            online.u_bar = online.u_bar + gain * (u_prev - online.u_bar)
-        x = np.concatenate([online.z_bar, online.u_bar])
-        online.z_bar = online.z_bar + gain * (z - online.z_bar)
-        return x, online.z_bar[self._regressed]
 
     def _transition(self, env_index: int) -> tuple[FloatArray, FloatArray]:
         online = self._online_model(env_index)

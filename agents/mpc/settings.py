@@ -121,7 +121,6 @@ class MPCSettings:
     adaptation_dead_zone: float = 0.0
     adaptation_max_trace: float | None = 100.0
     recondense_every: int = 10
-    adaptation_prefilter_gain: float = 1.0
     observation_filter_gain: float = 1.0
     action_delay_steps: int = 0
     max_action_delay_steps: int = 0
@@ -166,14 +165,6 @@ class MPCSettings:
         ):
             raise ValueError(
                 f"observation_filter_gain must be in (0, 1], got {self.observation_filter_gain!r}"
-            )
-        if not (
-            isinstance(self.adaptation_prefilter_gain, (int, float))
-            and 0.0 < self.adaptation_prefilter_gain <= 1.0
-        ):
-            raise ValueError(
-                "adaptation_prefilter_gain must be in (0, 1], got "
-                f"{self.adaptation_prefilter_gain!r}"
             )
         for name in ("eps_abs", "eps_rel"):
             _check_float(name, getattr(self, name), strictly_positive=True)

@@ -1,9 +1,9 @@
-"""``softarm`` subcommands of the RL baseline: train-ppo and leaderboard.
+"""``softarm`` subcommands of the RL baselines: train (train-ppo) and leaderboard.
 
 torch and SB3 are imported inside the commands, so ``softarm --help`` stays instant
-and works without the ``[rl]`` extra. PPO run folders live at
-``PPO_ROOT/<task>/seed_<seed>/`` (what ``softarm leaderboard`` looks for and where it
-trains missing runs).
+and works without the ``[rl]`` extra. RL run folders live at
+``RL_ROOT/<algo>/<task>/seed_<seed>/`` (what ``softarm leaderboard`` looks for and where
+it trains missing runs).
 """
 
 from __future__ import annotations
@@ -82,13 +82,29 @@ def parse_tasks(text: str) -> list[str]:
     return tasks
 
 
+def parse_algos(text: str) -> list[str]:
+    """``--algos``: a comma-separated subset of the RL algorithms, in that order."""
+    from agents.experiments.leaderboard import RL_ALGORITHMS
+
+    algos = [a for a in text.split(",") if a]
+    bad = sorted(set(algos) - set(RL_ALGORITHMS))
+    if bad or not algos:
+        raise ValueError(
+            f"--algos must be a comma-separated subset of {RL_ALGORITHMS}, got {text!r}"
+        )
+    return algos
+
+
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    """Train missing PPO runs if asked, rank every agent and print the rows."""
+    """Train missing RL runs if asked, rank every agent and print the rows."""
     from agents.experiments.leaderboard import train_missing_runs
     from soft_shape_envs.executors import make_executor
 
     tasks = parse_tasks(args.tasks)
-    root = Path(args.ppo_root)
+    algos = parse_algos(args.algos)
+    if args.timesteps and args.algo not in algos:
+        raise ValueError(f"--algo {args.algo} trains runs that --algos {args.algos} leaves out")
+    root = Path(args.rl_root)
     env_kwargs = _env_kwargs(args)
     executor = make_executor(args.executor, ray_address=args.ray_address)
     try:
@@ -96,15 +112,16 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
             train_missing_runs(
                 root,
                 tasks,
-                args.ppo_seeds,
+                args.rl_seeds,
                 args.timesteps,
                 args.n_envs,
                 env_kwargs,
                 log=lambda line: print(line, file=sys.stderr),
                 executor=executor,
-                **_train_options(args),
+                algo=args.algo,
+                **_train_options(args, args.algo),
             )
-        return _rank(args, tasks, root, env_kwargs, executor)
+        return _rank(args, tasks, algos, root, env_kwargs, executor)
     finally:
         executor.shutdown(cancel_futures=True)
 
@@ -112,6 +129,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 def _rank(
     args: argparse.Namespace,
     tasks: list[str],
+    algos: list[str],
     root: Path,
     env_kwargs: dict[str, Any],
     executor: Executor,
@@ -120,17 +138,24 @@ def _rank(
     from agents.rl.run import run_dirs
 
     # the held-out task is evaluated with the runs trained on the goal task
-    ppo_dirs = {task: run_dirs(root, "random" if task == "heldout" else task) for task in tasks}
-    for task, dirs in ppo_dirs.items():
-        if not dirs:
+    rl_dirs = {
+        algo: {
+            task: run_dirs(root / algo, "random" if task == "heldout" else task) for task in tasks
+        }
+        for algo in algos
+    }
+    for algo, by_task in rl_dirs.items():
+        missing = [task for task, dirs in by_task.items() if not dirs]
+        if missing:
             print(
-                f"note: no PPO runs under {root / task}; pass --timesteps to train them",
+                f"note: no {algo} runs under {root / algo} for {', '.join(missing)} "
+                f"(--algo {algo} --timesteps N trains them)",
                 file=sys.stderr,
             )
     document = run_leaderboard(
         Path(args.out),
         [Path(m) for m in args.koopman_model] if args.koopman_model else None,
-        ppo_dirs,
+        rl_dirs,
         tasks=tasks,
         seeds=[args.seed + i for i in range(args.episodes)],
         env_kwargs=env_kwargs,
@@ -200,7 +225,14 @@ def register(sub: Any) -> None:
         nargs="+",
         help="fitted Koopman model(s) (.npz), one row per lift; omit: no MPC rows",
     )
-    board.add_argument("--ppo-root", default="runs/ppo", help="holds <task>/seed_<s>/ run folders")
+    board.add_argument(
+        "--rl-root", default="runs", help="holds <algo>/<task>/seed_<s>/ RL run folders"
+    )
+    board.add_argument(
+        "--algos",
+        default="ppo,sac,td3",
+        help="comma-separated RL agents to rank (those with runs get rows)",
+    )
     board.add_argument(
         "--tasks",
         default=",".join((*BENCHMARK_TASKS, "heldout")),
@@ -208,8 +240,16 @@ def register(sub: Any) -> None:
     )
     board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")
     board.add_argument("--seed", type=int, default=0, help="first evaluation reset seed")
-    board.add_argument("--timesteps", type=int, help="train missing PPO runs with this budget")
-    board.add_argument("--ppo-seeds", type=int, default=5, help="PPO training seeds per task")
+    board.add_argument(
+        "--timesteps", type=int, help="first train the missing --algo runs with this budget"
+    )
+    board.add_argument(
+        "--algo",
+        choices=["ppo", "sac", "td3"],
+        default="ppo",
+        help="the algorithm --timesteps trains",
+    )
+    board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
     add_executor_options(board)
     board.add_argument(
         "--no-adaptive",

@@ -1,4 +1,5 @@
-"""The leaderboard: Koopman-MPC against SB3 PPO, zero and random actions.
+"""The leaderboard: Koopman-MPC against the SB3 baselines (PPO, SAC, TD3), zero and
+random actions.
 
 This module evaluates (it builds the agents through :mod:`agents.registry`, so PPO
 rows load torch); the statistics are :mod:`agents.experiments.statistics` and the
@@ -12,10 +13,10 @@ Per (task, agent) the leaderboard reports:
   Statistical Precipice", NeurIPS 2021) with a percentile-bootstrap 95 % CI;
 - the ``softarm evaluate`` figures (error at 0.5 s, time to 1 cm, return, control
   compute per step);
-- the training budget: identification samples for Koopman-MPC, env steps for PPO, and
-  training wall-clock where known.
+- the training budget: identification samples for Koopman-MPC, env steps for the RL
+  runs, and training wall-clock where known.
 
-The statistical unit is a run (PPO: one per training seed); see
+The statistical unit is a run (RL: one per training seed); see
 :mod:`agents.experiments.statistics`.
 
 Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
@@ -81,10 +82,14 @@ def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
     return None
 
 
+RL_ALGORITHMS = ("ppo", "sac", "td3")
+"""The RL agents the leaderboard can rank (registry names of SB3 run folders)."""
+
+
 def _evaluate_task(
     task: str,
     koopman_models: Sequence[Path],
-    ppo_dirs: Sequence[Path],
+    rl_dirs: Mapping[str, Sequence[Path]],
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
     random_seed: int,
@@ -122,40 +127,9 @@ def _evaluate_task(
                         training_wall_clock_s=_koopman_wall_clock(metadata),
                     )
                 )
-        for directory in ppo_dirs:
-            agent = make_agent("ppo", directory, max_torque)
-            info = agent.run_info  # type: ignore[attr-defined]
-            trained_on = (info.get("config") or {}).get("target")
-            expected = "random" if task == HELDOUT_TASK else task
-            if trained_on is not None and trained_on != expected:
-                raise ValueError(
-                    f"{directory}: PPO run trained on task {trained_on!r}, not {task!r}"
-                )
-            trained_kwargs = (info.get("config") or {}).get("env_kwargs") or {}
-            differing = sorted(
-                key
-                for key in (set(trained_kwargs) | set(env_kwargs)) - {"max_episode_steps"}
-                if trained_kwargs.get(key) != env_kwargs.get(key)
-            )
-            if differing:
-                warnings.warn(
-                    f"{directory}: PPO was trained with env kwargs {trained_kwargs}, evaluated "
-                    f"with {dict(env_kwargs)} (they differ in {differing})",
-                    stacklevel=2,
-                )
-            runs.append(
-                AgentRun(
-                    agent="ppo",
-                    task=task,
-                    run=Path(directory).name,
-                    records=evaluate(agent, env, seeds),
-                    source=str(directory),
-                    training_samples=(info.get("budget") or {}).get("env_steps"),
-                    training_samples_kind="env steps",
-                    training_wall_clock_s=info.get("wall_clock_s"),
-                    learning_curve=list(info.get("learning_curve") or []),
-                )
-            )
+        for algo, directories in rl_dirs.items():
+            for directory in directories:
+                runs.append(_evaluate_rl_run(algo, task, directory, env, seeds, env_kwargs))
         for name in ("zero", "random"):
             predictor = make_agent(name, None, max_torque, seed=random_seed)
             runs.append(
@@ -174,8 +148,53 @@ def _evaluate_task(
     return runs
 
 
+def _evaluate_rl_run(
+    algo: str,
+    task: str,
+    directory: Path,
+    env: Any,
+    seeds: Sequence[int],
+    env_kwargs: Mapping[str, Any],
+) -> AgentRun:
+    """One RL run folder on ``task``, checked against the task and arm it trained on."""
+    max_torque = float(env.unwrapped.max_torque_density)
+    agent = make_agent(algo, directory, max_torque)
+    info = agent.run_info  # type: ignore[attr-defined]
+    config = info.get("config") or {}
+    trained_on = config.get("target")
+    expected = "random" if task == HELDOUT_TASK else task
+    if trained_on is not None and trained_on != expected:
+        raise ValueError(f"{directory}: {algo} run trained on task {trained_on!r}, not {task!r}")
+    trained_algo = config.get("algo", "ppo")
+    if trained_algo != algo:
+        raise ValueError(f"{directory}: a {trained_algo} run, listed as {algo}")
+    trained_kwargs = config.get("env_kwargs") or {}
+    differing = sorted(
+        key
+        for key in (set(trained_kwargs) | set(env_kwargs)) - {"max_episode_steps"}
+        if trained_kwargs.get(key) != env_kwargs.get(key)
+    )
+    if differing:
+        warnings.warn(
+            f"{directory}: {algo} was trained with env kwargs {trained_kwargs}, evaluated "
+            f"with {dict(env_kwargs)} (they differ in {differing})",
+            stacklevel=3,
+        )
+    return AgentRun(
+        agent=algo,
+        task=task,
+        run=Path(directory).name,
+        records=evaluate(agent, env, seeds),
+        source=str(directory),
+        training_samples=(info.get("budget") or {}).get("env_steps"),
+        training_samples_kind="env steps",
+        training_wall_clock_s=info.get("wall_clock_s"),
+        learning_curve=list(info.get("learning_curve") or []),
+    )
+
+
 def train_missing_runs(
-    ppo_root: Path | str,
+    rl_root: Path | str,
     tasks: Sequence[str],
     n_seeds: int,
     timesteps: int,
@@ -183,49 +202,52 @@ def train_missing_runs(
     env_kwargs: Mapping[str, Any] | None = None,
     log: Callable[[str], None] | None = None,
     executor: Executor | None = None,
+    algo: str = "ppo",
     **train_options: Any,
 ) -> list[Path]:
-    """Train the PPO runs ``ppo_root/<task>/seed_<s>`` that hold no model yet.
+    """Train the runs ``rl_root/<algo>/<task>/seed_<s>`` that hold no model yet.
 
     With an ``executor`` (a process pool, :class:`soft_shape_envs.executors.RayExecutor`)
     the runs train as independent jobs, each writing its own run folder; without one
     they train here, one after the other.
 
     Args:
-        ppo_root: holds ``<task>/seed_<s>/`` run folders.
+        rl_root: holds ``<algo>/<task>/seed_<s>/`` run folders.
         tasks: the tasks to fill.
         n_seeds: training seeds ``0 .. n_seeds - 1`` per task.
         timesteps: training budget of each new run [env steps].
         n_envs: parallel arms per run.
         env_kwargs: extra ``gym.make`` kwargs.
         log: called with one line per run before it trains.
-        train_options: passed to :func:`agents.rl.training.train_ppo`.
         executor: where the runs train (None: in this process, in turn).
+        algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
+        train_options: passed to :func:`agents.rl.training.train_rl`.
 
     Returns:
         The run folders trained by this call.
     """
     from agents.rl.run import MODEL_FILE
-    from agents.rl.training import train_ppo
+    from agents.rl.training import train_rl
 
+    root = Path(rl_root) / algo
     # the held-out task is evaluated with the runs trained on the goal task
     training_tasks = list(dict.fromkeys("random" if t == HELDOUT_TASK else t for t in tasks))
     missing = [
-        (task, seed, Path(ppo_root) / task / f"seed_{seed}")
+        (task, seed, root / task / f"seed_{seed}")
         for task in training_tasks
         for seed in range(n_seeds)
-        if not (Path(ppo_root) / task / f"seed_{seed}" / MODEL_FILE).is_file()
+        if not (root / task / f"seed_{seed}" / MODEL_FILE).is_file()
     ]
     futures = []
     for task, seed, directory in missing:
         if log is not None:
-            log(f"training PPO {task} seed {seed} -> {directory}")
-        arguments = (task, timesteps, seed, n_envs, directory)
+            log(f"training {algo} {task} seed {seed} -> {directory}")
+        arguments = (algo, task, timesteps, seed, n_envs, directory)
         options = {"env_kwargs": dict(env_kwargs or {}), **train_options}
         if executor is None:
-            train_ppo(*arguments, **options)
+            train_rl(*arguments, **options)
         else:
-            futures.append(executor.submit(train_ppo, *arguments, **options))
+            futures.append(executor.submit(train_rl, *arguments, **options))
     for future in futures:
         future.result()
     return [directory for _, _, directory in missing]
@@ -234,7 +256,7 @@ def train_missing_runs(
 def run_leaderboard(
     out_dir: Path | str,
     koopman_model: Path | str | Sequence[Path | str] | None,
-    ppo_dirs: Mapping[str, Sequence[Path | str]],
+    rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]],
     tasks: Sequence[str] = LEADERBOARD_TASKS,
     seeds: Sequence[int] = (0,),
     env_kwargs: Mapping[str, Any] | None = None,
@@ -250,10 +272,11 @@ def run_leaderboard(
         out_dir: folder for ``leaderboard.{md,csv,json}`` and the figures.
         koopman_model: fitted Koopman model file(s) (``None``: no Koopman-MPC rows); a
             strain-lift model gets its own ``koopman-mpc-strain`` rows.
-        ppo_dirs: task -> PPO run folders (one per training seed; see
-            :func:`agents.rl.run.run_dirs`). A task without runs has no PPO row.
+        rl_dirs: algorithm (:data:`RL_ALGORITHMS`) -> task -> its run folders (one per
+            training seed; see :func:`agents.rl.run.run_dirs`). A task without runs of
+            an algorithm has no row of it.
         tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"``, :data:`HELDOUT_TASK` (the
-            20 held-out targets, one episode each; its PPO runs are the ``"random"``
+            20 held-out targets, one episode each; its RL runs are the ``"random"``
             ones) or ``"random"``.
         seeds: reset seeds of the evaluation episodes (the same for every agent).
         env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
@@ -272,9 +295,12 @@ def run_leaderboard(
     env_kwargs = dict(env_kwargs or {})
     if not seeds:
         raise ValueError("seeds must name at least one evaluation episode")
-    unknown = [task for task in ppo_dirs if task not in tasks]
+    bad_algos = sorted(set(rl_dirs) - set(RL_ALGORITHMS))
+    if bad_algos:
+        raise ValueError(f"rl_dirs has algorithms {bad_algos}; known: {list(RL_ALGORITHMS)}")
+    unknown = sorted({task for dirs in rl_dirs.values() for task in dirs if task not in tasks})
     if unknown:
-        raise ValueError(f"ppo_dirs has tasks {unknown} that are not in tasks {list(tasks)}")
+        raise ValueError(f"rl_dirs has tasks {unknown} that are not in tasks {list(tasks)}")
     if koopman_model is None:
         models: list[Path] = []
     elif isinstance(koopman_model, (str, Path)):
@@ -284,7 +310,13 @@ def run_leaderboard(
     start = time.perf_counter()
     runs: list[AgentRun] = []
     jobs = [
-        (task, models, [Path(d) for d in ppo_dirs.get(task, [])], seeds, env_kwargs)
+        (
+            task,
+            models,
+            {algo: [Path(d) for d in dirs.get(task, [])] for algo, dirs in rl_dirs.items()},
+            seeds,
+            env_kwargs,
+        )
         for task in tasks
     ]
     if executor is None:
@@ -306,7 +338,6 @@ def run_leaderboard(
         counts = {r.training_samples for r in runs if r.agent == agent}
         return sorted(c for c in counts if c is not None)
 
-    ppo_steps = sample_counts("ppo")
     koopman_agents = {lift.registry_name(a) for lift in LIFTS.values() for a in (False, True)}
     koopman_samples = sorted({c for agent in koopman_agents for c in sample_counts(agent)})
     document: dict[str, Any] = {
@@ -322,14 +353,21 @@ def run_leaderboard(
             "tasks": list(tasks),
             "seeds": list(seeds),
             "koopman_model": ", ".join(str(m) for m in models) or None,
-            "ppo_dirs": {task: [str(d) for d in dirs] for task, dirs in ppo_dirs.items()},
+            "rl_dirs": {
+                algo: {task: [str(d) for d in dirs] for task, dirs in by_task.items()}
+                for algo, by_task in rl_dirs.items()
+            },
             "random_seed": random_seed,
             "n_bootstrap": n_bootstrap,
         },
         "budget": {
-            "ppo_env_steps_per_run": ppo_steps,
-            "ppo_runs_per_task": {
-                task: sum(1 for r in runs if r.task == task and r.agent == "ppo") for task in tasks
+            "rl_env_steps_per_run": {algo: sample_counts(algo) for algo in rl_dirs},
+            "rl_runs_per_task": {
+                algo: {
+                    task: sum(1 for r in runs if r.task == task and r.agent == algo)
+                    for task in tasks
+                }
+                for algo in rl_dirs
             },
             "koopman_identification_samples": koopman_samples,
         },
@@ -352,6 +390,7 @@ def run_leaderboard(
 
 __all__ = [
     "GENERATED_HEADER",
+    "RL_ALGORITHMS",
     "LEADERBOARD_FORMAT",
     "ROW_FIELDS",
     "koopman_agent_name",

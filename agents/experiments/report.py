@@ -59,7 +59,7 @@ def format_markdown(document: Mapping[str, Any]) -> str:
     config, budget = document["config"], document["budget"]
     lines = [
         f"<!-- {GENERATED_HEADER} -->",
-        "# Leaderboard: Koopman-MPC vs PPO on SoftArmShape-v0",
+        "# Leaderboard: Koopman-MPC vs RL (PPO, SAC, TD3) on SoftArmShape-v0",
         "",
         f"_{GENERATED_HEADER[0].upper()}{GENERATED_HEADER[1:]}._ Commit `{document['commit']}`, "
         f"{document['created_utc']}.",
@@ -67,13 +67,17 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         f"- Config: env kwargs `{json_ready(config['env_kwargs'])}`, tasks "
         f"{', '.join(config['tasks'])}, evaluation seeds {config['seeds']}, Koopman model "
         f"`{config['koopman_model']}`, random-action seed {config['random_seed']}.",
-        f"- Budget: PPO {', '.join(_count(s) for s in budget['ppo_env_steps_per_run']) or 'n/a'} "
-        f"env steps per run, runs per task {budget['ppo_runs_per_task']}; Koopman-MPC "
-        f"identified from "
+        "- Budget: "
+        + "".join(
+            f"{algo.upper()} {', '.join(_count(s) for s in steps) or 'n/a'} env steps per run, "
+            f"runs per task {budget['rl_runs_per_task'][algo]}; "
+            for algo, steps in budget["rl_env_steps_per_run"].items()
+        )
+        + "Koopman-MPC identified from "
         f"{', '.join(_count(s) for s in budget['koopman_identification_samples']) or 'n/a'} "
         "samples.",
         "- Final error and success: interquartile mean [95 % bootstrap CI] and mean +- std "
-        "over runs (PPO: training seeds) or, for single-run agents, over episodes.",
+        "over runs (RL: training seeds) or, for single-run agents, over episodes.",
         "",
         "| task | agent | final error IQM [95 % CI] (cm) | mean +- std (cm) | success IQM "
         "[95 % CI] | time to 1 cm (s) | return | training samples | training wall-clock | "
@@ -98,26 +102,26 @@ def format_markdown(document: Mapping[str, Any]) -> str:
             "",
             "## At equal sample counts",
             "",
-            "PPO's evaluation during training at the learning-curve point nearest to each "
-            "Koopman model's identification samples (mean +- std and IQM over training "
-            "seeds), next to that Koopman-MPC's final error above.",
+            "Each RL algorithm's evaluation during training at the learning-curve point "
+            "nearest to each Koopman model's identification samples (mean +- std and IQM "
+            "over training seeds), next to that Koopman-MPC's final error above.",
             "",
-            "| task | Koopman agent | samples | its final error (cm) | PPO at that budget: "
-            "mean +- std (cm) | IQM (cm) | PPO env steps | runs |",
-            "|---|---|---:|---:|---:|---:|---:|---:|",
+            "| task | Koopman agent | samples | its final error (cm) | RL agent | RL at that "
+            "budget: mean +- std (cm) | IQM (cm) | RL env steps | runs |",
+            "|---|---|---:|---:|---|---:|---:|---:|---:|",
         ]
         for entry in document["equal_samples"]:
-            steps = ", ".join(_count(s) for s in entry["ppo_env_steps"])
+            steps = ", ".join(_count(s) for s in entry["rl_env_steps"])
             lines.append(
                 f"| {entry['task']} | {entry['koopman_agent']} | {_count(entry['samples'])} | "
-                f"{_cm(entry['koopman_final_error_m'])} | {_cm(entry['ppo_final_error_m'])} "
-                f"+- {_cm(entry['ppo_final_error_m_std'])} | "
-                f"{_cm(entry['ppo_final_error_m_iqm'])} | {steps} | {entry['ppo_runs']} |"
+                f"{_cm(entry['koopman_final_error_m'])} | {entry['rl_agent']} | "
+                f"{_cm(entry['rl_final_error_m'])} +- {_cm(entry['rl_final_error_m_std'])} | "
+                f"{_cm(entry['rl_final_error_m_iqm'])} | {steps} | {entry['rl_runs']} |"
             )
     lines += [
         "",
         "Figures: `final_error.png` (IQM and 95 % CI per task and agent), "
-        "`learning_curves.png` (PPO evaluation error vs env steps, Koopman-MPC's result "
+        "`learning_curves.png` (RL evaluation error vs env steps, Koopman-MPC's result "
         "and sample count marked), `final_shapes.png` (final tracking points on C, S, U).",
         "",
     ]
@@ -209,24 +213,25 @@ def plot_final_errors(
 
 
 def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
-    """PPO evaluation error vs env steps per task; Koopman-MPC's final error (dashed)
+    """RL evaluation error vs env steps per task and algorithm (one line per seed);
+    Koopman-MPC's final error (dashed)
     and its identification sample count (dotted, star) marked on the same axes."""
     plt = _pyplot()
     tasks = list(dict.fromkeys(run.task for run in runs))
     figure, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 4.0), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
-        for k, run in enumerate(r for r in runs if r.task == task and r.agent == "ppo"):
-            curve = run.learning_curve
-            if curve:
-                steps = [p["env_steps"] for p in curve]
-                errors = [p["final_error_m"] * 100 for p in curve]
+        learners = [r for r in runs if r.task == task and r.learning_curve]
+        for algo in dict.fromkeys(r.agent for r in learners):
+            for k, run in enumerate(r for r in learners if r.agent == algo):
+                steps = [p["env_steps"] for p in run.learning_curve]
+                errors = [p["final_error_m"] * 100 for p in run.learning_curve]
                 axis.plot(
                     steps,
                     errors,
-                    color=_colour("ppo"),
+                    color=_colour(algo),
                     alpha=0.7,
                     marker=".",
-                    label="PPO (per seed)" if k == 0 else None,
+                    label=f"{algo.upper()} (per seed)" if k == 0 else None,
                 )
         koopman_runs = (r for r in runs if r.task == task and r.agent.startswith("koopman"))
         for run in koopman_runs:

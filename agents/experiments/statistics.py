@@ -1,7 +1,7 @@
 """Leaderboard statistics: IQM, bootstrap CIs, one row per (task, agent), sample counts.
 
 The statistical unit is a run: an agent's score on a task is the mean over its
-evaluation episodes, and PPO has one run per training seed, so its spread and CI
+evaluation episodes, and an RL agent has one run per training seed, so its spread and CI
 reflect training-seed variability. An agent with a single run (Koopman-MPC, zero,
 random) uses its episodes as the units instead (with deterministic agents on fixed
 targets those are identical and the CI collapses to the value). IQM: the mean of the
@@ -210,40 +210,44 @@ def aggregate(runs: Sequence[AgentRun], n_bootstrap: int = 2000, seed: int = 0) 
 
 
 def equal_sample_comparison(runs: Sequence[AgentRun]) -> list[dict[str, Any]]:
-    """PPO at each Koopman-MPC's sample count, per task, from PPO's learning curves.
+    """Each RL algorithm at each Koopman-MPC's sample count, per task, from its
+    learning curves.
 
-    For every (task, Koopman agent) the PPO runs' evaluation at the learning-curve point
-    nearest to the Koopman model's identification samples (the same deterministic
-    task, evaluated during training), pooled over training seeds.
+    For every (task, Koopman agent, RL algorithm) the RL runs' evaluation at the
+    learning-curve point nearest to the Koopman model's identification samples (the
+    same deterministic task, evaluated during training), pooled over training seeds.
     """
     comparison = []
     tasks = list(dict.fromkeys(run.task for run in runs))
     for task in tasks:
-        ppo = [r for r in runs if r.task == task and r.agent == "ppo" and r.learning_curve]
+        learners = [r for r in runs if r.task == task and r.learning_curve]
         koopman = [r for r in runs if r.task == task and r.agent.startswith("koopman")]
         for model_run in koopman:
             samples = model_run.training_samples
-            if samples is None or not ppo:
+            if samples is None:
                 continue
-            points = [
-                min(
-                    run.learning_curve,
-                    key=lambda p: (abs(p["env_steps"] - samples), p["env_steps"]),
+            for algo in dict.fromkeys(r.agent for r in learners):
+                points = [
+                    min(
+                        run.learning_curve,
+                        key=lambda p: (abs(p["env_steps"] - samples), p["env_steps"]),
+                    )
+                    for run in learners
+                    if run.agent == algo
+                ]
+                errors = np.array([p["final_error_m"] for p in points])
+                comparison.append(
+                    {
+                        "task": task,
+                        "koopman_agent": model_run.agent,
+                        "samples": samples,
+                        "koopman_final_error_m": model_run.final_error_m,
+                        "rl_agent": algo,
+                        "rl_env_steps": sorted({int(p["env_steps"]) for p in points}),
+                        "rl_final_error_m": float(errors.mean()),
+                        "rl_final_error_m_std": float(errors.std()),
+                        "rl_final_error_m_iqm": interquartile_mean(errors),
+                        "rl_runs": len(points),
+                    }
                 )
-                for run in ppo
-            ]
-            errors = np.array([p["final_error_m"] for p in points])
-            comparison.append(
-                {
-                    "task": task,
-                    "koopman_agent": model_run.agent,
-                    "samples": samples,
-                    "koopman_final_error_m": model_run.final_error_m,
-                    "ppo_env_steps": sorted({int(p["env_steps"]) for p in points}),
-                    "ppo_final_error_m": float(errors.mean()),
-                    "ppo_final_error_m_std": float(errors.std()),
-                    "ppo_final_error_m_iqm": interquartile_mean(errors),
-                    "ppo_runs": len(points),
-                }
-            )
     return comparison

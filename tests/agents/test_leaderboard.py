@@ -102,11 +102,12 @@ def test_equal_sample_comparison_takes_the_nearest_learning_curve_point() -> Non
     ]
     paper, strain = equal_sample_comparison(runs)
     assert paper["koopman_agent"] == "koopman-mpc" and paper["samples"] == 60_000
-    assert paper["ppo_env_steps"] == [60_000] and paper["ppo_runs"] == 2
-    assert paper["ppo_final_error_m"] == pytest.approx(0.3)  # (0.2 + 0.4) / 2
+    assert paper["rl_agent"] == "ppo"
+    assert paper["rl_env_steps"] == [60_000] and paper["rl_runs"] == 2
+    assert paper["rl_final_error_m"] == pytest.approx(0.3)  # (0.2 + 0.4) / 2
     assert paper["koopman_final_error_m"] == pytest.approx(0.05)
-    assert strain["ppo_env_steps"] == [20_000]
-    assert strain["ppo_final_error_m"] == pytest.approx(0.45)
+    assert strain["rl_env_steps"] == [20_000]
+    assert strain["rl_final_error_m"] == pytest.approx(0.45)
     assert equal_sample_comparison(runs[:2]) == []  # no PPO runs: nothing to compare
 
 
@@ -152,7 +153,7 @@ def test_run_leaderboard_writes_tables_and_figures(
     document = run_leaderboard(
         out,
         koopman_path,
-        {"C": [ppo_run]},
+        {"ppo": {"C": [ppo_run]}},
         tasks=("tip", "C"),
         seeds=(0,),
         env_kwargs=ENV_KWARGS,
@@ -204,7 +205,7 @@ def test_run_leaderboard_writes_tables_and_figures(
         "koopman-mpc-adaptive",
     ]
     for equal in (fixed, adaptive):
-        assert equal["task"] == "C" and equal["ppo_env_steps"] == [64]
+        assert equal["task"] == "C" and equal["rl_env_steps"] == [64]
     assert "## At equal sample counts" in markdown and "| C | koopman-mpc | 60.0k |" in markdown
     for name in FIGURES:
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name
@@ -214,13 +215,13 @@ def test_run_leaderboard_writes_tables_and_figures(
 def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_path: Path) -> None:
     hyperparams = tmp_path / "tiny.yml"
     hyperparams.write_text(json.dumps({"default": TINY}))
-    root, out = tmp_path / "ppo", tmp_path / "board"
+    root, out = tmp_path / "runs", tmp_path / "board"
     argv = ["leaderboard", "--out", str(out), "--koopman-model", str(koopman_path)]
-    argv += ["--ppo-root", str(root), "--tasks", "U", "--episodes", "1", "--n-elements", "5"]
-    argv += ["--max-steps", "10", "--timesteps", "32", "--ppo-seeds", "2"]
+    argv += ["--rl-root", str(root), "--tasks", "U", "--episodes", "1", "--n-elements", "5"]
+    argv += ["--max-steps", "10", "--timesteps", "32", "--rl-seeds", "2"]
     argv += ["--hyperparams", str(hyperparams), "--eval-freq", "32", "--no-progress"]
     assert main(argv) == 0
-    assert sorted(p.name for p in (root / "U").iterdir()) == ["seed_0", "seed_1"]
+    assert sorted(p.name for p in (root / "ppo" / "U").iterdir()) == ["seed_0", "seed_1"]
     document = json.loads((out / "leaderboard.json").read_text())
     ppo = [row for row in document["rows"] if row["agent"] == "ppo"]
     assert len(ppo) == 1 and ppo[0]["runs"] == 2
@@ -234,7 +235,7 @@ def test_leaderboard_warns_when_ppo_was_trained_on_another_arm(
         run_leaderboard(
             tmp_path,
             None,
-            {"C": [ppo_run]},
+            {"ppo": {"C": [ppo_run]}},
             tasks=("C",),
             env_kwargs={"n_elements": 10, "max_episode_steps": 3},
             plots=False,
@@ -245,7 +246,7 @@ def test_leaderboard_rejects_a_ppo_run_of_another_task(
     tmp_path: Path, koopman_path: Path, ppo_run: Path
 ) -> None:
     with pytest.raises(ValueError, match="trained on task 'C'"):
-        run_leaderboard(tmp_path, None, {"U": [ppo_run]}, tasks=("U",), env_kwargs=ENV_KWARGS)
+        run_leaderboard(tmp_path, None, {"ppo": {"U": [ppo_run]}}, tasks=("U",), env_kwargs=ENV_KWARGS)
 
 
 def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
@@ -265,20 +266,21 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
             tmp_path / "ray_runs", tasks, 1, 64, 1, ENV_KWARGS, executor=executor, **options
         )
         assert [p.parent.name for p in trained] == ["C"]
+        assert trained[0].parent.parent == tmp_path / "ray_runs" / "ppo"
         local = train_missing_runs(tmp_path / "runs", tasks, 1, 64, 1, ENV_KWARGS, **options)
         for ray_dir, local_dir in zip(sorted(trained), sorted(local), strict=True):
             ours = json.loads((ray_dir / "run.json").read_text())["final_evaluation"]
             theirs = json.loads((local_dir / "run.json").read_text())["final_evaluation"]
             assert ours["final_error_m"] == theirs["final_error_m"]  # seeded: the same run
         assert train_missing_runs(tmp_path / "ray_runs", tasks, 1, 64, 1, ENV_KWARGS) == []
-        ppo_dirs = {task: run_dirs(tmp_path / "ray_runs", task) for task in tasks}
+        rl_dirs = {"ppo": {task: run_dirs(tmp_path / "ray_runs" / "ppo", task) for task in tasks}}
         kwargs = {"tasks": tasks, "env_kwargs": ENV_KWARGS, "n_bootstrap": 50, "plots": False}
         on_ray = run_leaderboard(
-            tmp_path / "b1", koopman_path, ppo_dirs, executor=executor, **kwargs
+            tmp_path / "b1", koopman_path, rl_dirs, executor=executor, **kwargs
         )
     finally:
         executor.shutdown()
-    here = run_leaderboard(tmp_path / "b2", koopman_path, ppo_dirs, **kwargs)
+    here = run_leaderboard(tmp_path / "b2", koopman_path, rl_dirs, **kwargs)
 
     def results(document: dict) -> list:
         return [
@@ -312,3 +314,30 @@ def test_the_heldout_task_is_one_episode_on_each_of_the_20_heldout_targets(
     [zero] = [run for run in document["runs"] if run["agent"] == "zero"]
     goals = {tuple(np.round(np.ravel(r["desired_m"]), 6)) for r in zero["episodes"]}
     assert len(goals) == 20  # every held-out target once
+
+
+def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
+    tmp_path: Path, koopman_path: Path, ppo_run: Path
+) -> None:
+    from agents.rl.training import train_rl
+
+    sac_tiny = {"learning_starts": 16, "batch_size": 16, "buffer_size": 1000}
+    sac_tiny["policy_kwargs"] = {"net_arch": [16]}
+    sac_run = train_rl(
+        "sac", "C", 64, 0, 1, tmp_path / "sac" / "C" / "seed_0", hyperparams=sac_tiny,
+        env_kwargs=ENV_KWARGS, progress_bar=False, eval_freq=32,
+    )  # fmt: skip
+    rl_dirs = {"ppo": {"C": [ppo_run]}, "sac": {"C": [sac_run]}}
+    document = run_leaderboard(
+        tmp_path / "board", koopman_path, rl_dirs, tasks=("C",), env_kwargs=ENV_KWARGS,
+        n_bootstrap=50, adaptive=False,
+    )  # fmt: skip
+    agents = [row["agent"] for row in document["rows"]]
+    assert agents == ["koopman-mpc", "ppo", "sac", "zero", "random"]
+    assert [e["rl_agent"] for e in document["equal_samples"]] == ["ppo", "sac"]
+    assert document["budget"]["rl_env_steps_per_run"] == {"ppo": [64], "sac": [64]}
+    markdown = (tmp_path / "board" / "leaderboard.md").read_text()
+    assert "| C | sac |" in markdown and "SAC 64 env steps per run" in markdown
+    with pytest.raises(ValueError, match="a sac run, listed as ppo"):
+        run_leaderboard(tmp_path / "b", None, {"ppo": {"C": [sac_run]}}, tasks=("C",),
+                        env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip

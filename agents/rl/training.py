@@ -234,6 +234,9 @@ def train_rl(
                 assert point.replay_buffer_path is not None
                 model.load_replay_buffer(point.replay_buffer_path)
         start_steps = int(model.num_timesteps)
+        # on record before the first evaluation: the final model is loaded by its algo
+        document.setdefault("wall_clock_s", previous_wall_clock_s)
+        write_json(out / RUN_FILE, document, sort_keys=True)
 
         def write_progress() -> None:
             document["learning_curve"] = list(evaluation.curve)

@@ -246,7 +246,9 @@ def test_leaderboard_rejects_a_ppo_run_of_another_task(
     tmp_path: Path, koopman_path: Path, ppo_run: Path
 ) -> None:
     with pytest.raises(ValueError, match="trained on task 'C'"):
-        run_leaderboard(tmp_path, None, {"ppo": {"U": [ppo_run]}}, tasks=("U",), env_kwargs=ENV_KWARGS)
+        run_leaderboard(
+            tmp_path, None, {"ppo": {"U": [ppo_run]}}, tasks=("U",), env_kwargs=ENV_KWARGS
+        )
 
 
 def test_leaderboard_grid_on_ray_gives_the_in_process_tables(

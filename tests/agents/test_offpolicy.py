@@ -66,3 +66,13 @@ def test_sac_uses_her_on_the_goal_task_and_td3_trains_on_a_fixed_target(tmp_path
     assert np.isfinite(run["final_evaluation"]["final_error_m"])
     with pytest.raises(ValueError, match="unknown SAC hyperparameter 'n_steps'"):
         train_rl("sac", "C", 48, 1, 1, tmp_path / "bad", hyperparams={"n_steps": 8}, **OPTIONS)
+
+
+def test_a_sac_run_without_evaluations_during_training_still_loads_as_sac(tmp_path: Path) -> None:
+    """The run record (and its algorithm) is written before the first evaluation: a
+    run whose eval_freq exceeds its budget was once loaded as PPO and failed."""
+    options = {**OPTIONS, "eval_freq": 10**8}
+    out = train_rl("sac", "C", 32, 0, 2, tmp_path / "sac", hyperparams=TINY, **options)
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["algo"] == "sac" and run["status"] == "complete"
+    assert type(PPOAgent.load(out).model).__name__ == "SAC"

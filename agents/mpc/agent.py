@@ -64,14 +64,21 @@ class KoopmanMPCAgent:
             in the model at fit time and must match the env's action scale.
 
     Attributes:
+        settings: the settings in use, with the fields left None resolved from
+            :attr:`agent_defaults` (what a result records as this agent's settings).
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
         disturbance_gain: the offset-free filter gain in use (see ``MPCSettings``).
     """
 
     n_model_outputs = 3 * N_TRACKING_POINTS
     """Outputs y the model must have (the tracking-point positions)."""
-    default_disturbance_gain = 0.0
-    """``MPCSettings.disturbance_gain`` when the settings leave it None (the paper's MPC)."""
+    agent_defaults: Mapping[str, Any] = {
+        "disturbance_gain": 0.0,
+        "observation_filter_gain": 1.0,
+        "max_action_delay_steps": 0,
+    }
+    """Values of the ``MPCSettings`` fields left None, per agent class: here the paper's
+    MPC (no disturbance estimate, no filter, commands act at once)."""
 
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         if not model.is_fitted:
@@ -82,7 +89,9 @@ class KoopmanMPCAgent:
                 f"{type(self).__name__} needs {self.n_model_outputs} and {ACTION_DIM}"
             )
         self.model = model
-        self.settings = MPCSettings() if settings is None else settings
+        settings = MPCSettings() if settings is None else settings
+        resolved = {k: v for k, v in self.agent_defaults.items() if getattr(settings, k) is None}
+        self.settings = replace(settings, **resolved)
         scale = self.settings.max_torque_density
         if scale is None:
             scale = model.max_torque_density
@@ -92,12 +101,13 @@ class KoopmanMPCAgent:
                 "equal to the env's max_torque_density [N*m/m]"
             )
         self.max_torque_density = float(scale)
-        gain = self.settings.disturbance_gain
-        self.disturbance_gain = self.default_disturbance_gain if gain is None else float(gain)
+        assert self.settings.disturbance_gain is not None
+        self.disturbance_gain = float(self.settings.disturbance_gain)
         self._problems: dict[tuple[int, ...], CondensedMPC] = {}
         self._controllers: dict[int, MPCController] = {}
         self._histories: dict[int, _History] = {}
         self._filter_states: dict[int, FloatArray] = {}
+        assert self.settings.max_action_delay_steps is not None
         self._delay = ActuationDelay(
             self.settings.action_delay_steps, self.settings.max_action_delay_steps, ACTION_DIM
         )
@@ -144,6 +154,7 @@ class KoopmanMPCAgent:
         ``x_hat <- x_hat + g (x - x_hat)`` per env on everything but the previous action
         (the agent's own command), restarted at the observation on episode start."""
         gain = self.settings.observation_filter_gain
+        assert gain is not None  # resolved from agent_defaults
         if gain == 1.0:
             return flat
         out = flat.copy()

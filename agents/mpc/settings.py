@@ -80,10 +80,17 @@ class MPCSettings:
             over the regressed features) is below this; 0 learns from every step.
         adaptation_max_trace: bound on trace(P) after each update (constant-trace
             normalisation against covariance wind-up under low excitation; None:
-            unbounded). With prior 1e2, unbounded reached 1 cm only at 6.2 s.
+            unbounded). With prior 1e2, unbounded reached 1 cm only at 6.2 s. 10 (the
+            default) against 100, strain lift with the delay estimate, 3 s, C / S / U /
+            held-out target 0 / tip [cm]: nominal 0.01 / 0.02 / 0.00 / 0.00 / 0.46
+            against 0.06 / 0.05 / 0.09 / 0.00 / 0.54; with 1 mm position noise 0.60 /
+            0.50 / 0.29 / 0.44 / 10 against 1.18 / 0.60 / 2.71 / 0.18 / 41. 1 was
+            slower on the tip (3.0 cm at 3 s).
         observation_filter_gain: the agent's observation estimator, a first-order
             filter ``x_hat += g (x - x_hat)`` on the sensed observation (not the previous
-            action) before the lift; 1 (the default) is no filter. Measured with
+            action) before the lift; 1 is no filter. None: the agent's default (1, but
+            0.5 for the fixed strain agent,
+            :data:`~agents.mpc.strain_agent.STRAIN_OBSERVATION_FILTER_GAIN`). Measured with
             ``python examples/noise_filter.py`` (C / U / held-out target 0, 3 s, final
             error [cm]): with 1 mm position noise the adaptive strain agent goes from
             1.18 / 2.71 / 0.18 unfiltered to 0.07 / 0.15 / 0.11 at g = 0.25; with 5 mm
@@ -96,7 +103,9 @@ class MPCSettings:
             k steps ahead. 0 (the default): commands act at once, the paper's MPC.
         max_action_delay_steps: estimate the delay per episode in ``0 .. max`` from
             the model's one-step prediction errors instead (0: use
-            ``action_delay_steps``).
+            ``action_delay_steps``). None: the agent's default (0 for the paper's lift,
+            the paper's MPC; 3 for the strain agents,
+            :data:`~agents.mpc.strain_agent.MAX_ACTION_DELAY_STEPS`).
         recondense_every: rebuild the condensed QP from the adapted model every this
             many control steps (each rebuild is a Hessian and an OSQP set-up). With
             prior 1e2: every 1 / 5 / 10 steps reached 1 cm at 6.8 / 2.5 / 2.4 s.
@@ -119,11 +128,11 @@ class MPCSettings:
     adaptation_forgetting: float = 0.99
     adaptation_prior_variance: float = 1.0e4
     adaptation_dead_zone: float = 0.0
-    adaptation_max_trace: float | None = 100.0
+    adaptation_max_trace: float | None = 10.0
     recondense_every: int = 10
-    observation_filter_gain: float = 1.0
+    observation_filter_gain: float | None = None
     action_delay_steps: int = 0
-    max_action_delay_steps: int = 0
+    max_action_delay_steps: int | None = None
     polish: bool = False
     warm_start: bool = True
 
@@ -158,8 +167,9 @@ class MPCSettings:
             _check_float("adaptation_max_trace", self.adaptation_max_trace, True)
         _check_int("recondense_every", self.recondense_every, low=1)
         _check_int("action_delay_steps", self.action_delay_steps, low=0)
-        _check_int("max_action_delay_steps", self.max_action_delay_steps, low=0)
-        if not (
+        if self.max_action_delay_steps is not None:
+            _check_int("max_action_delay_steps", self.max_action_delay_steps, low=0)
+        if self.observation_filter_gain is not None and not (
             isinstance(self.observation_filter_gain, (int, float))
             and 0.0 < self.observation_filter_gain <= 1.0
         ):

@@ -42,6 +42,19 @@ model's steady state at 600-1000 N*m/m is off by a few mm; with the estimate C/S
 at 0.02/0.00/0.01 cm instead of 0.06/0.17/0.33 cm."""
 
 
+STRAIN_OBSERVATION_FILTER_GAIN = 0.5
+"""The fixed strain agent's observation filter gain (``MPCSettings.
+observation_filter_gain``). ``python examples/noise_filter.py``: with 5 mm position
+noise C / U / held-out target 0 end at 1.00 / 0.76 / 1.05 cm instead of 1.74 / 2.27 /
+1.35; on the nominal arm the letters are unchanged (C 0.02, U 0.01 cm)."""
+
+MAX_ACTION_DELAY_STEPS = 3
+"""The strain agents estimate an actuation delay of up to 3 control steps per episode
+(``MPCSettings.max_action_delay_steps``; :mod:`agents.mpc.latency`). Unaware, a 1-step
+delay left C 7 cm off; estimated, C ends at 0.02 cm under delays of 1 and 3 steps, and
+on an undelayed arm the estimate stays 0 and changes nothing."""
+
+
 def fit_target_action(
     config: RodConfig,
     goal_m: FloatArray,
@@ -90,7 +103,11 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
     """
 
     n_model_outputs = N_STRAIN_MODEL_OUTPUTS
-    default_disturbance_gain = STRAIN_DISTURBANCE_GAIN
+    agent_defaults = {
+        "disturbance_gain": STRAIN_DISTURBANCE_GAIN,
+        "observation_filter_gain": STRAIN_OBSERVATION_FILTER_GAIN,
+        "max_action_delay_steps": MAX_ACTION_DELAY_STEPS,
+    }
 
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         super().__init__(model, settings)

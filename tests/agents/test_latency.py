@@ -125,10 +125,11 @@ def test_on_the_real_arm_a_delay_breaks_the_unaware_agent_and_the_estimate_resto
     """The strain agent on a 20-element arm whose actuation lags 2 steps (20 ms): C
     ended 27 cm off unaware, 1.0 mm with the estimate (1.4 mm undelayed, where the
     estimate changes nothing)."""
-    unaware = StrainKoopmanMPCAgent(small_arm_strain_model)
-    estimating = StrainKoopmanMPCAgent(
-        small_arm_strain_model, MPCSettings(max_action_delay_steps=3)
+    unfiltered = MPCSettings(observation_filter_gain=1.0)  # the delay alone
+    unaware = StrainKoopmanMPCAgent(
+        small_arm_strain_model, unfiltered.with_overrides(max_action_delay_steps=0)
     )
+    estimating = StrainKoopmanMPCAgent(small_arm_strain_model, unfiltered)  # default: 0..3
     errors = {
         name: (_final_error_m(agent, 0, "C", 300), _final_error_m(agent, 2, "C", 300))
         for name, agent in (("unaware", unaware), ("estimating", estimating))
@@ -138,3 +139,34 @@ def test_on_the_real_arm_a_delay_breaks_the_unaware_agent_and_the_estimate_resto
     assert errors["estimating"][1] < 2e-3
     assert errors["estimating"][0] == pytest.approx(errors["unaware"][0], abs=1e-12)
     assert errors["unaware"][0] < 2e-3
+
+
+def test_settings_left_none_take_each_agents_defaults(
+    arm_model: KoopmanModel, small_arm_strain_model: KoopmanModel
+) -> None:
+    from agents.mpc.adaptive import AdaptiveStrainKoopmanMPCAgent
+
+    paper = KoopmanMPCAgent(arm_model, MPCSettings(max_torque_density=SCALE))
+    strain = StrainKoopmanMPCAgent(small_arm_strain_model)
+    adaptive = AdaptiveStrainKoopmanMPCAgent(small_arm_strain_model)
+    resolved = {
+        name: (s.disturbance_gain, s.observation_filter_gain, s.max_action_delay_steps)
+        for name, s in (
+            ("paper", paper.settings),
+            ("strain", strain.settings),
+            ("adaptive", adaptive.settings),
+        )
+    }
+    assert resolved == {
+        "paper": (0.0, 1.0, 0),  # the paper's MPC
+        "strain": (0.3, 0.5, 3),
+        "adaptive": (0.3, 1.0, 3),
+    }
+    chosen = StrainKoopmanMPCAgent(
+        small_arm_strain_model, MPCSettings(observation_filter_gain=1.0, max_action_delay_steps=0)
+    )
+    assert (chosen.settings.observation_filter_gain, chosen.settings.max_action_delay_steps) == (
+        1.0,
+        0,
+    )
+    assert not chosen._delay.active

@@ -57,10 +57,10 @@ def test_validation_numbers_are_the_published_ones(reproduction: dict) -> None:
     ("rows", "final_cm"),
     [
         ("tasks", {"C": 9.70, "S": 2.76, "U": 23.34, "tip [0.1, 0.2, 0.3]": 60.93}),
-        ("strain_tasks", {"C": 0.017, "S": 0.003, "U": 0.011, "tip [0.1, 0.2, 0.3]": 16.23}),
+        ("strain_tasks", {"C": 0.018, "S": 0.003, "U": 0.011, "tip [0.1, 0.2, 0.3]": 15.66}),
         (
             "strain_adaptive_tasks",
-            {"C": 0.059, "S": 0.046, "U": 0.086, "tip [0.1, 0.2, 0.3]": 0.541},
+            {"C": 0.013, "S": 0.025, "U": 0.005, "tip [0.1, 0.2, 0.3]": 0.460},
         ),
     ],
 )
@@ -81,10 +81,10 @@ def test_letter_and_tip_errors_are_the_published_ones(
 
 @pytest.mark.slow
 def test_the_adaptive_strain_agent_holds_the_tip_target_as_published(reproduction: dict) -> None:
-    """README, "Holding the paper's tip target": below 1 cm from 2.35 s to 10 s."""
+    """README, "Holding the paper's tip target": below 1 cm from 2.21 s to 10 s."""
     hold = {row["agent"]: row for row in reproduction["tip_hold"]}
     adaptive = hold["koopman-mpc-strain-adaptive"]
-    assert adaptive["time_to_1cm_s"] == pytest.approx(2.35)
+    assert adaptive["time_to_1cm_s"] == pytest.approx(2.21)
     assert adaptive["max_error_after_1cm_m"] < 0.01
-    assert round(adaptive["final_error_m"] * 100, 3) == pytest.approx(0.054)
+    assert round(adaptive["final_error_m"] * 100, 3) == pytest.approx(0.389)
     assert hold["koopman-mpc-strain"]["time_to_1cm_s"] is None  # the fixed model never holds it

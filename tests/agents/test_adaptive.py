@@ -111,7 +111,9 @@ def test_adaptive_strain_agent_holds_the_paper_tip_target_that_is_unstable_in_op
     open_loop = [env.step(action.astype(np.float32))[4]["tracking_error_m"] for _ in range(800)]
     assert min(open_loop) < 0.05 and max(open_loop[500:]) > 0.2
 
-    settings = MPCSettings(adaptation_prior_variance=1e4)
+    # trace bound 100: on this 20-element arm the default 10 (chosen on the 50-element
+    # arm) first reached 1 cm at 5.9 s and ended at 0.95 mm; 100 at 4.4 s
+    settings = MPCSettings(adaptation_prior_variance=1e4, adaptation_max_trace=100.0)
     fixed = _tip_errors(StrainKoopmanMPCAgent(small_arm_strain_model, settings), 800)
     adaptive = _tip_errors(AdaptiveStrainKoopmanMPCAgent(small_arm_strain_model, settings), 800)
     assert fixed[500:].min() > 0.05  # the fixed model never holds it

@@ -75,7 +75,11 @@ def test_strain_agent_closes_the_loop_on_the_real_arm(
 ) -> None:
     target = steady_tracking_points(ROD, TARGET_ACTION, 1000.0)[1:]
     env = gym.make("SoftArmShape-v0", target=target, rod_config=ROD, max_episode_steps=150)
-    overrides = {} if gain is None else {"disturbance_gain": gain}
+    # the disturbance estimate alone: the default observation filter (0.5) slows this
+    # 1.5 s episode's last 0.2 mm
+    overrides: dict = {"observation_filter_gain": 1.0}
+    if gain is not None:
+        overrides["disturbance_gain"] = gain
     agent = load_agent(strain_model_path, max_torque_density=1000.0, **overrides)
     assert isinstance(agent, StrainKoopmanMPCAgent)
     assert agent.disturbance_gain == (STRAIN_DISTURBANCE_GAIN if gain is None else gain)

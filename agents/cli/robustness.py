@@ -23,9 +23,14 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         variants = (False,) if args.no_adaptive else (False, True)
         agents += [AgentEntry(lift.registry_name(a), str(model_path)) for a in variants]
     for spec in args.rl_root:
+        from agents.experiments.leaderboard import RL_ALGORITHMS
+
         algo, sep, root = spec.partition("=")
-        if not sep or not root:
-            raise ValueError(f"--rl-root takes ALGO=DIR (for example ppo=runs/ppo), got {spec!r}")
+        if not sep or not root or algo not in RL_ALGORITHMS:
+            raise ValueError(
+                f"--rl-root takes ALGO=DIR with ALGO one of {RL_ALGORITHMS} (for example "
+                f"ppo=runs/ppo), got {spec!r}"
+            )
         if not Path(root).is_dir():
             raise FileNotFoundError(f"--rl-root {algo}: no such folder {root}")
         agents.append(AgentEntry(algo, root, seed=args.rl_seed))

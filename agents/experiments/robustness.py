@@ -96,13 +96,23 @@ class AgentEntry:
         return str(Path(self.source) / trained_on / f"seed_{self.seed}")
 
     def covers(self, task: str) -> bool:
-        """False for an RL agent whose run for ``task`` holds no final model yet."""
+        """False for an RL agent whose run for ``task`` holds no final model yet.
+
+        Raises:
+            ValueError: the run was trained with another algorithm than ``name``.
+        """
         if self.seed is None:
             return True
-        from agents.rl.run import MODEL_FILE
+        from agents.rl.run import MODEL_FILE, RUN_FILE, read_run
 
         source = self.source_for(task)
-        return source is not None and (Path(source) / MODEL_FILE).is_file()
+        if source is None or not (Path(source) / MODEL_FILE).is_file():
+            return False
+        if (Path(source) / RUN_FILE).is_file():
+            trained = (read_run(Path(source)).get("config") or {}).get("algo", "ppo")
+            if trained != self.name:
+                raise ValueError(f"{source}: a {trained} run, listed as {self.name}")
+        return True
 
 
 def grid_tasks(n_heldout: int | None = None) -> dict[str, Any]:

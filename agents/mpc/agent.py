@@ -90,7 +90,10 @@ class KoopmanMPCAgent:
             )
         self.model = model
         settings = MPCSettings() if settings is None else settings
-        resolved = {k: v for k, v in self.agent_defaults.items() if getattr(settings, k) is None}
+        defaults: dict[str, Any] = {}
+        for klass in reversed(type(self).__mro__):  # a subclass overrides what it names
+            defaults.update(vars(klass).get("agent_defaults", {}))
+        resolved = {k: v for k, v in defaults.items() if getattr(settings, k) is None}
         self.settings = replace(settings, **resolved)
         scale = self.settings.max_torque_density
         if scale is None:

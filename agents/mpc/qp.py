@@ -161,7 +161,7 @@ class CondensedMPC:
         Args:
             z0: ``(n_b,)`` lifted state.
             reference: ``(n_tracked,)`` target of the tracked outputs [m].
-            v_last: ``(m,)`` last applied normalised action.
+            v_last: ``(m,)`` last commanded normalised action.
             disturbance: ``(n_y,)`` constant one-step output disturbance d (None: 0).
         """
         x = np.concatenate([np.ravel(z0), np.ravel(reference), np.ravel(v_last)])
@@ -429,7 +429,7 @@ class MPCController:
         Args:
             z0: ``(n_b,)`` current lifted state (inputs inside it in N*m/m).
             reference: ``(n_tracked,)`` target of the tracked outputs [m].
-            v_last: ``(m,)`` last applied normalised action (the rate-penalty anchor).
+            v_last: ``(m,)`` last commanded normalised action (the rate-penalty anchor).
             disturbance: ``(n_y,)`` estimated one-step output disturbance (None: 0).
         """
         start = time.perf_counter()

@@ -16,7 +16,7 @@ class MPCSettings:
 
         sum_{i=1..Nh} w_i * tracking_weight * ||y_i - r||^2               [m^2]
         + input_weight      * sum_i ||v_i||^2
-        + input_rate_weight * sum_i ||v_i - v_{i-1}||^2   (v_{-1} = last applied action)
+        + input_rate_weight * sum_i ||v_i - v_{i-1}||^2   (v_{-1} = last commanded action)
         + null_input_weight * sum_i ||P_null v_i||^2
 
     with ``w_Nh = terminal_weight_factor`` and 1 otherwise. ``P_null`` projects onto
@@ -34,7 +34,7 @@ class MPCSettings:
             is wrong; 1e-4 kept every reachable tip target within 4 mm (at the cost of
             that small offset).
         input_rate_weight: penalty on action changes, including the change from the
-            last applied action; stops bang-bang chatter once converged. Weights are
+            last commanded action; stops bang-bang chatter once converged. Weights are
             per normalised action, so their effect scales with max_torque_density^2;
             0.1 was tuned at 1000 N*m/m on the 10-element arm (1e-4 and 1e-3 let the
             loop go unstable or chatter after about 0.4 s; 0.1 holds 0.1 mm).
@@ -89,7 +89,7 @@ class MPCSettings:
         observation_filter_gain: the agent's observation estimator, a first-order
             filter ``x_hat += g (x - x_hat)`` on the sensed observation (not the previous
             action) before the lift; 1 is no filter. None: the agent's default (1, but
-            0.5 for the fixed strain agent,
+            0.7 for the fixed strain agent,
             :data:`~agents.mpc.strain_agent.STRAIN_OBSERVATION_FILTER_GAIN`). Measured with
             ``python examples/noise_filter.py`` (C / U / held-out target 0, 3 s, final
             error [cm]): with 1 mm position noise the adaptive strain agent goes from
@@ -101,6 +101,9 @@ class MPCSettings:
             (:mod:`agents.mpc.latency`): its model pairs each transition with the
             command sent k steps earlier, and the QP plans from the Smith prediction
             k steps ahead. 0 (the default): commands act at once, the paper's MPC.
+            While the delay is estimated (``max_action_delay_steps`` > 0, the strain
+            agents' default) this is only the starting guess: pass
+            ``max_action_delay_steps=0`` to fix a measured latency.
         max_action_delay_steps: estimate the delay per episode in ``0 .. max`` from
             the model's one-step prediction errors instead (0: use
             ``action_delay_steps``). None: the agent's default (0 for the paper's lift,
@@ -169,6 +172,11 @@ class MPCSettings:
         _check_int("action_delay_steps", self.action_delay_steps, low=0)
         if self.max_action_delay_steps is not None:
             _check_int("max_action_delay_steps", self.max_action_delay_steps, low=0)
+            if 0 < self.max_action_delay_steps < self.action_delay_steps:
+                raise ValueError(
+                    f"action_delay_steps {self.action_delay_steps} is outside the estimated "
+                    f"range 0..{self.max_action_delay_steps} (max_action_delay_steps)"
+                )
         if self.observation_filter_gain is not None and not (
             isinstance(self.observation_filter_gain, (int, float))
             and 0.0 < self.observation_filter_gain <= 1.0

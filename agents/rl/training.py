@@ -154,6 +154,9 @@ def train_rl(
             f"replace it or resume=True (--resume) to train it further"
         )
     resolved = load_hyperparams(target, hyperparams_path, hyperparams, algo)
+    if overwrite:  # the replaced run's final files must not stand beside the new record
+        for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):
+            (out / name).unlink(missing_ok=True)
     env_kwargs = dict(env_kwargs or {})
     if n_eval_episodes is None:
         n_eval_episodes = 5 if target == "random" else 1
@@ -234,9 +237,11 @@ def train_rl(
                 assert point.replay_buffer_path is not None
                 model.load_replay_buffer(point.replay_buffer_path)
         start_steps = int(model.num_timesteps)
-        # on record before the first evaluation: the final model is loaded by its algo
-        document.setdefault("wall_clock_s", previous_wall_clock_s)
-        write_json(out / RUN_FILE, document, sort_keys=True)
+        if point is None:
+            # a new run is on record (its algo) before its first evaluation; a resumed
+            # one keeps its record, whose status still offers its final model to --resume
+            document["wall_clock_s"] = 0.0
+            write_json(out / RUN_FILE, document, sort_keys=True)
 
         def write_progress() -> None:
             document["learning_curve"] = list(evaluation.curve)

@@ -76,3 +76,7 @@ def test_a_sac_run_without_evaluations_during_training_still_loads_as_sac(tmp_pa
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["algo"] == "sac" and run["status"] == "complete"
     assert type(PPOAgent.load(out).model).__name__ == "SAC"
+    # overwritten by another algorithm: the old final files go, the new run loads
+    train_rl("td3", "C", 32, 0, 2, out, hyperparams=TINY, overwrite=True, **options)
+    assert type(PPOAgent.load(out).model).__name__ == "TD3"
+    assert not (out / "replay_buffer.pkl").exists() or _buffer_size(out / "replay_buffer.pkl")

@@ -132,3 +132,5 @@ def test_an_rl_agent_is_evaluated_with_its_run_of_each_task(tmp_path: Path) -> N
     markdown = (tmp_path / "grid" / "robustness.md").read_text()
     section = markdown.split("## ppo (ppo-seed_3)")[1].split("## zero")[0]
     assert "| C | " in section and "| tip | - | - |" in section
+    with pytest.raises(ValueError, match="a ppo run, listed as sac"):
+        run_robustness(tmp_path / "g2", [AgentEntry("sac", str(root), seed=3)], grid, n_heldout=1)

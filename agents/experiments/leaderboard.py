@@ -171,7 +171,9 @@ def _evaluate_rl_run(
     trained_kwargs = config.get("env_kwargs") or {}
     differing = sorted(
         key
-        for key in (set(trained_kwargs) | set(env_kwargs)) - {"max_episode_steps"}
+        # the goal task trains on the "train" split and is ranked on the held-out one
+        for key in (set(trained_kwargs) | set(env_kwargs))
+        - {"max_episode_steps", "random_target_split"}
         if trained_kwargs.get(key) != env_kwargs.get(key)
     )
     if differing:

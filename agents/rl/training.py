@@ -158,6 +158,8 @@ def train_rl(
         for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):
             (out / name).unlink(missing_ok=True)
     env_kwargs = dict(env_kwargs or {})
+    if target == "random":  # the goal task never trains on the 20 held-out targets
+        env_kwargs.setdefault("random_target_split", "train")
     if n_eval_episodes is None:
         n_eval_episodes = 5 if target == "random" else 1
     if torch_threads is not None:

@@ -1,7 +1,7 @@
 """The Koopman agents' observation estimator against sensor noise.
 
 Runs the strain-lift agents (fixed and adaptive) on C, U and held-out target 0 with
-1 mm and 5 mm position noise, for three filter gains (``MPCSettings.
+1 mm and 5 mm position noise, for four filter gains (``MPCSettings.
 observation_filter_gain``; 1 = no filter), and prints the final errors [cm]. Needs
 ``models/koopman_strain.npz`` (``make run`` fits it). About 1 min on 2 cores.
 
@@ -43,7 +43,7 @@ def main() -> None:
     for adaptive in (False, True):
         name = "koopman-mpc-strain" + ("-adaptive" if adaptive else "")
         for noise_m in (1e-3, 5e-3):
-            for gain in (1.0, 0.5, 0.25):
+            for gain in (1.0, 0.7, 0.5, 0.25):
                 errors = [final_error_cm(adaptive, gain, noise_m, tasks[t]) for t in TASKS]
                 cells = " | ".join(f"{e:.2f}" for e in errors)
                 print(f"| {name} | {noise_m * 1e3:.0f} mm | {gain} | {cells} |", flush=True)

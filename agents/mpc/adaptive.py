@@ -161,11 +161,7 @@ class AdaptiveKoopmanMPCAgent(AdaptiveMixin, KoopmanMPCAgent):
 
 
 class AdaptiveStrainKoopmanMPCAgent(AdaptiveMixin, StrainKoopmanMPCAgent):
-    """:class:`StrainKoopmanMPCAgent` with online model updates, and no observation
-    filter: its estimator would learn the filter's lag as arm dynamics (with the delay
-    estimate on, gains 0.35 and 0.25 drove C 19 and 68 cm off on the nominal arm)."""
-
-    agent_defaults = {**StrainKoopmanMPCAgent.agent_defaults, "observation_filter_gain": 1.0}
+    """:class:`StrainKoopmanMPCAgent` with online model updates."""
 
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         super().__init__(model, settings)

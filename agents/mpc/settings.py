@@ -88,9 +88,11 @@ class MPCSettings:
             slower on the tip (3.0 cm at 3 s).
         observation_filter_gain: the agent's observation estimator, a first-order
             filter ``x_hat += g (x - x_hat)`` on the sensed observation (not the previous
-            action) before the lift; 1 is no filter. None: the agent's default (1, but
-            0.7 for the fixed strain agent,
-            :data:`~agents.mpc.strain_agent.STRAIN_OBSERVATION_FILTER_GAIN`). Measured with
+            action) before the lift; 1 is no filter. None: the agent's default, 1 for
+            every agent: the lag is a dynamics the model does not have, and where it
+            helps under noise it hurts some target on the nominal arm (fixed strain
+            agent, held-out target 160: 0.35 cm unfiltered, 0.72 at g = 0.5, 1.80 at
+            0.7). Measured with
             ``python examples/noise_filter.py`` (C / U / held-out target 0, 3 s, final
             error [cm]): with 1 mm position noise the adaptive strain agent goes from
             1.18 / 2.71 / 0.18 unfiltered to 0.07 / 0.15 / 0.11 at g = 0.25; with 5 mm

@@ -42,14 +42,6 @@ model's steady state at 600-1000 N*m/m is off by a few mm; with the estimate C/S
 at 0.02/0.00/0.01 cm instead of 0.06/0.17/0.33 cm."""
 
 
-STRAIN_OBSERVATION_FILTER_GAIN = 0.7
-"""The fixed strain agent's observation filter gain (``MPCSettings.
-observation_filter_gain``). With 5 mm position noise (50 elements, 3 s) C / S / U /
-held-out target 0 end at 1.59 / 1.05 / 2.32 / 0.68 cm instead of 1.74 / 3.19 / 2.27 /
-1.35 unfiltered; the nominal letters are unchanged. 0.5 filtered more (1.00 / 0.88 /
-0.76 / 1.05) but its lag cost a 20-element arm 3.8 cm on C (0.7: 0.15 cm, unfiltered
-0.14 cm): a lag the model does not have, tolerated by one arm and not the next."""
-
 MAX_ACTION_DELAY_STEPS = 3
 """The strain agents estimate an actuation delay of up to 3 control steps per episode
 (``MPCSettings.max_action_delay_steps``; :mod:`agents.mpc.latency`). Unaware, a 1-step
@@ -107,7 +99,7 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
     n_model_outputs = N_STRAIN_MODEL_OUTPUTS
     agent_defaults = {
         "disturbance_gain": STRAIN_DISTURBANCE_GAIN,
-        "observation_filter_gain": STRAIN_OBSERVATION_FILTER_GAIN,
+        "observation_filter_gain": 1.0,
         "max_action_delay_steps": MAX_ACTION_DELAY_STEPS,
     }
 

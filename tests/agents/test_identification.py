@@ -75,8 +75,7 @@ def test_strain_agent_closes_the_loop_on_the_real_arm(
 ) -> None:
     target = steady_tracking_points(ROD, TARGET_ACTION, 1000.0)[1:]
     env = gym.make("SoftArmShape-v0", target=target, rod_config=ROD, max_episode_steps=150)
-    # the disturbance estimate alone: the default observation filter (0.7) slows this
-    # 1.5 s episode's last 0.2 mm
+    # the disturbance estimate alone (a filter would slow this 1.5 s episode)
     overrides: dict = {"observation_filter_gain": 1.0}
     if gain is not None:
         overrides["disturbance_gain"] = gain

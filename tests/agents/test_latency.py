@@ -135,7 +135,7 @@ def test_on_the_real_arm_a_delay_breaks_the_unaware_agent_and_the_estimate_resto
         for name, agent in (("unaware", unaware), ("estimating", estimating))
     }
     assert estimating.action_delay_steps() == 2
-    # at its defaults (observation filter 0.7 too) the filter's lag is not read as a delay
+    # at its defaults
     default = StrainKoopmanMPCAgent(small_arm_strain_model)
     assert _final_error_m(default, 0, "C", 300) < 2e-3
     assert default.action_delay_steps() == 0
@@ -163,7 +163,7 @@ def test_settings_left_none_take_each_agents_defaults(
     }
     assert resolved == {
         "paper": (0.0, 1.0, 0),  # the paper's MPC
-        "strain": (0.3, 0.7, 3),
+        "strain": (0.3, 1.0, 3),
         "adaptive": (0.3, 1.0, 3),
     }
     chosen = StrainKoopmanMPCAgent(

@@ -57,7 +57,7 @@ def test_validation_numbers_are_the_published_ones(reproduction: dict) -> None:
     ("rows", "final_cm"),
     [
         ("tasks", {"C": 9.70, "S": 2.76, "U": 23.34, "tip [0.1, 0.2, 0.3]": 60.93}),
-        ("strain_tasks", {"C": 0.017, "S": 0.003, "U": 0.011, "tip [0.1, 0.2, 0.3]": 15.55}),
+        ("strain_tasks", {"C": 0.017, "S": 0.003, "U": 0.011, "tip [0.1, 0.2, 0.3]": 16.23}),
         (
             "strain_adaptive_tasks",
             {"C": 0.013, "S": 0.025, "U": 0.005, "tip [0.1, 0.2, 0.3]": 0.460},

@@ -50,7 +50,7 @@ from agents.rl.run import (
     VectorMode,
     read_run,
 )
-from soft_shape_envs import ENV_ID
+from soft_shape_envs import ENV_ID, MAX_EPISODE_STEPS
 from soft_shape_envs.provenance import git_commit, json_ready, package_versions, write_json
 
 
@@ -216,6 +216,17 @@ def train_rl(
     previous_eval_s = point.eval_wall_clock_s if point else 0.0
     algorithm = ALGORITHM_CLASSES[algo]
     off_policy = algo in OFF_POLICY
+    sb3_kwargs = algo_kwargs(algo, resolved, goal_task=target == "random")
+    if "replay_buffer_class" in sb3_kwargs:  # HER samples whole episodes only
+        episode = int(env_kwargs.get("max_episode_steps", MAX_EPISODE_STEPS))
+        if int(sb3_kwargs.get("learning_starts", 100)) <= n_envs * episode:
+            train_env.close()
+            eval_env.close()
+            raise ValueError(
+                f"learning_starts {sb3_kwargs.get('learning_starts', 100)} must exceed "
+                f"n_envs x episode length = {n_envs} x {episode} with HER (it samples only "
+                "finished episodes); raise learning_starts in the hyperparameters"
+            )
     try:
         if point is None:
             model = algorithm(
@@ -225,7 +236,7 @@ def train_rl(
                 tensorboard_log=str(out / "tb"),
                 verbose=verbose,
                 device="cpu",
-                **algo_kwargs(algo, resolved, goal_task=target == "random"),
+                **sb3_kwargs,
             )
         else:
             model = algorithm.load(

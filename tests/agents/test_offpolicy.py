@@ -58,6 +58,9 @@ def test_sac_uses_her_on_the_goal_task_and_td3_trains_on_a_fixed_target(tmp_path
     her_run = train_rl("sac", "random", 48, 1, 1, tmp_path / "her", hyperparams=TINY, **OPTIONS)
     buffer = pickle.loads((her_run / "replay_buffer.pkl").read_bytes())
     assert type(buffer).__name__ == "HerReplayBuffer" and buffer.n_sampled_goal == 4
+    with pytest.raises(ValueError, match="learning_starts 8 must exceed"):
+        train_rl("sac", "random", 48, 1, 1, tmp_path / "early",
+                 hyperparams={**TINY, "learning_starts": 8}, **OPTIONS)  # fmt: skip
     her_config = json.loads((her_run / "run.json").read_text())["config"]
     assert her_config["env_kwargs"]["random_target_split"] == "train"  # held-out unseen
     plain = train_rl("td3", "tip", 48, 1, 1, tmp_path / "td3", hyperparams=TINY, **OPTIONS)

@@ -28,6 +28,7 @@ C: {}
 S: {}
 U: {}
 random:
+  learning_starts: 4800  # HER samples finished episodes: > 8 arms x 300 steps
   her:
     n_sampled_goal: 4
     goal_selection_strategy: future

@@ -84,7 +84,7 @@ def parse_tasks(text: str) -> list[str]:
 
 def parse_algos(text: str) -> list[str]:
     """``--algos``: a comma-separated subset of the RL algorithms, in that order."""
-    from agents.experiments.leaderboard import RL_ALGORITHMS
+    from agents.rl.hyperparams import ALGORITHMS as RL_ALGORITHMS
 
     algos = [a for a in text.split(",") if a]
     bad = sorted(set(algos) - set(RL_ALGORITHMS))
@@ -245,7 +245,7 @@ def register(sub: Any) -> None:
     )
     board.add_argument(
         "--algo",
-        choices=["ppo", "sac", "td3"],
+        choices=list(ALGORITHMS),
         default="ppo",
         help="the algorithm --timesteps trains",
     )

@@ -23,7 +23,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         variants = (False,) if args.no_adaptive else (False, True)
         agents += [AgentEntry(lift.registry_name(a), str(model_path)) for a in variants]
     for spec in args.rl_root:
-        from agents.experiments.leaderboard import RL_ALGORITHMS
+        from agents.rl.hyperparams import ALGORITHMS as RL_ALGORITHMS
 
         algo, sep, root = spec.partition("=")
         if not sep or not root or algo not in RL_ALGORITHMS:

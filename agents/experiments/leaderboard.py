@@ -52,6 +52,7 @@ from agents.experiments.statistics import (
 )
 from agents.koopman.lifts import LIFTS, lift_of
 from agents.registry import make_agent
+from agents.rl.hyperparams import ALGORITHMS
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tasks import BENCHMARK_TASKS
@@ -82,8 +83,9 @@ def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
     return None
 
 
-RL_ALGORITHMS = ("ppo", "sac", "td3")
-"""The RL agents the leaderboard can rank (registry names of SB3 run folders)."""
+RL_ALGORITHMS = ALGORITHMS
+"""The RL agents the leaderboard can rank (registry names of SB3 run folders): the
+algorithms ``softarm train`` trains."""
 
 
 def _evaluate_task(

@@ -167,14 +167,9 @@ def check_hyperparams(
             raise ValueError(f"{source}: {key} must be a number, got {value!r}{hint}")
         if key in bool_keys and not isinstance(value, bool):
             raise ValueError(f"{source}: {key} must be true or false, got {value!r}")
-    policy = hyperparams.get("policy_kwargs", {})
-    if not isinstance(policy, Mapping):
-        raise ValueError(f"{source}: policy_kwargs must be a mapping, got {policy!r}")
-    for key in policy:
-        if key not in _POLICY_KEYS:
-            raise ValueError(
-                f"{source}: unknown policy_kwargs key {key!r}; known: {sorted(_POLICY_KEYS)}"
-            )
+    policy = _check_keys(
+        hyperparams.get("policy_kwargs", {}), "policy_kwargs", _POLICY_KEYS, source
+    )
     if "activation_fn" in policy and policy["activation_fn"] not in _ACTIVATIONS:
         raise ValueError(
             f"{source}: activation_fn must be one of {sorted(_ACTIVATIONS)}, "
@@ -182,14 +177,17 @@ def check_hyperparams(
         )
     if "net_arch" in policy:
         _check_net_arch(policy["net_arch"], source)
-    normalize = hyperparams.get("normalize", {})
-    if not isinstance(normalize, Mapping):
-        raise ValueError(f"{source}: normalize must be a mapping, got {normalize!r}")
-    for key in normalize:
-        if key not in _NORMALIZE_KEYS:
-            raise ValueError(
-                f"{source}: unknown normalize key {key!r}; known: {sorted(_NORMALIZE_KEYS)}"
-            )
+    _check_keys(hyperparams.get("normalize", {}), "normalize", _NORMALIZE_KEYS, source)
+
+
+def _check_keys(value: Any, name: str, known: frozenset[str], source: str) -> Mapping[str, Any]:
+    """``value`` as a mapping whose keys are all ``known`` (``ValueError`` naming them)."""
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{source}: {name} must be a mapping, got {value!r}")
+    for key in value:
+        if key not in known:
+            raise ValueError(f"{source}: unknown {name} key {key!r}; known: {sorted(known)}")
+    return value
 
 
 def _check_her(value: Any, source: str) -> None:

@@ -1,7 +1,7 @@
 """``softarm``: the suite's command line, thin argparse shims over the library.
 
 Subcommands: demo, shapes, collect, bench (``agents.cli.env``); fit, validate,
-evaluate, reproduce (``agents.cli.model``); train-ppo, leaderboard (``agents.cli.rl``);
+evaluate, reproduce (``agents.cli.model``); train, train-ppo, tune, leaderboard (``agents.cli.rl``);
 robustness (``agents.cli.robustness``).
 Each only parses its arguments, calls a library function and prints; heavy imports
 happen inside the command so ``softarm --help`` is instant.

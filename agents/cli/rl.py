@@ -1,4 +1,4 @@
-"""``softarm`` subcommands of the RL baselines: train (train-ppo) and leaderboard.
+"""``softarm`` subcommands of the RL baselines: train (train-ppo), tune and leaderboard.
 
 torch and SB3 are imported inside the commands, so ``softarm --help`` stays instant
 and works without the ``[rl]`` extra. RL run folders live at
@@ -68,6 +68,35 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"{run['wall_clock_s']:.1f} s ({'n/a' if rate is None else f'{rate:.0f}'} env steps/s "
         f"without evaluation); final error {final['final_error_m'] * 100:.2f} cm, success "
         f"{final['success_rate']:.2f} -> {out}"
+    )
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Run (or continue) an Optuna search and print its table's location and best trial."""
+    from agents.cli.env import progress_printer
+    from agents.rl.tuning import tune
+
+    result = tune(
+        args.algo,
+        args.target,
+        Path(args.out),
+        n_trials=args.trials,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        n_envs=args.n_envs,
+        hyperparams_path=args.hyperparams,
+        env_kwargs=_env_kwargs(args),
+        eval_freq=args.eval_freq,
+        vector=args.vector,
+        progress=progress_printer(f"tune {args.algo} {args.target}: trials"),
+    )
+    if result.best is None:
+        print(f"no trial completed -> {result.out}")
+        return 1
+    print(
+        f"best trial {result.best['number']}: {100 * result.best['score_m']:.2f} cm "
+        f"-> {result.best_hyperparams_path} (table: {result.out / 'tuning.md'})"
     )
     return 0
 
@@ -172,8 +201,11 @@ def _rank(
     return 0
 
 
-def _add_training_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--n-envs", type=int, default=1, help="parallel envs (arms)")
+def _add_training_options(
+    parser: argparse.ArgumentParser, n_envs: int = 1, run_files: bool = True
+) -> None:
+    """The options of a training run; ``run_files`` adds checkpointing and the bar."""
+    parser.add_argument("--n-envs", type=int, default=n_envs, help="parallel envs (arms)")
     parser.add_argument(
         "--vector",
         choices=list(VECTOR_MODES),
@@ -189,12 +221,13 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
         "(default: the shipped <algo>.yml)",
     )
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
-    parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="env steps")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    if run_files:
+        parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="env steps")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def register(sub: Any) -> None:
-    """Add train, train-ppo and leaderboard to the ``softarm`` parser."""
+    """Add train, train-ppo, tune and leaderboard to the ``softarm`` parser."""
     from agents.rl.hyperparams import ALGORITHMS
 
     for name, help_text in (
@@ -217,6 +250,20 @@ def register(sub: Any) -> None:
         )
         _add_training_options(train)
         train.set_defaults(func=cmd_train)
+
+    tuner = sub.add_parser(
+        "tune", help="a small Optuna search over one algorithm's hyperparameters on one task"
+    )
+    tuner.add_argument("--algo", choices=list(ALGORITHMS), default="ppo")
+    tuner.add_argument("--target", choices=list(TASK_NAMES), default="C")
+    tuner.add_argument("--trials", type=int, default=8, help="finished trials in all")
+    tuner.add_argument("--timesteps", type=int, required=True, help="env steps per trial")
+    tuner.add_argument("--seed", type=int, default=0, help="training and sampler seed")
+    tuner.add_argument(
+        "--out", required=True, help="study folder (study.db, trials/, tuning.md, best.yml)"
+    )
+    _add_training_options(tuner, n_envs=8, run_files=False)
+    tuner.set_defaults(func=cmd_tune)
 
     board = sub.add_parser("leaderboard", help="rank every registered agent on the tasks")
     board.add_argument("--out", default="results/leaderboard")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +86,7 @@ def train_rl(
     verbose: int = 0,
     vector: VectorMode = "native",
     resume: bool = False,
+    on_evaluation: Callable[[Mapping[str, Any]], None] | None = None,
 ) -> Path:
     """Train an SB3 algorithm on one task and write a run folder (see the package
     docstring; ``algo`` is ``"ppo"``, ``"sac"`` or ``"td3"``).
@@ -127,6 +128,9 @@ def train_rl(
             be the run's own. The envs restart their episodes, so a resumed run is
             reproducible from its checkpoint but not bit-identical to an
             uninterrupted run; ``run.json`` lists every resumption.
+        on_evaluation: called with each learning-curve point (``env_steps``,
+            ``final_error_m``, ...) once it is on record in ``run.json``; an exception
+            it raises stops training and propagates (the tuner prunes trials this way).
 
     Returns:
         ``out_dir``.
@@ -260,6 +264,8 @@ def train_rl(
             document["learning_curve"] = list(evaluation.curve)
             document["wall_clock_s"] = previous_wall_clock_s + time.perf_counter() - start
             write_json(out / RUN_FILE, document, sort_keys=True)
+            if on_evaluation is not None:
+                on_evaluation(evaluation.curve[-1])
 
         evaluation = TrackingEvalCallback(
             eval_env,

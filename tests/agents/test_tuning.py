@@ -1,0 +1,131 @@
+"""``softarm tune``: a real Optuna study of real training runs, on a 5-element arm."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from agents.cli import main
+from agents.rl.hyperparams import load_hyperparams
+from agents.rl.tuning import (
+    OptunaMissingError,
+    baseline_params,
+    hyperparams_of,
+    score_of,
+    tune,
+)
+
+ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
+TINY_FILE = {
+    "default": {
+        "n_steps": 64,  # outside the search space: every trial keeps it
+        "batch_size": 32,  # outside too
+        "n_epochs": 5,
+        "learning_rate": 3.0e-4,
+        "gamma": 0.99,
+        "vf_coef": 0.4,  # not searched at all
+        "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}, "log_std_init": -1.0},
+    }
+}
+
+
+@pytest.fixture
+def tiny_hyperparams(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny_ppo.yml"
+    path.write_text(yaml.safe_dump(TINY_FILE), encoding="utf-8")
+    return path
+
+
+def test_search_space_params_become_hyperparameters_and_back() -> None:
+    ppo = {"learning_rate": 1e-4, "policy_kwargs.net_arch": "64-64"}
+    assert hyperparams_of("ppo", ppo) == {
+        "learning_rate": 1e-4,
+        "policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+    }
+    assert hyperparams_of("sac", {"policy_kwargs.net_arch": "400-300"}) == {
+        "policy_kwargs": {"net_arch": [400, 300]}
+    }
+    shipped = load_hyperparams("C", Path("agents/rl/hyperparams/sac.yml"), algo="sac")
+    params = baseline_params("sac", shipped)
+    assert params["learning_rate"] == 3.0e-4 and params["policy_kwargs.net_arch"] == "256-256"
+    assert params["gradient_steps"] == 1 and params["learning_starts"] == 1000
+    # a value outside its range is left to the file, not forced into the space
+    assert "n_steps" not in baseline_params("ppo", {"n_steps": 1024})
+    assert score_of([{"final_error_m": e} for e in (9.0, 0.3, 0.2, 0.1)], 3) == pytest.approx(0.2)
+
+
+def test_a_study_scores_real_runs_writes_best_yml_and_resumes(
+    tmp_path: Path, tiny_hyperparams: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "study"
+    args = ["tune", "--algo", "ppo", "--target", "C", "--timesteps", "64", "--out", str(out)]
+    args += ["--n-envs", "1", "--n-elements", "5", "--max-steps", "10", "--eval-freq", "32"]
+    args += ["--hyperparams", str(tiny_hyperparams)]
+    assert main([*args, "--trials", "2"]) == 0
+    assert "best trial" in capsys.readouterr().out
+    report = json.loads((out / "tuning.json").read_text())
+    trials = report["trials"]
+    assert [t["state"] for t in trials] == ["complete", "complete"]
+
+    # trial 0 is the file's own configuration: every key outside the space kept
+    baseline = trials[0]
+    assert baseline["baseline"] and "n_steps" not in baseline["params"]
+    run0 = json.loads((out / "trials" / "trial_0" / "run.json").read_text())
+    assert run0["config"]["hyperparams"] == load_hyperparams("C", tiny_hyperparams)
+    # a searched trial trains with its sampled values over the file's others
+    run1 = json.loads((out / "trials" / "trial_1" / "run.json").read_text())
+    assert run1["config"]["hyperparams"]["n_steps"] == trials[1]["params"]["n_steps"]
+    assert run1["config"]["hyperparams"]["vf_coef"] == 0.4
+    for trial, run in zip(trials, (run0, run1), strict=True):
+        assert trial["score_m"] == pytest.approx(score_of(run["learning_curve"], 3))
+        assert not (out / "trials" / f"trial_{trial['number']}" / "checkpoints").exists()
+
+    # best.yml is a hyperparameter file that training accepts, holding the best trial
+    best = report["best_trial"]
+    assert best["score_m"] == min(t["score_m"] for t in trials)
+    runs = {0: run0, 1: run1}
+    tuned = load_hyperparams("C", out / "best.yml")
+    assert tuned == runs[best["number"]]["config"]["hyperparams"]
+    table = (out / "tuning.md").read_text()
+    assert "| 0 (shipped)" in table and "**best**" in table
+
+    # a second call continues the same study: one more trial, the first two untouched
+    assert main([*args, "--trials", "3"]) == 0
+    again = json.loads((out / "tuning.json").read_text())["trials"]
+    assert len(again) == 3 and again[:2] == trials
+    # another budget is another study: refused, naming what differs
+    with pytest.raises(ValueError, match="another study"):
+        tune("ppo", "C", out, 3, 128, n_envs=1, hyperparams_path=tiny_hyperparams)
+
+
+def test_a_pruned_trial_stops_early_and_is_not_best(tmp_path: Path, tiny_hyperparams: Path) -> None:
+    import optuna
+
+    result = tune(
+        "ppo",
+        "C",
+        tmp_path / "pruned",
+        n_trials=1,
+        timesteps=256,
+        n_envs=1,
+        hyperparams_path=tiny_hyperparams,
+        pruner=optuna.pruners.ThresholdPruner(upper=0.0),  # any error prunes
+        env_kwargs=ENV_KWARGS,
+        eval_freq=32,
+    )
+    (trial,) = result.trials
+    assert trial["state"] == "pruned" and trial["env_steps"] < 256
+    assert result.best is None and not (tmp_path / "pruned" / "best.yml").exists()
+
+
+def test_tuning_without_optuna_names_the_extra(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "optuna", None)
+    with pytest.raises(OptunaMissingError, match=r"soft-shape-envs\[tune\]"):
+        tune("sac", "C", tmp_path, 1, 64)
+    assert main(["tune", "--timesteps", "64", "--out", str(tmp_path / "cli")]) == 2

@@ -17,6 +17,7 @@ SUBCOMMANDS = [
     "reproduce",
     "train",
     "train-ppo",
+    "tune",
     "leaderboard",
     "robustness",
 ]

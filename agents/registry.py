@@ -120,10 +120,10 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
 
 def _ppo(context: AgentContext) -> Predictor:
     """An SB3 run folder (PPO, SAC or TD3: its run.json names the algorithm)."""
-    from agents.rl.agent import PPOAgent
+    from agents.rl.agent import RLAgent
 
     assert context.source is not None
-    return PPOAgent.load(context.source)
+    return RLAgent.load(context.source)
 
 
 def _zero(context: AgentContext) -> Predictor:
@@ -181,7 +181,7 @@ register_agent(
 register_agent(
     AgentSpec(
         "ppo",
-        "a trained SB3 PPO run folder (softarm train-ppo)",
+        "a trained SB3 PPO run folder (softarm train --algo ppo)",
         _ppo,
         "run folder",
         "tab:orange",

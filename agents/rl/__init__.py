@@ -1,8 +1,9 @@
-"""Stable-Baselines3 PPO baseline: :func:`train_ppo` and :class:`PPOAgent`.
+"""Stable-Baselines3 baselines (PPO, SAC, TD3): :func:`train_rl` and :class:`RLAgent`.
 
 Modules by seam: ``hyperparams`` (the YAML file, no torch), ``run`` (the run folder,
-no torch), ``envs`` (SB3 vector envs), ``agent`` (``PPOAgent``), ``callbacks`` and
-``training`` (``train_ppo``). The names below are imported on first use, so
+no torch), ``envs`` (SB3 vector envs), ``agent`` (``RLAgent``), ``callbacks`` and
+``training`` (``train_rl``; ``train_ppo`` is its PPO shorthand) and ``tuning``
+(``tune``, the Optuna search). The names below are imported on first use, so
 ``import agents.rl.run`` stays free of torch.
 
 Policy: SB3's ``MultiInputPolicy`` on the env's Dict observation. Its
@@ -10,19 +11,20 @@ Policy: SB3's ``MultiInputPolicy`` on the env's Dict observation. Its
 sees the same vector a ``FlattenObservation`` + ``MlpPolicy`` pair would; keeping the
 Dict means the saved policy takes the env's own observation (single or batched from a
 vector env) with no wrapper to rebuild at ``predict`` time, ``VecNormalize`` keeps
-per-key statistics, and the GoalEnv keys stay available for HER later.
+per-key statistics, and the GoalEnv keys stay available for HER.
 
-A run folder written by :func:`train_ppo`:
+A run folder written by :func:`train_rl`:
 
 | File               | Content |
 |--------------------|---------|
-| `model.zip`        | the final SB3 PPO model |
+| `model.zip`        | the final SB3 model (PPO, SAC or TD3: `run.json` names it) |
 | `vecnormalize.pkl` | the observation (and reward) normalisation statistics at the end |
 | `run.json`         | config, budget, seed, wall-clock, versions, commit, learning curve |
 | `best/`            | `model.zip` + `vecnormalize.pkl` with the lowest evaluation error |
 | `checkpoints/`     | SB3 ``CheckpointCallback`` snapshots (with their VecNormalize) |
 | `tb/`              | TensorBoard logs (``eval/final_tracking_error_m`` is the task metric) |
 | `evaluations.npz`  | SB3 ``EvalCallback`` returns and episode lengths |
+| `replay_buffer.pkl`| SAC and TD3: the replay buffer at the end (for ``resume``) |
 
 Security: SB3 model zips hold pickled Python objects and ``vecnormalize.pkl`` is a
 pickle; loading either can run arbitrary code. Load only files you trust (that you
@@ -44,6 +46,7 @@ _EXPORTS = {
     "RUN_FORMAT": "run",
     "RUN_FORMAT_VERSION": "run",
     "VECNORMALIZE_FILE": "run",
+    "RLRunError": "run",
     "PPOModelError": "run",
     "read_run": "run",
     "run_dirs": "run",
@@ -52,8 +55,11 @@ _EXPORTS = {
     "make_env": "envs",
     "make_native_vec_env": "envs",
     "_vec_env": "envs",
+    "RLAgent": "agent",
     "PPOAgent": "agent",
     "train_ppo": "training",
+    "train_rl": "training",
+    "tune": "tuning",
 }
 """Public name -> the submodule that defines it."""
 

@@ -1,4 +1,5 @@
-"""``PPOAgent``: a trained SB3 PPO policy with its normalisation, as a Predictor.
+"""``RLAgent``: a trained SB3 policy (PPO, SAC or TD3) with its normalisation, as a
+Predictor. ``PPOAgent`` is its former name, kept as an alias.
 
 Security: SB3 model zips hold pickled Python objects and ``vecnormalize.pkl`` is a
 pickle; loading either can run arbitrary code. Load only files you trust.
@@ -17,7 +18,7 @@ import numpy as np
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.rl.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, PPOModelError, read_run
+from agents.rl.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, RLRunError, read_run
 from soft_shape_envs.provenance import atomic_write_bytes
 
 ALGORITHM_CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
@@ -43,12 +44,12 @@ def _detached(normalizer: VecNormalize) -> VecNormalize:
     return clone
 
 
-class PPOAgent:
+class RLAgent:
     """A trained SB3 policy (PPO, SAC or TD3; ``run.json`` names it) with its
     observation normalisation, as a Predictor.
 
     Args:
-        model: the SB3 PPO model (``MultiInputPolicy``).
+        model: the SB3 model (``MultiInputPolicy``).
         obs_normalizer: the ``VecNormalize`` whose observation statistics the policy was
             trained with (``None``: observations go to the policy unchanged). It is
             copied without its env and with ``training=False``: predicting never
@@ -64,7 +65,7 @@ class PPOAgent:
     ) -> None:
         if not isinstance(model.observation_space, gym.spaces.Dict):
             raise ValueError(
-                f"PPOAgent needs a policy on the env's Dict observation, got "
+                f"RLAgent needs a policy on the env's Dict observation, got "
                 f"{model.observation_space}"
             )
         self.model = model
@@ -80,31 +81,31 @@ class PPOAgent:
     # ------------------------------------------------------------------------ io
 
     @classmethod
-    def load(cls, directory: Path | str, device: str = "cpu") -> PPOAgent:
+    def load(cls, directory: Path | str, device: str = "cpu") -> RLAgent:
         """Restore ``model.zip`` and ``vecnormalize.pkl`` (and ``run.json`` if present).
 
         Both files use pickle: load only folders you trust.
 
         Raises:
-            PPOModelError: the folder or a file is missing, corrupt, or the two files
+            RLRunError: the folder or a file is missing, corrupt, or the two files
                 do not belong together (the message names the file).
         """
         directory = Path(directory)
         if not directory.is_dir():
-            raise PPOModelError(f"PPO model folder not found: {directory}")
+            raise RLRunError(f"RL run folder not found: {directory}")
         model_path = directory / MODEL_FILE
         norm_path = directory / VECNORMALIZE_FILE
         for path in (model_path, norm_path):
             if not path.is_file():
-                raise PPOModelError(
-                    f"{path}: missing; a PPO model folder holds {MODEL_FILE} and "
-                    f"{VECNORMALIZE_FILE} (written by `softarm train-ppo`)"
+                raise RLRunError(
+                    f"{path}: missing; an RL run folder holds {MODEL_FILE} and "
+                    f"{VECNORMALIZE_FILE} (written by `softarm train`)"
                 )
         run_info = read_run(directory) if (directory / RUN_FILE).is_file() else {}
         algo = (run_info.get("config") or {}).get("algo", "ppo")
         algorithm = ALGORITHM_CLASSES.get(algo)
         if algorithm is None:
-            raise PPOModelError(f"{directory / RUN_FILE}: unknown algorithm {algo!r}")
+            raise RLRunError(f"{directory / RUN_FILE}: unknown algorithm {algo!r}")
         # a predictor needs no replay buffer: load off-policy models with a one-entry
         # plain buffer (a HerReplayBuffer would need the env, a full one the memory)
         custom: dict[str, Any] | None = (
@@ -115,27 +116,27 @@ class PPOAgent:
         try:
             model = algorithm.load(model_path, device=device, custom_objects=custom)
         except Exception as error:  # unpickling can raise anything
-            raise PPOModelError(
+            raise RLRunError(
                 f"{model_path}: corrupt or unreadable SB3 model ({type(error).__name__}: {error})"
             ) from error
         try:
             normalizer = pickle.loads(norm_path.read_bytes())
         except Exception as error:
-            raise PPOModelError(
+            raise RLRunError(
                 f"{norm_path}: corrupt or unreadable VecNormalize statistics "
                 f"({type(error).__name__}: {error})"
             ) from error
         if not isinstance(normalizer, VecNormalize):
-            raise PPOModelError(
+            raise RLRunError(
                 f"{norm_path}: holds a {type(normalizer).__name__}, not SB3 VecNormalize statistics"
             )
         if normalizer.observation_space != model.observation_space:
-            raise PPOModelError(
+            raise RLRunError(
                 f"{norm_path}: observation space {normalizer.observation_space} does not match "
                 f"the model's {model.observation_space}"
             )
         if not isinstance(model.observation_space, gym.spaces.Dict):
-            raise PPOModelError(f"{model_path}: the policy does not take a Dict observation")
+            raise RLRunError(f"{model_path}: the policy does not take a Dict observation")
         return cls(model, normalizer, run_info)
 
     def save(self, directory: Path | str) -> None:
@@ -205,3 +206,7 @@ class PPOAgent:
             deterministic=deterministic,
         )
         return np.asarray(action, dtype=np.float32), state
+
+
+PPOAgent = RLAgent
+"""The former name of :class:`RLAgent` (from when PPO was the only algorithm)."""

@@ -1,4 +1,4 @@
-"""SB3 callbacks of a PPO run: a progress bar and the tracking-error evaluation."""
+"""SB3 callbacks of an RL run: a progress bar and the tracking-error evaluation."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.rl.agent import PPOAgent
+from agents.rl.agent import RLAgent
 
 
 class ProgressBar(BaseCallback):
@@ -107,7 +107,7 @@ class TrackingEvalCallback(EvalCallback):
             self.best_error_m = point["final_error_m"]
             normalizer = self.eval_env
             assert isinstance(normalizer, VecNormalize)
-            PPOAgent(self.model, normalizer).save(self._best_dir)  # type: ignore[arg-type]
+            RLAgent(self.model, normalizer).save(self._best_dir)  # type: ignore[arg-type]
         self.eval_time_s += time.perf_counter() - start
         self._on_evaluation()
         return continue_training

@@ -1,4 +1,4 @@
-"""The PPO run folder: its file names, its record (``run.json``) and finding runs.
+"""The RL run folder (PPO, SAC or TD3): its file names, its record (``run.json``) and finding runs.
 
 Needs neither torch nor SB3: the leaderboard's tables and ``softarm leaderboard`` read
 run folders through this module.
@@ -10,7 +10,10 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-RUN_FORMAT = "softarm-ppo-run"
+RUN_FORMAT = "softarm-rl-run"
+LEGACY_RUN_FORMATS = frozenset({"softarm-ppo-run"})
+"""Formats read as :data:`RUN_FORMAT`: records written before SAC and TD3 (the same
+fields; ``config.algo`` missing means PPO)."""
 RUN_FORMAT_VERSION = 1
 MODEL_FILE = "model.zip"
 VECNORMALIZE_FILE = "vecnormalize.pkl"
@@ -22,21 +25,27 @@ VECTOR_MODES: tuple[str, ...] = ("native", "split", "subproc")
 """How a run's training envs step (``run.json``'s ``config.vector``)."""
 
 
-class PPOModelError(ValueError):
-    """A PPO model folder is missing, incomplete, corrupt or of another format."""
+class RLRunError(ValueError):
+    """An RL run folder is missing, incomplete, corrupt or of another format."""
+
+
+PPOModelError = RLRunError
+"""The former name of :class:`RLRunError`."""
 
 
 def read_run(directory: Path | str) -> dict[str, Any]:
-    """The ``run.json`` of a run folder (``PPOModelError`` if missing or corrupt)."""
+    """The ``run.json`` of a run folder (``RLRunError`` if missing or corrupt)."""
     path = Path(directory) / RUN_FILE
     if not path.is_file():
-        raise PPOModelError(f"{path}: missing run record (written by `softarm train-ppo`)")
+        raise RLRunError(f"{path}: missing run record (written by `softarm train`)")
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise PPOModelError(f"{path}: corrupt run record ({error})") from error
-    if not isinstance(document, dict) or document.get("format") != RUN_FORMAT:
-        raise PPOModelError(f"{path}: not a {RUN_FORMAT} record")
+        raise RLRunError(f"{path}: corrupt run record ({error})") from error
+    if not isinstance(document, dict) or (
+        document.get("format") not in {RUN_FORMAT, *LEGACY_RUN_FORMATS}
+    ):
+        raise RLRunError(f"{path}: not a {RUN_FORMAT} record")
     return document
 
 

@@ -21,7 +21,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.rl.agent import ALGORITHM_CLASSES, PPOAgent
+from agents.rl.agent import ALGORITHM_CLASSES, RLAgent
 from agents.rl.callbacks import ProgressBar, TrackingEvalCallback
 from agents.rl.envs import (
     EVAL_SEED_OFFSET,
@@ -46,7 +46,7 @@ from agents.rl.run import (
     RUN_FORMAT_VERSION,
     VECNORMALIZE_FILE,
     VECTOR_MODES,
-    PPOModelError,
+    RLRunError,
     VectorMode,
     read_run,
 )
@@ -295,7 +295,7 @@ def train_rl(
             reset_num_timesteps=point is None,
         )
         wall_clock_s = time.perf_counter() - start
-        PPOAgent(model, train_env).save(out)
+        RLAgent(model, train_env).save(out)
         if off_policy:
             model.save_replay_buffer(out / REPLAY_BUFFER_FILE)
     finally:
@@ -384,7 +384,7 @@ def _resume_point(
             candidates.append((int(label), model, normalizer, buffer))
     if not candidates:
         extra = f" and {algo}_replay_buffer_<steps>_steps.pkl" if off_policy else ""
-        raise PPOModelError(
+        raise RLRunError(
             f"{out}: nothing to resume from: no {MODEL_FILE} of a complete run and no "
             f"checkpoints/{algo}_<steps>_steps.zip with its "
             f"{algo}_vecnormalize_<steps>_steps.pkl{extra}"
@@ -440,10 +440,10 @@ def _resumed_document(
 def _final_evaluation(
     out: Path, target: str, env_kwargs: Mapping[str, Any], seed: int, episodes: int
 ) -> dict[str, Any]:
-    """Evaluate the saved model through ``PPOAgent.load`` and the project's evaluator."""
+    """Evaluate the saved model through ``RLAgent.load`` and the project's evaluator."""
     from agents.evaluation import evaluate, summarise
 
-    agent = PPOAgent.load(out)
+    agent = RLAgent.load(out)
     env = make_env(target, env_kwargs)
     try:
         seeds = [seed + EVAL_SEED_OFFSET + i for i in range(episodes)]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.rl import PPOAgent
+from agents.rl import RLAgent
 from agents.rl.training import train_rl
 
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
@@ -35,7 +35,7 @@ def test_sac_run_folder_and_resume_with_its_replay_buffer(tmp_path: Path) -> Non
     assert run["budget"]["env_steps"] == 64
     assert _buffer_size(out / "replay_buffer.pkl") == 64
     assert (out / "checkpoints" / "sac_replay_buffer_32_steps.pkl").is_file()
-    agent = PPOAgent.load(out)
+    agent = RLAgent.load(out)
     assert type(agent.model).__name__ == "SAC"
     import gymnasium as gym
 
@@ -80,8 +80,8 @@ def test_a_sac_run_without_evaluations_during_training_still_loads_as_sac(tmp_pa
     out = train_rl("sac", "C", 32, 0, 2, tmp_path / "sac", hyperparams=TINY, **options)
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["algo"] == "sac" and run["status"] == "complete"
-    assert type(PPOAgent.load(out).model).__name__ == "SAC"
+    assert type(RLAgent.load(out).model).__name__ == "SAC"
     # overwritten by another algorithm: the old final files go, the new run loads
     train_rl("td3", "C", 32, 0, 2, out, hyperparams=TINY, overwrite=True, **options)
-    assert type(PPOAgent.load(out).model).__name__ == "TD3"
+    assert type(RLAgent.load(out).model).__name__ == "TD3"
     assert not (out / "replay_buffer.pkl").exists() or _buffer_size(out / "replay_buffer.pkl")

@@ -1,4 +1,4 @@
-"""SB3 PPO baseline: training through the CLI, run folder, PPOAgent load/predict."""
+"""SB3 PPO baseline: training through the CLI, run folder, RLAgent load/predict."""
 
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ from agents.rl import (
     MODEL_FILE,
     RUN_FILE,
     VECNORMALIZE_FILE,
-    PPOAgent,
-    PPOModelError,
+    RLAgent,
+    RLRunError,
     load_hyperparams,
     make_env,
     train_ppo,
@@ -92,7 +92,7 @@ def test_train_ppo_cli_with_two_envs_writes_model_vecnormalize_and_run_json(
     assert list((out / "tb").rglob("events.out.tfevents.*"))
     assert list((out / "checkpoints").glob("ppo_*_steps.zip"))
     run = json.loads((out / RUN_FILE).read_text())
-    assert run["format"] == "softarm-ppo-run" and run["status"] == "complete"
+    assert run["format"] == "softarm-rl-run" and run["status"] == "complete"
     assert run["seed"] == 3
     assert run["config"]["vec_env"] == "SubprocVecEnv" and run["config"]["n_envs"] == 2
     assert run["config"]["env_kwargs"] == ENV_KWARGS
@@ -111,7 +111,7 @@ def test_train_ppo_cli_with_two_envs_writes_model_vecnormalize_and_run_json(
 
 def test_training_is_reproducible_from_its_seed(run_dir: Path, tmp_path: Path) -> None:
     again = train_tiny(tmp_path / "again")
-    first, second = PPOAgent.load(run_dir), PPOAgent.load(again)
+    first, second = RLAgent.load(run_dir), RLAgent.load(again)
     for a, b in zip(
         first.model.policy.state_dict().values(),
         second.model.policy.state_dict().values(),
@@ -130,7 +130,7 @@ def test_train_ppo_refuses_to_overwrite_a_model(run_dir: Path) -> None:
 def test_resume_continues_a_complete_run_to_the_new_budget(tmp_path: Path) -> None:
     out = train_tiny(tmp_path / "run")
     first = json.loads((out / RUN_FILE).read_text())
-    first_weights = [t.clone() for t in PPOAgent.load(out).model.policy.state_dict().values()]
+    first_weights = [t.clone() for t in RLAgent.load(out).model.policy.state_dict().values()]
 
     train_tiny(out, timesteps=128, resume=True)
 
@@ -145,7 +145,7 @@ def test_resume_continues_a_complete_run_to_the_new_budget(tmp_path: Path) -> No
     assert run["resumed"][0]["from_env_steps"] == 64 and run["resumed"][0]["from"] == MODEL_FILE
     assert run["wall_clock_s"] > first["wall_clock_s"]
     assert run["created_utc"] == first["created_utc"] and run["seed"] == 0
-    agent = PPOAgent.load(out)
+    agent = RLAgent.load(out)
     assert agent.model.num_timesteps == 128
     changed = [
         not torch.equal(a, b)
@@ -181,7 +181,7 @@ def test_resume_refuses_a_call_that_does_not_match_the_run(run_dir: Path, tmp_pa
         train_tiny(run_dir, target="S", timesteps=128, resume=True)
     with pytest.raises(ValueError, match="already trained for 64 env steps"):
         train_tiny(run_dir, timesteps=64, resume=True)
-    with pytest.raises(PPOModelError, match="missing run record"):
+    with pytest.raises(RLRunError, match="missing run record"):
         train_tiny(tmp_path / "nothing", timesteps=128, resume=True)
 
 
@@ -227,15 +227,15 @@ def test_bad_hyperparams_raise_value_error_naming_them(
         load_hyperparams("C", path)
 
 
-# -- PPOAgent ------------------------------------------------------------------------------
+# -- RLAgent ------------------------------------------------------------------------------
 
 
 def test_save_load_round_trip_gives_identical_deterministic_actions(
     run_dir: Path, tmp_path: Path, observations: list[dict[str, np.ndarray]]
 ) -> None:
-    agent = PPOAgent.load(run_dir)
+    agent = RLAgent.load(run_dir)
     agent.save(tmp_path / "copy")
-    reloaded = PPOAgent.load(tmp_path / "copy")
+    reloaded = RLAgent.load(tmp_path / "copy")
     for obs in observations:
         a, _ = agent.predict(obs, deterministic=True)
         b, _ = reloaded.predict(obs, deterministic=True)
@@ -250,7 +250,7 @@ def test_save_load_round_trip_gives_identical_deterministic_actions(
 def test_predict_single_and_batched_observations(
     run_dir: Path, observations: list[dict[str, np.ndarray]]
 ) -> None:
-    agent = PPOAgent.load(run_dir)
+    agent = RLAgent.load(run_dir)
     singles = [agent.predict(obs, deterministic=True)[0] for obs in observations]
     assert singles[0].shape == (10,) and singles[0].dtype == np.float32
     batched, state = agent.predict(
@@ -267,7 +267,7 @@ def test_predict_single_and_batched_observations(
 def test_predict_rejects_observations_of_another_task(
     run_dir: Path, observations: list[dict[str, np.ndarray]]
 ) -> None:
-    agent = PPOAgent.load(run_dir)
+    agent = RLAgent.load(run_dir)
     tip_like = dict(observations[0], desired_goal=np.zeros(3, np.float32))
     with pytest.raises(ValueError, match="desired_goal"):
         agent.predict(tip_like)
@@ -278,26 +278,47 @@ def test_predict_rejects_observations_of_another_task(
 def test_missing_or_corrupt_model_folder_raises_a_clear_error(
     run_dir: Path, tmp_path: Path
 ) -> None:
-    with pytest.raises(PPOModelError, match="folder not found"):
-        PPOAgent.load(tmp_path / "nowhere")
+    with pytest.raises(RLRunError, match="folder not found"):
+        RLAgent.load(tmp_path / "nowhere")
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(PPOModelError, match=r"model\.zip: missing"):
-        PPOAgent.load(empty)
+    with pytest.raises(RLRunError, match=r"model\.zip: missing"):
+        RLAgent.load(empty)
 
     corrupt_model = tmp_path / "corrupt_model"
-    PPOAgent.load(run_dir).save(corrupt_model)
+    RLAgent.load(run_dir).save(corrupt_model)
     data = (corrupt_model / MODEL_FILE).read_bytes()
     (corrupt_model / MODEL_FILE).write_bytes(data[: len(data) // 2])
-    with pytest.raises(PPOModelError, match=r"model\.zip: corrupt"):
-        PPOAgent.load(corrupt_model)
+    with pytest.raises(RLRunError, match=r"model\.zip: corrupt"):
+        RLAgent.load(corrupt_model)
 
     corrupt_stats = tmp_path / "corrupt_stats"
-    PPOAgent.load(run_dir).save(corrupt_stats)
+    RLAgent.load(run_dir).save(corrupt_stats)
     (corrupt_stats / VECNORMALIZE_FILE).write_bytes(b"not a pickle")
-    with pytest.raises(PPOModelError, match=r"vecnormalize\.pkl: corrupt"):
-        PPOAgent.load(corrupt_stats)
-    assert issubclass(PPOModelError, ValueError)
+    with pytest.raises(RLRunError, match=r"vecnormalize\.pkl: corrupt"):
+        RLAgent.load(corrupt_stats)
+    assert issubclass(RLRunError, ValueError)
+
+
+def test_run_folders_written_before_sac_and_td3_still_load(run_dir: Path, tmp_path: Path) -> None:
+    """A record of the former format (``softarm-ppo-run``, no ``config.algo``) is a
+    PPO run; the former class names still work."""
+    import shutil
+
+    from agents.rl import PPOAgent, PPOModelError
+
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    record = json.loads((old / RUN_FILE).read_text())
+    record["format"] = "softarm-ppo-run"
+    del record["config"]["algo"]
+    (old / RUN_FILE).write_text(json.dumps(record))
+    agent = PPOAgent.load(old)
+    assert type(agent.model).__name__ == "PPO" and isinstance(agent, RLAgent)
+    record["format"] = "softarm-other-run"
+    (old / RUN_FILE).write_text(json.dumps(record))
+    with pytest.raises(PPOModelError, match="not a softarm-rl-run record"):
+        RLAgent.load(old)
 
 
 def test_softarm_evaluate_runs_a_trained_ppo_run(run_dir: Path, tmp_path: Path) -> None:
@@ -306,7 +327,7 @@ def test_softarm_evaluate_runs_a_trained_ppo_run(run_dir: Path, tmp_path: Path) 
     argv += ["--n-elements", "5", "--max-steps", "16", "--json", str(out)]
     assert main(argv) == 0
     document = json.loads(out.read_text())
-    agent = PPOAgent.load(run_dir)
+    agent = RLAgent.load(run_dir)
     env = make_env("C", ENV_KWARGS)
     from agents.evaluation import evaluate
 

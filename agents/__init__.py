@@ -1,7 +1,7 @@
 """Controllers for the soft-arm suite; they see the arm only through observations and files.
 
 Nothing here imports PyElastica, torch or a QP solver at import time: Koopman-MPC needs
-the ``[mpc]`` extra when it solves, PPO (``agents.rl``) the ``[rl]`` extra.
+the ``[mpc]`` extra when it solves, the RL baselines (``agents.rl``) the ``[rl]`` extra.
 """
 
 from agents.base import Predictor

@@ -6,7 +6,7 @@ registered raises ``ValueError`` listing the registered ones. Adding an agent is
 :func:`register_agent` call with a factory.
 
 Factories import their agent's package when called: looking a name up never imports
-torch (PPO) or a QP solver (Koopman-MPC).
+torch (RL baselines) or a QP solver (Koopman-MPC).
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
     return build
 
 
-def _ppo(context: AgentContext) -> Predictor:
+def _rl_run(context: AgentContext) -> Predictor:
     """An SB3 run folder (PPO, SAC or TD3: its run.json names the algorithm)."""
     from agents.rl.agent import RLAgent
 
@@ -182,7 +182,7 @@ register_agent(
     AgentSpec(
         "ppo",
         "a trained SB3 PPO run folder (softarm train --algo ppo)",
-        _ppo,
+        _rl_run,
         "run folder",
         "tab:orange",
         "rl",
@@ -192,7 +192,7 @@ register_agent(
     AgentSpec(
         "sac",
         "a trained SB3 SAC run folder (softarm train --algo sac)",
-        _ppo,
+        _rl_run,
         "run folder",
         "tab:purple",
         "rl",
@@ -202,7 +202,7 @@ register_agent(
     AgentSpec(
         "td3",
         "a trained SB3 TD3 run folder (softarm train --algo td3)",
-        _ppo,
+        _rl_run,
         "run folder",
         "tab:brown",
         "rl",

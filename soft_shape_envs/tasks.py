@@ -1,7 +1,7 @@
 """The task table: every named task, its tracked points and where it is used by default.
 
 The one place the task names are written out. The env (``target=`` names), the
-``softarm`` choices, the evaluator, the PPO hyperparameter file's keys, the
+``softarm`` choices, the evaluator, the RL hyperparameter files' keys, the
 leaderboard and ``reproduce`` all read this table. Adding a letter is one curve in
 ``soft_shape_envs.shapes.LETTER_CURVES`` (then ``softarm shapes`` fits it) and one
 :class:`Task` row here.

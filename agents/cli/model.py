@@ -125,7 +125,7 @@ def register(sub: Any) -> None:
         choices=list(AGENTS),
         help="; ".join(f"{name}: {spec.description}" for name, spec in AGENTS.items()),
     )
-    ev.add_argument("--model", help="the agent's model file (Koopman-MPC) or run folder (PPO)")
+    ev.add_argument("--model", help="the agent's model file (Koopman-MPC) or RL run folder")
     ev.add_argument("--target", default="tip", help=f"{', '.join(TASK_NAMES)} or PATH.npy")
     ev.add_argument("--tip-target", help="x,y,z [m]")
     ev.add_argument("--episodes", type=int, default=1)

@@ -75,7 +75,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run (or continue) an Optuna search and print its table's location and best trial."""
     from agents.cli.env import progress_printer
-    from agents.rl.tuning import tune
+    from agents.rl.tuning import TABLE_FILE, tune
 
     result = tune(
         args.algo,
@@ -96,7 +96,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         return 1
     print(
         f"best trial {result.best['number']}: {100 * result.best['score_m']:.2f} cm "
-        f"-> {result.best_hyperparams_path} (table: {result.out / 'tuning.md'})"
+        f"-> {result.best_hyperparams_path} (table: {result.out / TABLE_FILE})"
     )
     return 0
 
@@ -218,7 +218,7 @@ def _add_training_options(
     parser.add_argument(
         "--hyperparams",
         help="YAML keyed by task: a path or a shipped name such as ppo_native8 "
-        "(default: the shipped <algo>.yml)",
+        "(default: the shipped <algo>.yml; tune: ppo_native8 for PPO at 8 arms)",
     )
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
     if run_files:

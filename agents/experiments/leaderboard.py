@@ -1,7 +1,7 @@
 """The leaderboard: Koopman-MPC against the SB3 baselines (PPO, SAC, TD3), zero and
 random actions.
 
-This module evaluates (it builds the agents through :mod:`agents.registry`, so PPO
+This module evaluates (it builds the agents through :mod:`agents.registry`, so RL
 rows load torch); the statistics are :mod:`agents.experiments.statistics` and the
 tables and figures :mod:`agents.experiments.report`, neither of which needs torch.
 Every agent runs through the one evaluator (:func:`agents.evaluation.evaluate`) on

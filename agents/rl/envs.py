@@ -1,4 +1,4 @@
-"""The training and evaluation envs of PPO, as SB3 ``VecEnv`` objects."""
+"""The training and evaluation envs of the RL runs (PPO, SAC, TD3), as SB3 ``VecEnv`` objects."""
 
 from __future__ import annotations
 

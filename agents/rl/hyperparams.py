@@ -65,7 +65,7 @@ def _check_algo(algo: str) -> None:
 
 
 TASKS = TASK_NAMES
-"""The tasks PPO trains on (the task table's names)."""
+"""The tasks the RL algorithms train on (the task table's names)."""
 
 _INT_KEYS_BY_ALGO = {
     "ppo": frozenset({"n_steps", "batch_size", "n_epochs", "sde_sample_freq"}),
@@ -300,7 +300,7 @@ def algo_kwargs(algo: str, hyperparams: Mapping[str, Any], goal_task: bool) -> d
 
 
 def normalize_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
-    """``VecNormalize(...)`` keyword arguments; rewards are scaled with PPO's gamma."""
+    """``VecNormalize(...)`` keyword arguments; rewards are scaled with the run's gamma."""
     kwargs = dict(hyperparams.get("normalize", {}))
     kwargs["gamma"] = float(hyperparams.get("gamma", 0.99))  # reward scaling discount
     return kwargs

@@ -86,7 +86,7 @@ def train_rl(
     verbose: int = 0,
     vector: VectorMode = "native",
     resume: bool = False,
-    on_evaluation: Callable[[Mapping[str, Any]], None] | None = None,
+    on_evaluation: Callable[[list[dict[str, Any]]], None] | None = None,
 ) -> Path:
     """Train an SB3 algorithm on one task and write a run folder (see the package
     docstring; ``algo`` is ``"ppo"``, ``"sac"`` or ``"td3"``).
@@ -128,9 +128,10 @@ def train_rl(
             be the run's own. The envs restart their episodes, so a resumed run is
             reproducible from its checkpoint but not bit-identical to an
             uninterrupted run; ``run.json`` lists every resumption.
-        on_evaluation: called with each learning-curve point (``env_steps``,
-            ``final_error_m``, ...) once it is on record in ``run.json``; an exception
-            it raises stops training and propagates (the tuner prunes trials this way).
+        on_evaluation: called with the learning curve so far (points of ``env_steps``,
+            ``final_error_m``, ...) after each evaluation, once it is on record in
+            ``run.json``; an exception it raises stops training and propagates (the
+            tuner prunes trials this way).
 
     Returns:
         ``out_dir``.
@@ -265,7 +266,7 @@ def train_rl(
             document["wall_clock_s"] = previous_wall_clock_s + time.perf_counter() - start
             write_json(out / RUN_FILE, document, sort_keys=True)
             if on_evaluation is not None:
-                on_evaluation(evaluation.curve[-1])
+                on_evaluation(list(evaluation.curve))
 
         evaluation = TrackingEvalCallback(
             eval_env,

@@ -5,24 +5,25 @@ Each trial is a real training run (:func:`agents.rl.training.train_rl`) in
 ``score_points`` learning-curve points, the saved model's own evaluation included
 (one deterministic evaluation is one sample of a noisy curve; a few smooth it).
 
-- **The baseline in the same run.** Trial 0 is the shipped configuration (the values of
-  the hyperparameter file that fall inside the search space), so the table compares
+- **The baseline in the same run.** The first trial is the shipped configuration (the
+  file's values, searched only where they fall inside the space), so the table compares
   the search with the first guess at the same budget, seed and machine load.
 - **Sampler and pruner.** Optuna's TPE sampler, seeded; a median pruner that stops a
   trial whose running score (the same smoothed error) is worse than the median of the
   earlier trials at the same env step, from half the budget on.
-- **Resumable.** The study lives in ``out/study.db`` (SQLite). A trial that stops
-  sending heartbeats (its process was killed) is marked failed and retried once; call
-  :func:`tune` again with the same ``out`` to continue, or start a second process on it
-  to run trials in parallel.
+- **Resumable.** The study lives in ``out/study.db`` (SQLite), one study per folder,
+  continued only with the same settings. Call :func:`tune` again with the same ``out``
+  to continue it: a trial whose process was killed (no heartbeat for
+  :data:`HEARTBEAT_GRACE_S`) is then marked failed and retried once with its
+  parameters, and an interrupted baseline is queued again. Trials run one at a time.
 - **Outputs** (rewritten atomically after each trial): ``tuning.json`` (every trial:
   params, state, score, wall-clock), ``tuning.md`` (the table) and ``best.yml``, an RL
   Zoo style hyperparameter file (the shipped ``default`` and the tuned task's entry)
   that ``softarm train --hyperparams out/best.yml`` takes.
 
-A finished trial keeps ``run.json``, ``model.zip`` and ``vecnormalize.pkl``; its
-checkpoints and replay buffer are removed (an off-policy buffer is tens of MB, and a
-trial is never resumed: a killed trial is retried from the start).
+A trial's folder is a run folder (``run.json``, ``model.zip``, ``best/``, ``tb/``, ...)
+without checkpoints or replay buffer (an off-policy buffer is tens of MB, and a trial
+is never resumed: a killed trial is retried from the start).
 
 Optuna is an optional extra: ``pip install 'soft-shape-envs[tune]'``.
 """
@@ -30,8 +31,10 @@ Optuna is an optional extra: ``pip install 'soft-shape-envs[tune]'``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import inspect
+import json
 import math
-import shutil
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -48,7 +51,7 @@ from agents.rl.hyperparams import (
 )
 from agents.rl.hyperparams import hyperparams_path as shipped_hyperparams_path
 from agents.rl.run import REPLAY_BUFFER_FILE, read_run
-from soft_shape_envs.provenance import atomic_write_text, git_commit, write_json
+from soft_shape_envs.provenance import atomic_write_text, git_commit, json_ready, write_json
 
 STUDY_FILE = "study.db"
 TUNING_FILE = "tuning.json"
@@ -168,17 +171,18 @@ def hyperparams_of(algo: str, params: Mapping[str, Any]) -> dict[str, Any]:
     return overrides
 
 
-def baseline_params(algo: str, hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+def baseline_params(algo: str, hyperparams: Mapping[str, Any], target: str = "C") -> dict[str, Any]:
     """The search-space params of the configuration ``hyperparams`` (a resolved task
-    entry), leaving out the keys whose value falls outside the space."""
+    entry of ``target``), leaving out the keys whose value falls outside the space."""
     params: dict[str, Any] = {}
-    for key, distribution in SEARCH_SPACES[algo].items():
+    for key, distribution in search_space(algo, target).items():
         value: Any = hyperparams
         for part in key.split("."):
             value = value.get(part) if isinstance(value, Mapping) else None
         if key == "policy_kwargs.net_arch":
-            layers = value.get("pi") if isinstance(value, Mapping) else value
-            labels = [label for label, sizes in NET_ARCHS.items() if sizes == layers]
+            if isinstance(value, Mapping):  # PPO {pi, vf}: only equal sizes have a label
+                value = value.get("pi") if value.get("pi") == value.get("vf") else None
+            labels = [label for label, sizes in NET_ARCHS.items() if sizes == value]
             value = labels[0] if labels else None
         if value is not None and distribution.contains(value):
             params[key] = value
@@ -202,6 +206,71 @@ class TuningResult:
     best_hyperparams_path: Path | None
 
 
+HEARTBEAT_INTERVAL_S = 30
+HEARTBEAT_GRACE_S = 120
+"""A running trial whose process has sent no heartbeat for this long (it was killed)
+is marked failed, and retried once, when the study is next continued."""
+TPE_STARTUP_TRIALS = 4
+"""Random trials before TPE models the results (Optuna's default, 10, exceeds the
+handful of trials this search runs)."""
+PRUNE_STARTUP_TRIALS = 3
+"""Finished trials before the median pruner stops anyone: the baseline and two more."""
+_RESERVED_OPTIONS = frozenset(
+    {"hyperparams", "hyperparams_path", "overwrite", "resume", "on_evaluation"}
+    | {"progress_bar", "checkpoint_freq"}
+)
+"""``train_rl`` options the tuner sets itself."""
+
+
+def search_space(algo: str, target: str) -> dict[str, Distribution]:
+    """The search space of ``algo`` on ``target``: :data:`SEARCH_SPACES`, with
+    ``learning_starts`` above one episode of every arm where HER relabels (the goal task
+    of SAC and TD3: HER samples finished episodes only)."""
+    space = dict(SEARCH_SPACES[algo])
+    if target == "random" and "learning_starts" in space:
+        space["learning_starts"] = Choice((5000, 10000))
+    return space
+
+
+def _training_defaults(train_rl: Callable[..., Any]) -> dict[str, Any]:
+    """``train_rl``'s defaults of the options a study may set, so that a study run
+    with them spelled out and one run without are the same study."""
+    skipped = _RESERVED_OPTIONS | {"verbose", "progress_bar"}
+    return {
+        name: parameter.default
+        for name, parameter in inspect.signature(train_rl).parameters.items()
+        if parameter.default is not inspect.Parameter.empty and name not in skipped
+    }
+
+
+def _identity(
+    algo: str,
+    target: str,
+    timesteps: int,
+    seed: int,
+    n_envs: int,
+    score_points: int,
+    path: Path,
+    entry: Mapping[str, Any],
+    train_options: Mapping[str, Any],
+) -> dict[str, Any]:
+    """What makes two trials' scores comparable: a study is continued only with these."""
+    shipped = path.resolve().parent == shipped_hyperparams_path(algo).resolve().parent
+    return {
+        "algo": algo,
+        "target": target,
+        "timesteps": timesteps,
+        "seed": seed,
+        "n_envs": n_envs,
+        "score_points": score_points,
+        "hyperparams": path.name if shipped else str(path.resolve()),
+        "hyperparams_sha256": hashlib.sha256(
+            json.dumps(json_ready(entry), sort_keys=True).encode()
+        ).hexdigest(),
+        "train_options": json.loads(json.dumps(json_ready(train_options), sort_keys=True)),
+    }
+
+
 def tune(
     algo: str,
     target: str,
@@ -222,10 +291,12 @@ def tune(
     Args:
         algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
         target: the task tuned on (:data:`agents.rl.hyperparams.TASKS`).
-        out_dir: the study folder (``study.db``, ``trials/``, reports).
+        out_dir: the study folder (``study.db``, ``trials/``, reports); one study each.
         n_trials: finished trials wanted in all, the baseline trial included.
-        timesteps: env steps per trial.
-        seed: seeds every trial's training and the TPE sampler.
+        timesteps: env steps per trial (PPO rounds up to whole rollouts).
+        seed: seeds every trial's training and the TPE sampler (a continued study
+            seeds its sampler with ``seed`` plus the trials already run, so it does
+            not repeat them).
         n_envs: arms per trial (the search's ``n_steps`` and ``gradient_steps`` are
             per vector step, so they mean what they say at this ``n_envs`` only).
         hyperparams_path: the file searched around (its task entry is the baseline
@@ -235,19 +306,18 @@ def tune(
         pruner: an Optuna pruner (default: median, from half the budget on).
         progress: called with (finished trials, ``n_trials``, ETA in s) after each.
         **train_options: passed to :func:`agents.rl.training.train_rl` (``vector``,
-            ``eval_freq``, ``env_kwargs``, ...).
+            ``eval_freq``, ``env_kwargs``, ``n_eval_episodes``, ...).
 
     Returns:
         A :class:`TuningResult`.
 
     Raises:
         OptunaMissingError: Optuna is not installed.
-        ValueError: a bad argument, or ``out_dir`` holds a study of another algorithm,
-            task, budget or seed.
+        ValueError: a bad argument, or ``out_dir`` holds a study with other settings
+            (algorithm, task, budget, seed, arms, hyperparameter entry or training
+            options; the message lists both).
     """
     optuna = _import_optuna()
-    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
-
     from agents.rl.training import train_rl
 
     if algo not in ALGORITHMS:
@@ -259,53 +329,30 @@ def tune(
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     if score_points < 1:
         raise ValueError(f"score_points must be >= 1, got {score_points}")
+    reserved = sorted(_RESERVED_OPTIONS & set(train_options))
+    if reserved:
+        raise ValueError(f"tune sets {reserved} itself; leave them out of the training options")
     if hyperparams_path is None:
         native8 = algo == "ppo" and n_envs == 8
         hyperparams_path = "ppo_native8" if native8 else shipped_hyperparams_path(algo)
-    hyperparams_path = resolve_hyperparams(hyperparams_path)
-    shipped = load_hyperparams(target, hyperparams_path, None, algo)
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 5
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        storage = RDBStorage(
-            f"sqlite:///{(out / STUDY_FILE).resolve()}",
-            heartbeat_interval=60,
-            grace_period=300,
-            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1),
-        )
-    identity: dict[str, Any] = {
-        "algo": algo,
-        "target": target,
-        "timesteps": timesteps,
-        "seed": seed,
-        "n_envs": n_envs,
-        "score_points": score_points,
-        "hyperparams_path": str(hyperparams_path),
-    }
-    study = optuna.create_study(
-        study_name=f"{algo}-{target}",
-        storage=storage,
-        load_if_exists=True,
-        direction="minimize",
-        sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=4),
-        pruner=pruner
-        or optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=timesteps // 2),
+    path = resolve_hyperparams(hyperparams_path)
+    shipped = load_hyperparams(target, path, None, algo)
+    options = {**_training_defaults(train_rl), **train_options}
+    identity = _identity(
+        algo, target, timesteps, seed, n_envs, score_points, path, shipped, options
     )
-    if not study.user_attrs:
-        for key, value in identity.items():
-            study.set_user_attr(key, value)
-        baseline = baseline_params(algo, shipped)
+    out = Path(out_dir)
+    study = _open_study(optuna, out, identity, pruner)
+    space = search_space(algo, target)
+    queued = ("COMPLETE", "PRUNED", "WAITING", "RUNNING")
+    if not any(
+        t.user_attrs.get("baseline") and t.state.name in queued
+        for t in study.get_trials(deepcopy=False)
+    ):  # a new study, or one whose baseline was interrupted: (re)queue the baseline
+        baseline = baseline_params(algo, shipped, target)
         study.enqueue_trial(
             baseline, user_attrs={"baseline": True, "searched_keys": sorted(baseline)}
         )
-    elif {k: study.user_attrs.get(k) for k in identity} != identity:
-        theirs = {k: study.user_attrs.get(k) for k in identity}
-        raise ValueError(f"{out}: holds another study ({theirs}); this call is {identity}")
-
-    space = SEARCH_SPACES[algo]
 
     def objective(trial: Any) -> float:
         # the baseline searches only the keys whose shipped value lies in the space: the
@@ -315,11 +362,11 @@ def tune(
         run_dir = out / "trials" / f"trial_{trial.number}"
         start = time.perf_counter()
 
-        def report(point: Mapping[str, Any]) -> None:
-            curve = read_run(run_dir)["learning_curve"]
-            trial.report(score_of(curve, score_points), int(point["env_steps"]))
+        def report(curve: list[dict[str, Any]]) -> None:
+            trial.report(score_of(curve, score_points), int(curve[-1]["env_steps"]))
             if trial.should_prune():
                 trial.set_user_attr("wall_clock_s", time.perf_counter() - start)
+                trial.set_user_attr("env_steps", int(curve[-1]["env_steps"]))
                 raise optuna.TrialPruned()
 
         train_rl(
@@ -329,17 +376,21 @@ def tune(
             seed,
             n_envs,
             run_dir,
-            hyperparams_path=hyperparams_path,
+            hyperparams_path=path,
             hyperparams=hyperparams_of(algo, params),
             on_evaluation=report,
             progress_bar=False,
-            checkpoint_freq=timesteps + 1,
+            checkpoint_freq=10 * timesteps,  # none: a trial is never resumed
             **train_options,
         )
-        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
         (run_dir / REPLAY_BUFFER_FILE).unlink(missing_ok=True)
+        run = read_run(run_dir)
         trial.set_user_attr("wall_clock_s", time.perf_counter() - start)
-        return score_of(read_run(run_dir)["learning_curve"], score_points)
+        trial.set_user_attr("env_steps", int(run["budget"]["env_steps"]))
+        score = score_of(run["learning_curve"], score_points)
+        if not math.isfinite(score):
+            raise ValueError(f"{run_dir}: the learning curve gives no finite score ({score})")
+        return score
 
     finished_states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
 
@@ -350,27 +401,66 @@ def tune(
     done_before = len(finished())
     while len(finished()) < n_trials:
         study.optimize(objective, n_trials=1, catch=())
-        _write_reports(study, out, algo, target, hyperparams_path, identity)
+        _write_reports(study, out, algo, target, path, identity)
         done = len(finished())
         if progress is not None:
             ran = max(done - done_before, 1)
             elapsed = time.perf_counter() - start
             progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
-    return _write_reports(study, out, algo, target, hyperparams_path, identity)
+    return _write_reports(study, out, algo, target, path, identity)
+
+
+def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any) -> Any:
+    """The folder's one study, created or continued (``ValueError`` if its settings
+    differ from ``identity``), with heartbeats that retry a killed trial once."""
+    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
+
+    out.mkdir(parents=True, exist_ok=True)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 5
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        storage = RDBStorage(
+            f"sqlite:///{(out / STUDY_FILE).resolve()}",
+            heartbeat_interval=HEARTBEAT_INTERVAL_S,
+            grace_period=HEARTBEAT_GRACE_S,
+            heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1),
+        )
+    names = optuna.get_all_study_names(storage)
+    if len(names) > 1:
+        raise ValueError(f"{out / STUDY_FILE}: holds several studies {names}; expected one")
+    name = names[0] if names else f"{identity['algo']}-{identity['target']}"
+    study = optuna.create_study(
+        study_name=name, storage=storage, load_if_exists=True, direction="minimize"
+    )
+    if names:
+        theirs = {key: study.user_attrs.get(key) for key in identity}
+        if theirs != dict(identity):
+            differ = sorted(k for k in identity if theirs[k] != identity[k])
+            raise ValueError(
+                f"{out}: holds another study (differs in {differ}: {theirs}); this call is "
+                f"{dict(identity)}"
+            )
+    else:
+        for key, value in identity.items():
+            study.set_user_attr(key, value)
+    seed = int(identity["seed"]) + len(study.trials)
+    study.sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=TPE_STARTUP_TRIALS)
+    study.pruner = pruner or optuna.pruners.MedianPruner(
+        n_startup_trials=PRUNE_STARTUP_TRIALS, n_warmup_steps=int(identity["timesteps"]) // 2
+    )
+    return study
 
 
 def _trial_record(trial: Any, algo: str) -> dict[str, Any]:
+    complete = trial.state.name == "COMPLETE"
+    last = max(trial.intermediate_values) if trial.intermediate_values else None
     return {
         "number": trial.number,
         "state": trial.state.name.lower(),
         "baseline": bool(trial.user_attrs.get("baseline", False)),
-        "score_m": trial.value,
-        "last_reported_m": (
-            trial.intermediate_values[max(trial.intermediate_values)]
-            if trial.intermediate_values
-            else None
-        ),
-        "env_steps": max(trial.intermediate_values) if trial.intermediate_values else 0,
+        "score_m": trial.value if complete else None,
+        "last_reported_m": trial.intermediate_values[last] if last is not None else None,
+        "env_steps": trial.user_attrs.get("env_steps", last or 0),
         "wall_clock_s": trial.user_attrs.get("wall_clock_s"),
         "params": dict(trial.params),
         "hyperparams": hyperparams_of(algo, trial.params),
@@ -421,8 +511,9 @@ def _table(
         "",
         f"Optuna TPE (seed {identity['seed']}), {identity['timesteps']} env steps per trial, "
         f"{identity['n_envs']} arms; score: mean final tracking error of the last "
-        f"{identity['score_points']} evaluations (cm). Trial 0 is the shipped configuration "
-        f"({Path(identity['hyperparams_path']).name}).",
+        f"{identity['score_points']} evaluations (cm; a pruned trial shows its running "
+        f"score in brackets). The (shipped) row is the configuration of "
+        f"{Path(identity['hyperparams']).name}; - marks a value left to that file.",
         "",
         "| trial | state | score (cm) | env steps | wall-clock (s) | " + " | ".join(keys) + " |",
         "|---|---|---:|---:|---:|" + "---|" * len(keys),
@@ -430,8 +521,12 @@ def _table(
     for t in trials:
         mark = " (shipped)" if t["baseline"] else ""
         mark += " **best**" if best is not None and t["number"] == best["number"] else ""
-        score = t["score_m"] if t["score_m"] is not None else t["last_reported_m"]
-        score_text = f"{100 * score:.2f}" if score is not None else "-"
+        score, last = t["score_m"], t["last_reported_m"]
+        score_text = (
+            f"{100 * score:.2f}"
+            if score is not None
+            else (f"({100 * last:.2f})" if last is not None else "-")
+        )
         wall = f"{t['wall_clock_s']:.0f}" if t["wall_clock_s"] is not None else "-"
         values = [_format_param(t["params"].get(key)) for key in keys]
         lines.append(

@@ -82,7 +82,8 @@ def test_a_study_scores_real_runs_writes_best_yml_and_resumes(
     assert run1["config"]["hyperparams"]["vf_coef"] == 0.4
     for trial, run in zip(trials, (run0, run1), strict=True):
         assert trial["score_m"] == pytest.approx(score_of(run["learning_curve"], 3))
-        assert not (out / "trials" / f"trial_{trial['number']}" / "checkpoints").exists()
+        trial_dir = out / "trials" / f"trial_{trial['number']}"
+        assert not list(trial_dir.glob("checkpoints/*")) and (trial_dir / "model.zip").is_file()
 
     # best.yml is a hyperparameter file that training accepts, holding the best trial
     best = report["best_trial"]
@@ -93,13 +94,20 @@ def test_a_study_scores_real_runs_writes_best_yml_and_resumes(
     table = (out / "tuning.md").read_text()
     assert "| 0 (shipped)" in table and "**best**" in table
 
-    # a second call continues the same study: one more trial, the first two untouched
+    # a second call continues the same study: one more trial, the first two untouched,
+    # and the continued sampler does not repeat a trial already run
     assert main([*args, "--trials", "3"]) == 0
     again = json.loads((out / "tuning.json").read_text())["trials"]
     assert len(again) == 3 and again[:2] == trials
-    # another budget is another study: refused, naming what differs
-    with pytest.raises(ValueError, match="another study"):
-        tune("ppo", "C", out, 3, 128, n_envs=1, hyperparams_path=tiny_hyperparams)
+    assert again[2]["params"] not in (trials[0]["params"], trials[1]["params"])
+    # other settings are another study: refused, naming what differs
+    same = {"n_envs": 1, "hyperparams_path": tiny_hyperparams, "eval_freq": 32}
+    with pytest.raises(ValueError, match=r"another study \(differs in \['timesteps'\]"):
+        tune("ppo", "C", out, 3, 128, env_kwargs=ENV_KWARGS, **same)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"differs in \['train_options'\]"):
+        tune("ppo", "C", out, 3, 64, env_kwargs={"n_elements": 10}, **same)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"differs in \['algo', 'hyperparams'"):
+        tune("sac", "C", out, 3, 64, env_kwargs=ENV_KWARGS, n_envs=1, eval_freq=32)
 
 
 def test_a_pruned_trial_stops_early_and_is_not_best(tmp_path: Path, tiny_hyperparams: Path) -> None:
@@ -120,6 +128,42 @@ def test_a_pruned_trial_stops_early_and_is_not_best(tmp_path: Path, tiny_hyperpa
     (trial,) = result.trials
     assert trial["state"] == "pruned" and trial["env_steps"] < 256
     assert result.best is None and not (tmp_path / "pruned" / "best.yml").exists()
+
+
+def test_a_killed_trial_is_retried_with_its_parameters(
+    tmp_path: Path, tiny_hyperparams: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A trial left running by a killed process (its heartbeat stopped) is failed and
+    run again with the same parameters when the study is continued."""
+    import time
+
+    import optuna
+
+    import agents.rl.tuning as tuning
+
+    monkeypatch.setattr(tuning, "HEARTBEAT_GRACE_S", 1)
+    monkeypatch.setattr(tuning, "HEARTBEAT_INTERVAL_S", 1)
+    out = tmp_path / "killed"
+    options = {"n_envs": 1, "hyperparams_path": tiny_hyperparams, "eval_freq": 32}
+    options["env_kwargs"] = ENV_KWARGS
+    tune("ppo", "C", out, 1, 64, **options)  # type: ignore[arg-type]
+    # what a killed process leaves: a trial marked running, whose heartbeat went quiet
+    study = optuna.load_study(study_name="ppo-C", storage=f"sqlite:///{out / 'study.db'}")
+    lr = optuna.distributions.FloatDistribution(5e-5, 1e-3, log=True)
+    stale = study.ask({"learning_rate": lr})
+    study._storage.record_heartbeat(stale._trial_id)  # type: ignore[attr-defined]
+    time.sleep(2.5)
+    result = tune("ppo", "C", out, 2, 64, **options)  # type: ignore[arg-type]
+    states = [t["state"] for t in result.trials]
+    assert states == ["complete", "fail", "complete"]
+    assert result.trials[2]["params"]["learning_rate"] == stale.params["learning_rate"]
+
+
+def test_her_search_starts_learning_after_a_whole_episode_of_every_arm() -> None:
+    from agents.rl.tuning import search_space
+
+    assert set(search_space("sac", "random")["learning_starts"].values) == {5000, 10000}  # type: ignore[union-attr]
+    assert 1000 in search_space("sac", "C")["learning_starts"].values  # type: ignore[union-attr]
 
 
 def test_tuning_without_optuna_names_the_extra(

@@ -37,7 +37,7 @@ import json
 import math
 import time
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -189,7 +189,7 @@ def baseline_params(algo: str, hyperparams: Mapping[str, Any], target: str = "C"
     return params
 
 
-def score_of(curve: list[Mapping[str, Any]], points: int) -> float:
+def score_of(curve: Sequence[Mapping[str, Any]], points: int) -> float:
     """The mean ``final_error_m`` of the last ``points`` learning-curve points."""
     if not curve:
         return math.inf

@@ -75,7 +75,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run (or continue) an Optuna search and print its table's location and best trial."""
     from agents.cli.env import progress_printer
-    from agents.rl.tuning import TABLE_FILE, tune
+    from agents.experiments.tuning import TABLE_FILE, tune
 
     result = tune(
         args.algo,

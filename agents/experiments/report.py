@@ -265,6 +265,42 @@ def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
     _save_figure(figure, path)
 
 
+def plot_tuning_curves(trials: Sequence[Mapping[str, Any]], title: str, path: Path) -> None:
+    """The learning curve of every trial of a search: the shipped configuration in
+    black, the best trial in colour, the others grey (pruned ones dashed).
+
+    Args:
+        trials: records with ``number``, ``state``, ``baseline``, ``best`` and
+            ``learning_curve`` (run.json points).
+        title: the axes' title.
+        path: the PNG written (atomically).
+    """
+    plt = _pyplot()
+    figure, axis = plt.subplots(figsize=(6.0, 4.0))
+    for trial in trials:
+        curve = trial["learning_curve"]
+        if not curve:
+            continue
+        steps = [p["env_steps"] for p in curve]
+        errors = [p["final_error_m"] * 100 for p in curve]
+        if trial["best"]:
+            style = {"color": "tab:red", "lw": 2.0, "zorder": 3}
+        elif trial["baseline"]:
+            style = {"color": "black", "lw": 2.0, "zorder": 2}
+        else:
+            style = {"color": "0.6", "lw": 1.0, "ls": "--" if trial["state"] == "pruned" else "-"}
+        marks = " (shipped)" * bool(trial["baseline"]) + " (best)" * bool(trial["best"])
+        label = f"trial {trial['number']}{marks}" if marks else None
+        axis.plot(steps, errors, label=label, **style)
+    axis.set_yscale("log")
+    _plain_log_ticks(axis.yaxis)
+    axis.set_xlabel("env steps")
+    axis.set_ylabel("final tracking error (cm)")
+    axis.set_title(title)
+    axis.legend(fontsize=8, frameon=False)
+    _save_figure(figure, path)
+
+
 def _median_run(runs: Sequence[AgentRun]) -> AgentRun:
     ordered = sorted(runs, key=lambda run: run.final_error_m)
     return ordered[(len(ordered) - 1) // 2]

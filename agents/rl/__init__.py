@@ -2,8 +2,8 @@
 
 Modules by seam: ``hyperparams`` (the YAML file, no torch), ``run`` (the run folder,
 no torch), ``envs`` (SB3 vector envs), ``agent`` (``RLAgent``), ``callbacks`` and
-``training`` (``train_rl``; ``train_ppo`` is its PPO shorthand) and ``tuning``
-(``tune``, the Optuna search). The names below are imported on first use, so
+``training`` (``train_rl``; ``train_ppo`` is its PPO shorthand); the Optuna search
+over them is :mod:`agents.experiments.tuning`. The names below are imported on first use, so
 ``import agents.rl.run`` stays free of torch.
 
 Policy: SB3's ``MultiInputPolicy`` on the env's Dict observation. Its
@@ -59,7 +59,6 @@ _EXPORTS = {
     "PPOAgent": "agent",
     "train_ppo": "training",
     "train_rl": "training",
-    "tune": "tuning",
 }
 """Public name -> the submodule that defines it."""
 

@@ -11,7 +11,7 @@ import yaml
 
 from agents.cli import main
 from agents.rl.hyperparams import load_hyperparams
-from agents.rl.tuning import (
+from agents.experiments.tuning import (
     OptunaMissingError,
     baseline_params,
     hyperparams_of,
@@ -93,6 +93,7 @@ def test_a_study_scores_real_runs_writes_best_yml_and_resumes(
     assert tuned == runs[best["number"]]["config"]["hyperparams"]
     table = (out / "tuning.md").read_text()
     assert "| 0 (shipped)" in table and "**best**" in table
+    assert (out / "tuning.png").read_bytes()[:4] == b"\x89PNG"
 
     # a second call continues the same study: one more trial, the first two untouched,
     # and the continued sampler does not repeat a trial already run
@@ -139,7 +140,7 @@ def test_a_killed_trial_is_retried_with_its_parameters(
 
     import optuna
 
-    import agents.rl.tuning as tuning
+    import agents.experiments.tuning as tuning
 
     monkeypatch.setattr(tuning, "HEARTBEAT_GRACE_S", 1)
     monkeypatch.setattr(tuning, "HEARTBEAT_INTERVAL_S", 1)
@@ -160,7 +161,7 @@ def test_a_killed_trial_is_retried_with_its_parameters(
 
 
 def test_her_search_starts_learning_after_a_whole_episode_of_every_arm() -> None:
-    from agents.rl.tuning import search_space
+    from agents.experiments.tuning import search_space
 
     assert set(search_space("sac", "random")["learning_starts"].values) == {5000, 10000}  # type: ignore[union-attr]
     assert 1000 in search_space("sac", "C")["learning_starts"].values  # type: ignore[union-attr]

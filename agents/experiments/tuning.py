@@ -17,9 +17,10 @@ Each trial is a real training run (:func:`agents.rl.training.train_rl`) in
   :data:`HEARTBEAT_GRACE_S`) is then marked failed and retried once with its
   parameters, and an interrupted baseline is queued again. Trials run one at a time.
 - **Outputs** (rewritten atomically after each trial): ``tuning.json`` (every trial:
-  params, state, score, wall-clock), ``tuning.md`` (the table) and ``best.yml``, an RL
-  Zoo style hyperparameter file (the shipped ``default`` and the tuned task's entry)
-  that ``softarm train --hyperparams out/best.yml`` takes.
+  params, state, score, wall-clock), ``tuning.md`` (the table), ``tuning.png`` (every
+  trial's learning curve) and ``best.yml``, an RL Zoo style hyperparameter file (the
+  shipped ``default`` and the tuned task's entry) that ``softarm train --hyperparams
+  out/best.yml`` takes.
 
 A trial's folder is a run folder (``run.json``, ``model.zip``, ``best/``, ``tb/``, ...)
 without checkpoints or replay buffer (an off-policy buffer is tens of MB, and a trial
@@ -56,6 +57,7 @@ from soft_shape_envs.provenance import atomic_write_text, git_commit, json_ready
 STUDY_FILE = "study.db"
 TUNING_FILE = "tuning.json"
 TABLE_FILE = "tuning.md"
+FIGURE_FILE = "tuning.png"
 BEST_FILE = "best.yml"
 
 
@@ -484,6 +486,7 @@ def _write_reports(
         sort_keys=True,
     )
     atomic_write_text(out / TABLE_FILE, _table(trials, best, identity))
+    _plot(out, trials, best, identity)
     best_path = None
     if best is not None:
         best_path = out / BEST_FILE
@@ -500,6 +503,25 @@ def _write_reports(
         body = yaml.safe_dump({"default": default, target: entry}, sort_keys=False)
         atomic_write_text(best_path, header + body)
     return TuningResult(out=out, trials=trials, best=best, best_hyperparams_path=best_path)
+
+
+def _plot(
+    out: Path,
+    trials: list[dict[str, Any]],
+    best: dict[str, Any] | None,
+    identity: Mapping[str, Any],
+) -> None:
+    """``tuning.png``: every trial's learning curve, read from its run folder."""
+    from agents.experiments.report import plot_tuning_curves
+
+    curves = []
+    for trial in trials:
+        run_file = out / "trials" / f"trial_{trial['number']}" / "run.json"
+        curve = read_run(run_file.parent)["learning_curve"] if run_file.is_file() else []
+        is_best = best is not None and trial["number"] == best["number"]
+        curves.append({**trial, "best": is_best, "learning_curve": curve})
+    title = f"{identity['algo'].upper()} on {identity['target']}: {len(trials)} trials"
+    plot_tuning_curves(curves, title, out / FIGURE_FILE)
 
 
 def _table(

@@ -10,7 +10,6 @@ import pytest
 import yaml
 
 from agents.cli import main
-from agents.rl.hyperparams import load_hyperparams
 from agents.experiments.tuning import (
     OptunaMissingError,
     baseline_params,
@@ -18,6 +17,7 @@ from agents.experiments.tuning import (
     score_of,
     tune,
 )
+from agents.rl.hyperparams import load_hyperparams
 
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
 TINY_FILE = {

@@ -194,7 +194,27 @@ def _evaluate_rl_run(
         training_samples_kind="env steps",
         training_wall_clock_s=info.get("wall_clock_s"),
         learning_curve=list(info.get("learning_curve") or []),
+        hyperparams=config.get("hyperparams"),
+        hyperparams_file=Path(config["hyperparams_path"]).name
+        if config.get("hyperparams_path")
+        else None,
     )
+
+
+def _check_one_configuration(runs: Sequence[AgentRun]) -> None:
+    """Refuse a leaderboard row whose seeds trained with different hyperparameters:
+    its spread would mix configurations with seeds."""
+    groups: dict[tuple[str, str], list[AgentRun]] = {}
+    for run in runs:
+        if run.hyperparams is not None:
+            groups.setdefault((run.agent, run.task), []).append(run)
+    for (agent, task), group in groups.items():
+        if any(run.hyperparams != group[0].hyperparams for run in group[1:]):
+            files = ", ".join(f"{run.source} ({run.hyperparams_file})" for run in group)
+            raise ValueError(
+                f"the {agent} runs on {task} trained with different hyperparameters ({files}); "
+                "rank each configuration from its own --rl-root"
+            )
 
 
 def train_missing_runs(
@@ -330,6 +350,7 @@ def run_leaderboard(
         futures = [executor.submit(_evaluate_task, *job, random_seed, adaptive) for job in jobs]
         for future in futures:
             runs += future.result()
+    _check_one_configuration(runs)
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:

@@ -7,7 +7,9 @@ Colours and row order come from the agent registry (:mod:`agents.registry`).
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -118,6 +120,7 @@ def format_markdown(document: Mapping[str, Any]) -> str:
                 f"{_cm(entry['rl_final_error_m'])} +- {_cm(entry['rl_final_error_m_std'])} | "
                 f"{_cm(entry['rl_final_error_m_iqm'])} | {steps} | {entry['rl_runs']} |"
             )
+    lines += _configurations(document.get("runs", []))
     lines += [
         "",
         "Figures: `final_error.png` (IQM and 95 % CI per task and agent), "
@@ -126,6 +129,36 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The RL rows' hyperparameters: the file each was read from and a hash of the
+    resolved values (every seed of a row shares them; the leaderboard checks)."""
+    seen: dict[tuple[str, str], tuple[str, str, int]] = {}
+    for run in runs:
+        if run.get("hyperparams") is None:
+            continue
+        digest = hashlib.sha256(
+            json.dumps(run["hyperparams"], sort_keys=True).encode()
+        ).hexdigest()[:12]
+        key = (run["task"], run["agent"])
+        count = seen[key][2] + 1 if key in seen else 1
+        seen[key] = (run.get("hyperparams_file") or "-", digest, count)
+    if not seen:
+        return []
+    lines = [
+        "",
+        "## RL configurations",
+        "",
+        "The hyperparameter file of each RL row and a hash of its resolved values "
+        "(`run.json`'s `config.hyperparams`, the same for every seed of the row).",
+        "",
+        "| task | agent | hyperparameter file | sha256 (12) | runs |",
+        "|---|---|---|---|---:|",
+    ]
+    for (task, agent), (name, digest, count) in seen.items():
+        lines.append(f"| {task} | {agent} | `{name}` | `{digest}` | {count} |")
+    return lines
 
 
 def _colour(agent: str) -> str:

@@ -118,6 +118,10 @@ class AgentRun:
     training_samples_kind: str | None = None
     training_wall_clock_s: float | None = None
     learning_curve: list[dict[str, Any]] = field(default_factory=list)
+    hyperparams: dict[str, Any] | None = None
+    """An RL run's resolved hyperparameters (``run.json``'s ``config.hyperparams``)."""
+    hyperparams_file: str | None = None
+    """The name of the file they were read from."""
 
     @property
     def final_error_m(self) -> float:
@@ -135,6 +139,8 @@ class AgentRun:
             "training_wall_clock_s": self.training_wall_clock_s,
             "summary": summary,
             "learning_curve": self.learning_curve,
+            "hyperparams": self.hyperparams,
+            "hyperparams_file": self.hyperparams_file,
             "episodes": [
                 {k: v for k, v in r.to_dict().items() if k != "errors_m"} for r in self.records
             ],

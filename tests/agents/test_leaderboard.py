@@ -340,6 +340,16 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     assert document["budget"]["rl_env_steps_per_run"] == {"ppo": [64], "sac": [64]}
     markdown = (tmp_path / "board" / "leaderboard.md").read_text()
     assert "| C | sac |" in markdown and "SAC 64 env steps per run" in markdown
+    assert "## RL configurations" in markdown and "| C | sac | `sac.yml` |" in markdown
     with pytest.raises(ValueError, match="a sac run, listed as ppo"):
         run_leaderboard(tmp_path / "b", None, {"ppo": {"C": [sac_run]}}, tasks=("C",),
+                        env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
+    # a second seed trained with other hyperparameters does not join the first's row
+    other = train_rl(
+        "sac", "C", 64, 1, 1, tmp_path / "sac" / "C" / "seed_1",
+        hyperparams={**sac_tiny, "batch_size": 8}, env_kwargs=ENV_KWARGS, progress_bar=False,
+        eval_freq=32,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="sac runs on C trained with different hyperparameters"):
+        run_leaderboard(tmp_path / "c", None, {"sac": {"C": [sac_run, other]}}, tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip

@@ -49,10 +49,13 @@ def test_search_space_params_become_hyperparameters_and_back() -> None:
     assert hyperparams_of("sac", {"policy_kwargs.net_arch": "400-300"}) == {
         "policy_kwargs": {"net_arch": [400, 300]}
     }
-    shipped = load_hyperparams("C", Path("agents/rl/hyperparams/sac.yml"), algo="sac")
-    params = baseline_params("sac", shipped)
+    shipped = load_hyperparams("S", Path("agents/rl/hyperparams/sac.yml"), algo="sac")
+    params = baseline_params("sac", shipped, "S")
     assert params["learning_rate"] == 3.0e-4 and params["policy_kwargs.net_arch"] == "256-256"
     assert params["gradient_steps"] == 1 and params["learning_starts"] == 1000
+    # a PPO network with different policy and value sizes has no label: left to the file
+    uneven = {"policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [256, 256]}}}
+    assert "policy_kwargs.net_arch" not in baseline_params("ppo", uneven)
     # a value outside its range is left to the file, not forced into the space
     assert "n_steps" not in baseline_params("ppo", {"n_steps": 1024})
     assert score_of([{"final_error_m": e} for e in (9.0, 0.3, 0.2, 0.1)], 3) == pytest.approx(0.2)

@@ -6,7 +6,7 @@
 # goal-conditioned task (random) and off for the fixed targets, where relabelling a
 # fixed goal has nothing to teach. A mapping sets its options (n_sampled_goal,
 # goal_selection_strategy). The defaults are a first guess from SB3's and DisMech-RL's
-# SAC settings (256-256 networks, batch 256, tau 0.005, automatic entropy), not tuned.
+# SAC settings (256-256 networks, batch 256, tau 0.005, automatic entropy); C is tuned.
 
 default:
   learning_rate: 3.0e-4
@@ -27,7 +27,16 @@ default:
     clip_obs: 10.0
 
 tip: {}
-C: {}
+# C: the best of the first two trials of `softarm tune --algo sac --target C --trials 8
+# --timesteps 100000` (trial 1: 1.85 cm at 100k env steps against the shipped
+# configuration's 7.92 cm; results/tuning/sac_C). Four gradient steps per vector step
+# (one update per two transitions of the 8 arms instead of one per eight) is the change.
+C:
+  learning_rate: 2.417917724332947e-4
+  tau: 0.01
+  gradient_steps: 4
+  policy_kwargs:
+    net_arch: [400, 300]
 S: {}
 U: {}
 random:

@@ -58,6 +58,8 @@ STUDY_FILE = "study.db"
 TUNING_FILE = "tuning.json"
 TABLE_FILE = "tuning.md"
 FIGURE_FILE = "tuning.png"
+SEARCHED_FILE = "searched.yml"
+"""The study's copy of the hyperparameter file it searches around."""
 BEST_FILE = "best.yml"
 
 
@@ -252,12 +254,11 @@ def _identity(
     seed: int,
     n_envs: int,
     score_points: int,
-    path: Path,
     entry: Mapping[str, Any],
     train_options: Mapping[str, Any],
 ) -> dict[str, Any]:
-    """What makes two trials' scores comparable: a study is continued only with these."""
-    shipped = path.resolve().parent == shipped_hyperparams_path(algo).resolve().parent
+    """What makes two trials' scores comparable: a study is continued only with these
+    (``entry``: the resolved task entry searched around)."""
     return {
         "algo": algo,
         "target": target,
@@ -265,7 +266,6 @@ def _identity(
         "seed": seed,
         "n_envs": n_envs,
         "score_points": score_points,
-        "hyperparams": path.name if shipped else str(path.resolve()),
         "hyperparams_sha256": hashlib.sha256(
             json.dumps(json_ready(entry), sort_keys=True).encode()
         ).hexdigest(),
@@ -303,7 +303,9 @@ def tune(
             per vector step, so they mean what they say at this ``n_envs`` only).
         hyperparams_path: the file searched around (its task entry is the baseline
             and fixes every key outside the space); default the shipped ``<algo>.yml``,
-            or ``ppo_native8.yml`` for PPO at 8 arms.
+            or ``ppo_native8.yml`` for PPO at 8 arms. A new study copies it to
+            ``out/searched.yml``; a continued one uses that copy by default, and
+            refuses a file whose entry differs.
         score_points: learning-curve points averaged into a trial's score.
         pruner: an Optuna pruner (default: median, from half the budget on).
         progress: called with (finished trials, ``n_trials``, ETA in s) after each.
@@ -334,17 +336,34 @@ def tune(
     reserved = sorted(_RESERVED_OPTIONS & set(train_options))
     if reserved:
         raise ValueError(f"tune sets {reserved} itself; leave them out of the training options")
-    if hyperparams_path is None:
-        native8 = algo == "ppo" and n_envs == 8
-        hyperparams_path = "ppo_native8" if native8 else shipped_hyperparams_path(algo)
-    path = resolve_hyperparams(hyperparams_path)
-    shipped = load_hyperparams(target, path, None, algo)
-    options = {**_training_defaults(train_rl), **train_options}
-    identity = _identity(
-        algo, target, timesteps, seed, n_envs, score_points, path, shipped, options
-    )
     out = Path(out_dir)
+    copy = out / SEARCHED_FILE
+    if hyperparams_path is None and copy.is_file():
+        source = copy  # a continued study searches around its own copy of the file
+    else:
+        if hyperparams_path is None:
+            native8 = algo == "ppo" and n_envs == 8
+            hyperparams_path = "ppo_native8" if native8 else shipped_hyperparams_path(algo)
+        source = resolve_hyperparams(hyperparams_path)
+    try:
+        shipped = load_hyperparams(target, source, None, algo)
+    except ValueError as error:
+        if source != copy:
+            raise
+        raise ValueError(
+            f"{out}: holds a study that searches around its own {SEARCHED_FILE}, which does "
+            f"not fit {algo} on {target} ({error}); another algorithm or task needs another "
+            "folder"
+        ) from error
+    options = {**_training_defaults(train_rl), **train_options}
+    identity = _identity(algo, target, timesteps, seed, n_envs, score_points, shipped, options)
     study = _open_study(optuna, out, identity, pruner)
+    if not copy.is_file():  # the study keeps the file it searches around: later edits
+        # of the shipped file (the tuned entry, say) do not change its trials
+        atomic_write_text(copy, source.read_text(encoding="utf-8"))
+        study.set_user_attr("searched_around", source.name)
+    path = copy
+    report_info = {**identity, "searched_around": study.user_attrs.get("searched_around")}
     space = search_space(algo, target)
     queued = ("COMPLETE", "PRUNED", "WAITING", "RUNNING")
     if not any(
@@ -403,13 +422,13 @@ def tune(
     done_before = len(finished())
     while len(finished()) < n_trials:
         study.optimize(objective, n_trials=1, catch=())
-        _write_reports(study, out, algo, target, path, identity)
+        _write_reports(study, out, algo, target, path, report_info)
         done = len(finished())
         if progress is not None:
             ran = max(done - done_before, 1)
             elapsed = time.perf_counter() - start
             progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
-    return _write_reports(study, out, algo, target, path, identity)
+    return _write_reports(study, out, algo, target, path, report_info)
 
 
 def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any) -> Any:
@@ -498,7 +517,8 @@ def _write_reports(
             f"(Optuna, {len(trials)} trials of {identity['timesteps']} env steps, seed "
             f"{identity['seed']}, {identity['n_envs']} arms).\n# Best: trial {best['number']}, "
             f"{100 * best['score_m']:.2f} cm (mean final error of the last "
-            f"{identity['score_points']} evaluations). Searched around {path.name}.\n"
+            f"{identity['score_points']} evaluations). Searched around "
+            f"{identity['searched_around']}.\n"
         )
         body = yaml.safe_dump({"default": default, target: entry}, sort_keys=False)
         atomic_write_text(best_path, header + body)
@@ -535,7 +555,7 @@ def _table(
         f"{identity['n_envs']} arms; score: mean final tracking error of the last "
         f"{identity['score_points']} evaluations (cm; a pruned trial shows its running "
         f"score in brackets). The (shipped) row is the configuration of "
-        f"{Path(identity['hyperparams']).name}; - marks a value left to that file.",
+        f"{identity['searched_around']}; - marks a value left to that file.",
         "",
         "| trial | state | score (cm) | env steps | wall-clock (s) | " + " | ".join(keys) + " |",
         "|---|---|---:|---:|---:|" + "---|" * len(keys),

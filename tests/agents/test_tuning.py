@@ -110,8 +110,19 @@ def test_a_study_scores_real_runs_writes_best_yml_and_resumes(
         tune("ppo", "C", out, 3, 128, env_kwargs=ENV_KWARGS, **same)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"differs in \['train_options'\]"):
         tune("ppo", "C", out, 3, 64, env_kwargs={"n_elements": 10}, **same)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"differs in \['algo', 'hyperparams'"):
+    with pytest.raises(ValueError, match="another algorithm or task needs another folder"):
         tune("sac", "C", out, 3, 64, env_kwargs=ENV_KWARGS, n_envs=1, eval_freq=32)
+    sac_file = Path("agents/rl/hyperparams/sac.yml")
+    with pytest.raises(ValueError, match=r"differs in \['algo', 'hyperparams_sha256'\]"):
+        tune("sac", "C", out, 3, 64, n_envs=1, hyperparams_path=sac_file, eval_freq=32,
+             env_kwargs=ENV_KWARGS)  # fmt: skip
+    # the study keeps its own copy of the file: editing the original changes nothing
+    # for it, and the edited file is refused as another baseline
+    tiny_hyperparams.write_text(tiny_hyperparams.read_text().replace("0.4", "0.3"))
+    kept = tune("ppo", "C", out, 3, 64, n_envs=1, env_kwargs=ENV_KWARGS, eval_freq=32)
+    assert kept.trials == again
+    with pytest.raises(ValueError, match=r"differs in \['hyperparams_sha256'\]"):
+        tune("ppo", "C", out, 3, 64, env_kwargs=ENV_KWARGS, **same)  # type: ignore[arg-type]
 
 
 def test_a_pruned_trial_stops_early_and_is_not_best(tmp_path: Path, tiny_hyperparams: Path) -> None:

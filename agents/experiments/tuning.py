@@ -356,6 +356,7 @@ def tune(
             "folder"
         ) from error
     options = {**_training_defaults(train_rl), **train_options}
+    options["env_kwargs"] = dict(options.get("env_kwargs") or {})  # None is no kwargs
     identity = _identity(algo, target, timesteps, seed, n_envs, score_points, shipped, options)
     study = _open_study(optuna, out, identity, pruner)
     if not copy.is_file():  # the study keeps the file it searches around: later edits
@@ -464,6 +465,9 @@ def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any
     else:
         for key, value in identity.items():
             study.set_user_attr(key, value)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)  # killed trials: failed, queued again
     seed = int(identity["seed"]) + len(study.trials)
     study.sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=TPE_STARTUP_TRIALS)
     study.pruner = pruner or optuna.pruners.MedianPruner(

@@ -544,7 +544,8 @@ def _plot(
         curve = read_run(run_file.parent)["learning_curve"] if run_file.is_file() else []
         is_best = best is not None and trial["number"] == best["number"]
         curves.append({**trial, "best": is_best, "learning_curve": curve})
-    title = f"{identity['algo'].upper()} on {identity['target']}: {len(trials)} trials"
+    finished = sum(t["state"] in ("complete", "pruned") for t in trials)
+    title = f"{identity['algo'].upper()} on {identity['target']}: {finished} finished trials"
     plot_tuning_curves(curves, title, out / FIGURE_FILE)
 
 

@@ -80,10 +80,19 @@ def json_ready(value: Any) -> Any:
     return value
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it, then put back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: Path | str, write: Callable[[Any], object]) -> None:
     """Call ``write(file_object)`` on a temporary file beside ``path``, then rename.
 
-    A reader sees the old file or the complete new one, never a partial write.
+    A reader sees the old file or the complete new one, never a partial write. The file
+    gets the permissions ``open`` would give it (0666 less the umask), not the
+    temporary file's private 0600.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,6 +102,7 @@ def atomic_write_bytes(path: Path | str, write: Callable[[Any], object]) -> None
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(tmp_name, 0o666 & ~_umask())
         os.replace(tmp_name, path)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)

@@ -33,9 +33,23 @@ default:
     clip_obs: 10.0
     clip_reward: 10.0
 
-# No task-specific tuning yet.
 tip: {}
-C: {}
+# C: the best of 8 trials of `softarm tune --algo ppo --target C --trials 8 --timesteps
+# 300000` (trial 7: 0.79 cm at 300k env steps against the shipped default's 4.25 cm;
+# results/tuning/ppo_C). Smaller networks, a lower learning rate, more epochs on
+# smaller batches, a wider clip and a shorter horizon (gamma 0.95).
+C:
+  n_steps: 512
+  batch_size: 128
+  n_epochs: 20
+  learning_rate: 5.662164060231093e-05
+  gamma: 0.95
+  clip_range: 0.3
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      vf: [64, 64]
+    log_std_init: -0.056558220397207815
 S: {}
 U: {}
 random: {}

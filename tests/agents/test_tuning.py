@@ -188,3 +188,17 @@ def test_tuning_without_optuna_names_the_extra(
     with pytest.raises(OptunaMissingError, match=r"soft-shape-envs\[tune\]"):
         tune("sac", "C", tmp_path, 1, 64)
     assert main(["tune", "--timesteps", "64", "--out", str(tmp_path / "cli")]) == 2
+
+
+@pytest.mark.parametrize(("algo", "shipped_file"), [("ppo", "ppo_native8"), ("sac", "sac")])
+def test_the_shipped_c_entries_are_the_published_best_trials(algo: str, shipped_file: str) -> None:
+    """The tuned entry a user trains with is the best trial of the committed search."""
+    from agents.rl.hyperparams import resolve_hyperparams
+
+    published = Path("results/tuning") / f"{algo}_C"
+    best = load_hyperparams("C", published / "best.yml", algo=algo)
+    assert load_hyperparams("C", resolve_hyperparams(shipped_file), algo=algo) == best
+    # and best.yml is the searched file's entry with the best trial's values over it
+    trial = json.loads((published / "tuning.json").read_text())["best_trial"]
+    searched = published / "searched.yml"
+    assert load_hyperparams("C", searched, trial["hyperparams"], algo) == best

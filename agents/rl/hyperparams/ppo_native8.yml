@@ -38,7 +38,7 @@ tip: {}
 # 300000` (trial 7: 0.79 cm at 300k env steps against the shipped default's 4.25 cm;
 # results/tuning/ppo_C). Smaller networks, a lower learning rate, more epochs on
 # smaller batches, a wider clip and a shorter horizon (gamma 0.95).
-C:
+C: &tuned_on_C
   n_steps: 512
   batch_size: 128
   n_epochs: 20
@@ -51,5 +51,7 @@ C:
       vf: [64, 64]
     log_std_init: -0.056558220397207815
 S: {}
-U: {}
+# U: C's tuned entry, transferred (not tuned on U): PPO 1M on U ends 0.6-0.9 cm with it
+# over its last 10 evaluations, against 5.4 cm with the default (seed 0 of each).
+U: *tuned_on_C
 random: {}

@@ -51,7 +51,7 @@ C: &tuned_on_C
       vf: [64, 64]
     log_std_init: -0.056558220397207815
 S: {}
-# U: C's tuned entry, transferred (not tuned on U): PPO 1M on U ends 0.6-0.9 cm with it
-# over its last 10 evaluations, against 5.4 cm with the default (seed 0 of each).
+# U: C's tuned entry, transferred (not tuned on U): PPO 1M on U ends 0.62 cm with it
+# (0.48-0.75 cm over its last 10 evaluations), against 5.42 cm with the default (seed 0).
 U: *tuned_on_C
 random: {}

@@ -7,9 +7,7 @@ Colours and row order come from the agent registry (:mod:`agents.registry`).
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
-import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +16,7 @@ import numpy as np
 
 from agents.experiments.statistics import ROW_FIELDS, AgentRun
 from agents.registry import AGENTS, get_agent_spec
+from agents.rl.hyperparams import hyperparams_digest
 from soft_shape_envs.provenance import atomic_write_bytes, json_ready
 from soft_shape_envs.tasks import LETTERS
 
@@ -138,9 +137,7 @@ def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:
     for run in runs:
         if run.get("hyperparams") is None:
             continue
-        digest = hashlib.sha256(
-            json.dumps(run["hyperparams"], sort_keys=True).encode()
-        ).hexdigest()[:12]
+        digest = hyperparams_digest(run["hyperparams"])[:12]
         key = (run["task"], run["agent"])
         count = seen[key][2] + 1 if key in seen else 1
         seen[key] = (run.get("hyperparams_file") or "-", digest, count)

@@ -32,7 +32,6 @@ Optuna is an optional extra: ``pip install 'soft-shape-envs[tune]'``.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import inspect
 import json
 import math
@@ -47,6 +46,7 @@ import yaml
 from agents.rl.hyperparams import (
     ALGORITHMS,
     TASKS,
+    hyperparams_digest,
     load_hyperparams,
     resolve_hyperparams,
 )
@@ -91,52 +91,39 @@ class Choice:
 
 
 @dataclasses.dataclass(frozen=True)
-class LogUniform:
-    """A float in ``[low, high]``, sampled uniformly in its logarithm."""
+class FloatRange:
+    """A float in ``[low, high]``, sampled uniformly (in its logarithm if ``log``)."""
 
     low: float
     high: float
+    log: bool = False
 
     def suggest(self, trial: Any, name: str) -> Any:
-        return trial.suggest_float(name, self.low, self.high, log=True)
+        return trial.suggest_float(name, self.low, self.high, log=self.log)
 
     def contains(self, value: Any) -> bool:
         return isinstance(value, int | float) and self.low <= value <= self.high
 
 
-@dataclasses.dataclass(frozen=True)
-class Uniform:
-    """A float in ``[low, high]``."""
-
-    low: float
-    high: float
-
-    def suggest(self, trial: Any, name: str) -> Any:
-        return trial.suggest_float(name, self.low, self.high)
-
-    def contains(self, value: Any) -> bool:
-        return isinstance(value, int | float) and self.low <= value <= self.high
-
-
-Distribution = Choice | LogUniform | Uniform
+Distribution = Choice | FloatRange
 
 NET_ARCHS = {"64-64": [64, 64], "256-256": [256, 256], "400-300": [400, 300]}
 """``policy_kwargs.net_arch`` labels of the search spaces -> hidden layer sizes."""
 
 SEARCH_SPACES: dict[str, dict[str, Distribution]] = {
     "ppo": {
-        "learning_rate": LogUniform(5e-5, 1e-3),
+        "learning_rate": FloatRange(5e-5, 1e-3, log=True),
         "n_steps": Choice((128, 256, 512)),
         "batch_size": Choice((128, 256, 512)),
         "n_epochs": Choice((5, 10, 20)),
         "gamma": Choice((0.95, 0.98, 0.99, 0.995)),
         "gae_lambda": Choice((0.9, 0.95, 0.98)),
         "clip_range": Choice((0.1, 0.2, 0.3)),
-        "policy_kwargs.log_std_init": Uniform(-2.0, 0.0),
+        "policy_kwargs.log_std_init": FloatRange(-2.0, 0.0),
         "policy_kwargs.net_arch": Choice(("64-64", "256-256")),
     },
     "sac": {
-        "learning_rate": LogUniform(1e-4, 1e-3),
+        "learning_rate": FloatRange(1e-4, 1e-3, log=True),
         "batch_size": Choice((128, 256, 512)),
         "gamma": Choice((0.95, 0.98, 0.99)),
         "tau": Choice((0.005, 0.01, 0.02)),
@@ -145,7 +132,7 @@ SEARCH_SPACES: dict[str, dict[str, Distribution]] = {
         "policy_kwargs.net_arch": Choice(("256-256", "400-300")),
     },
     "td3": {
-        "learning_rate": LogUniform(1e-4, 1e-3),
+        "learning_rate": FloatRange(1e-4, 1e-3, log=True),
         "batch_size": Choice((128, 256, 512)),
         "gamma": Choice((0.95, 0.98, 0.99)),
         "tau": Choice((0.005, 0.01, 0.02)),
@@ -175,7 +162,7 @@ def hyperparams_of(algo: str, params: Mapping[str, Any]) -> dict[str, Any]:
     return overrides
 
 
-def baseline_params(algo: str, hyperparams: Mapping[str, Any], target: str = "C") -> dict[str, Any]:
+def baseline_params(algo: str, hyperparams: Mapping[str, Any], target: str) -> dict[str, Any]:
     """The search-space params of the configuration ``hyperparams`` (a resolved task
     entry of ``target``), leaving out the keys whose value falls outside the space."""
     params: dict[str, Any] = {}
@@ -239,7 +226,7 @@ def search_space(algo: str, target: str) -> dict[str, Distribution]:
 def _training_defaults(train_rl: Callable[..., Any]) -> dict[str, Any]:
     """``train_rl``'s defaults of the options a study may set, so that a study run
     with them spelled out and one run without are the same study."""
-    skipped = _RESERVED_OPTIONS | {"verbose", "progress_bar"}
+    skipped = _RESERVED_OPTIONS | {"verbose"}
     return {
         name: parameter.default
         for name, parameter in inspect.signature(train_rl).parameters.items()
@@ -266,9 +253,7 @@ def _identity(
         "seed": seed,
         "n_envs": n_envs,
         "score_points": score_points,
-        "hyperparams_sha256": hashlib.sha256(
-            json.dumps(json_ready(entry), sort_keys=True).encode()
-        ).hexdigest(),
+        "hyperparams_sha256": hyperparams_digest(entry),
         "train_options": json.loads(json.dumps(json_ready(train_options), sort_keys=True)),
     }
 
@@ -421,15 +406,17 @@ def tune(
 
     start = time.perf_counter()
     done_before = len(finished())
+    result = None
     while len(finished()) < n_trials:
         study.optimize(objective, n_trials=1, catch=())
-        _write_reports(study, out, algo, target, path, report_info)
+        result = _write_reports(study, out, algo, target, path, report_info)
         done = len(finished())
         if progress is not None:
             ran = max(done - done_before, 1)
             elapsed = time.perf_counter() - start
             progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
-    return _write_reports(study, out, algo, target, path, report_info)
+    # a study already at n_trials runs nothing: its reports are rewritten all the same
+    return result or _write_reports(study, out, algo, target, path, report_info)
 
 
 def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any) -> Any:

@@ -12,12 +12,15 @@ Needs no torch: the ``activation_fn`` names resolve to ``torch.nn`` classes only
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from soft_shape_envs.provenance import json_ready
 from soft_shape_envs.tasks import TASK_NAMES
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
@@ -297,6 +300,13 @@ def algo_kwargs(algo: str, hyperparams: Mapping[str, Any], goal_task: bool) -> d
 
         kwargs["action_noise"] = NormalActionNoise(np.zeros(10), std * np.ones(10))
     return kwargs
+
+
+def hyperparams_digest(hyperparams: Mapping[str, Any]) -> str:
+    """The sha256 of resolved hyperparameters (their sorted-key JSON): one name for one
+    configuration, the same in a tuning study's identity and a leaderboard row."""
+    text = json.dumps(json_ready(hyperparams), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def normalize_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:

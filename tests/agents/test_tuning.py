@@ -55,9 +55,9 @@ def test_search_space_params_become_hyperparameters_and_back() -> None:
     assert params["gradient_steps"] == 1 and params["learning_starts"] == 1000
     # a PPO network with different policy and value sizes has no label: left to the file
     uneven = {"policy_kwargs": {"net_arch": {"pi": [64, 64], "vf": [256, 256]}}}
-    assert "policy_kwargs.net_arch" not in baseline_params("ppo", uneven)
+    assert "policy_kwargs.net_arch" not in baseline_params("ppo", uneven, "C")
     # a value outside its range is left to the file, not forced into the space
-    assert "n_steps" not in baseline_params("ppo", {"n_steps": 1024})
+    assert "n_steps" not in baseline_params("ppo", {"n_steps": 1024}, "C")
     assert score_of([{"final_error_m": e} for e in (9.0, 0.3, 0.2, 0.1)], 3) == pytest.approx(0.2)
 
 

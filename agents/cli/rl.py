@@ -218,7 +218,8 @@ def _add_training_options(
     parser.add_argument(
         "--hyperparams",
         help="YAML keyed by task: a path or a shipped name such as ppo_native8 "
-        "(default: the shipped <algo>.yml; tune: ppo_native8 for PPO at 8 arms)",
+        "(default: the shipped <algo>.yml; tune: ppo_native8 for PPO at 8 arms, and a "
+        "continued study's own searched.yml)",
     )
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
     if run_files:

@@ -40,8 +40,9 @@ def test_a_shipped_name_or_a_path_selects_the_hyperparameter_file(tmp_path: Path
     assert resolve_hyperparams("ppo_native8") == native
     assert resolve_hyperparams("ppo_native8.yml") == native
     assert hyperparams_path("sac") == HYPERPARAMS_DIR / "sac.yml"
-    assert load_hyperparams("S", resolve_hyperparams("ppo_native8"))["n_steps"] == 256
-    assert load_hyperparams("C", resolve_hyperparams("ppo_native8"))["n_steps"] == 512  # tuned
+    tuned = load_hyperparams("C", resolve_hyperparams("ppo_native8"))
+    assert tuned["n_steps"] == 512 and tuned["gamma"] == 0.95  # tuned on C, used on all
+    assert load_hyperparams("S", resolve_hyperparams("ppo_native8")) == tuned
     own = tmp_path / "mine.yml"
     own.write_text("default:\n  n_steps: 64\n", encoding="utf-8")
     assert resolve_hyperparams(own) == own

@@ -131,30 +131,34 @@ def format_markdown(document: Mapping[str, Any]) -> str:
 
 
 def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The RL rows' hyperparameters: the file each was read from and a hash of the
+    """The RL rows' hyperparameters: the files they were read from and a hash of the
     resolved values (every seed of a row shares them; the leaderboard checks)."""
-    seen: dict[tuple[str, str], tuple[str, str, int]] = {}
+    files: dict[tuple[str, str], set[str]] = {}
+    digests: dict[tuple[str, str], str] = {}
+    counts: dict[tuple[str, str], int] = {}
     for run in runs:
         if run.get("hyperparams") is None:
             continue
-        digest = hyperparams_digest(run["hyperparams"])[:12]
         key = (run["task"], run["agent"])
-        count = seen[key][2] + 1 if key in seen else 1
-        seen[key] = (run.get("hyperparams_file") or "-", digest, count)
-    if not seen:
+        files.setdefault(key, set()).add(run.get("hyperparams_file") or "-")
+        digests[key] = hyperparams_digest(run["hyperparams"])[:12]
+        counts[key] = counts.get(key, 0) + 1
+    if not digests:
         return []
     lines = [
         "",
         "## RL configurations",
         "",
-        "The hyperparameter file of each RL row and a hash of its resolved values "
-        "(`run.json`'s `config.hyperparams`, the same for every seed of the row).",
+        "The hyperparameter files of each RL row and a hash of its resolved values "
+        "(`run.json`'s `config.hyperparams`, the same for every seed of the row, "
+        "whichever file its seeds were read from).",
         "",
         "| task | agent | hyperparameter file | sha256 (12) | runs |",
         "|---|---|---|---|---:|",
     ]
-    for (task, agent), (name, digest, count) in seen.items():
-        lines.append(f"| {task} | {agent} | `{name}` | `{digest}` | {count} |")
+    for key, digest in digests.items():
+        names = ", ".join(f"`{name}`" for name in sorted(files[key]))
+        lines.append(f"| {key[0]} | {key[1]} | {names} | `{digest}` | {counts[key]} |")
     return lines
 
 

@@ -353,3 +353,17 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     with pytest.raises(ValueError, match="sac runs on C trained with different hyperparameters"):
         run_leaderboard(tmp_path / "c", None, {"sac": {"C": [sac_run, other]}}, tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
+
+
+def test_the_configuration_table_names_every_file_a_rows_seeds_were_read_from() -> None:
+    from agents.experiments.report import _configurations
+
+    values = {"n_steps": 512, "gamma": 0.95}
+    runs = [
+        {"task": "U", "agent": "ppo", "hyperparams": values, "hyperparams_file": "ppo_native8.yml"},
+        {"task": "U", "agent": "ppo", "hyperparams": dict(values), "hyperparams_file": "mine.yml"},
+        {"task": "U", "agent": "zero", "hyperparams": None},
+    ]
+    [row] = [line for line in _configurations(runs) if line.startswith("| U |")]
+    assert row.startswith("| U | ppo | `mine.yml`, `ppo_native8.yml` | `")
+    assert row.endswith("| 2 |")

@@ -37,6 +37,11 @@ def _cm(value: float | None) -> str:
     return "n/a" if value is None else f"{value * 100:.2f}"
 
 
+def _cm3(value: float) -> str:
+    """Centimetres to three significant digits (errors far below a millimetre)."""
+    return f"{value * 100:.3g}"
+
+
 def _count(value: int | None) -> str:
     if value is None:
         return "n/a"
@@ -98,6 +103,7 @@ def format_markdown(document: Mapping[str, Any]) -> str:
             f"{_seconds(row['training_wall_clock_s'])} | {row['control_ms_median']:.2f} | "
             f"{row['runs']} x {row['episodes'] // max(row['runs'], 1)} |"
         )
+    lines += _standing(document)
     if document.get("equal_samples"):
         lines += [
             "",
@@ -128,6 +134,60 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+GOAL_M = 0.02
+"""The RL goal the standing section checks: a final error below 2 cm on each letter."""
+
+
+def _standing(document: Mapping[str, Any]) -> list[str]:
+    """One sentence per task: the best RL row against the best Koopman-MPC row, at
+    their own (unequal) sample counts and at the Koopman model's sample count."""
+    by_task: dict[str, list[Mapping[str, Any]]] = {}
+    for row in document["rows"]:
+        by_task.setdefault(row["task"], []).append(row)
+    sentences = []
+    for task, rows in by_task.items():
+        rl = [r for r in rows if r["training_samples_kind"] == "env steps"]
+        koopman = [r for r in rows if r["training_samples_kind"] == "identification samples"]
+        if not rl or not koopman:
+            continue
+        best_rl = min(rl, key=lambda r: r["final_error_m_iqm"])
+        best_k = min(koopman, key=lambda r: r["final_error_m_iqm"])
+        rl_m, k_m = best_rl["final_error_m_iqm"], best_k["final_error_m_iqm"]
+        ratio = f"{rl_m / k_m:.3g}x" if k_m > 0 else "infinitely"
+        samples = best_rl["training_samples"] / max(best_k["training_samples"] or 1, 1)
+        sentence = (
+            f"- **{task}**: the best RL row, {best_rl['agent']} ({best_rl['runs']} seed"
+            f"{'s' if best_rl['runs'] != 1 else ''}), ends at {_cm(rl_m)} cm after "
+            f"{_count(best_rl['training_samples'])} env steps, "
+            f"{'below' if rl_m < GOAL_M else 'not below'} 2 cm; the best Koopman-MPC, "
+            f"{best_k['agent']}, ends at {_cm3(k_m)} cm from "
+            f"{_count(best_k['training_samples'])} identification samples. RL's error is "
+            f"{ratio} Koopman-MPC's, with {samples:.3g}x the samples."
+        )
+        equal = [
+            e for e in document.get("equal_samples", [])
+            if e["task"] == task and e["koopman_agent"] == best_k["agent"]
+            and e["rl_agent"] == best_rl["agent"]
+        ]  # fmt: skip
+        if equal:
+            sentence += (
+                f" At {_count(equal[0]['samples'])} env steps, the Koopman model's samples, "
+                f"{best_rl['agent']} was at {_cm(equal[0]['rl_final_error_m_iqm'])} cm."
+            )
+        sentences.append(sentence)
+    if not sentences:
+        return []
+    return [
+        "",
+        "## Where the RL baselines stand",
+        "",
+        "Generated from the table above (IQM final errors; samples: RL env steps per run, "
+        "Koopman-MPC identification samples).",
+        "",
+        *sentences,
+    ]
 
 
 def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:

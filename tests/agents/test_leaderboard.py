@@ -367,3 +367,35 @@ def test_the_configuration_table_names_every_file_a_rows_seeds_were_read_from() 
     [row] = [line for line in _configurations(runs) if line.startswith("| U |")]
     assert row.startswith("| U | ppo | `mine.yml`, `ppo_native8.yml` | `")
     assert row.endswith("| 2 |")
+
+
+def test_the_standing_section_compares_the_best_rl_and_koopman_rows_in_numbers() -> None:
+    from agents.experiments.report import _standing
+
+    def row(agent: str, error_m: float, samples: int, kind: str, runs: int = 1) -> dict:
+        return {
+            "task": "C", "agent": agent, "runs": runs, "final_error_m_iqm": error_m,
+            "training_samples": samples, "training_samples_kind": kind,
+        }  # fmt: skip
+
+    document = {
+        "rows": [
+            row("koopman-mpc", 0.097, 60_000, "identification samples"),
+            row("koopman-mpc-strain", 0.0002, 20_000, "identification samples"),
+            row("ppo", 0.0053, 1_000_000, "env steps", runs=5),
+            row("sac", 0.018, 300_000, "env steps"),
+            row("zero", 0.46, 0, "none"),
+        ],
+        "equal_samples": [
+            {"task": "C", "koopman_agent": "koopman-mpc-strain", "rl_agent": "ppo",
+             "samples": 20_000, "rl_final_error_m_iqm": 0.3518},
+        ],  # fmt: skip
+    }
+    [sentence] = [line for line in _standing(document) if line.startswith("- **C**")]
+    assert "ppo (5 seeds), ends at 0.53 cm after 1.00M env steps, below 2 cm" in sentence
+    assert "koopman-mpc-strain, ends at 0.02 cm from 20.0k" in sentence
+    assert "26.5x Koopman-MPC's, with 50x the samples" in sentence
+    assert "At 20.0k env steps, the Koopman model's samples, ppo was at 35.18 cm." in sentence
+    # a task without both kinds of agent has no sentence
+    document["rows"] = [r for r in document["rows"] if r["agent"] != "ppo" and r["agent"] != "sac"]
+    assert _standing(document) == []

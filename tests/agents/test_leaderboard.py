@@ -387,8 +387,13 @@ def test_the_standing_section_compares_the_best_rl_and_koopman_rows_in_numbers()
             row("zero", 0.46, 0, "none"),
         ],
         "equal_samples": [
-            {"task": "C", "koopman_agent": "koopman-mpc-strain", "rl_agent": "ppo",
-             "samples": 20_000, "rl_final_error_m_iqm": 0.3518},
+            {
+                "task": "C",
+                "koopman_agent": "koopman-mpc-strain",
+                "rl_agent": "ppo",
+                "samples": 20_000,
+                "rl_final_error_m_iqm": 0.3518,
+            },
         ],  # fmt: skip
     }
     [sentence] = [line for line in _standing(document) if line.startswith("- **C**")]

@@ -409,6 +409,8 @@ def run_leaderboard(
     if plots:
         plot_final_errors(rows, runs, out / "final_error.png")
         plot_learning_curves(runs, out / "learning_curves.png")
+        for algo in dict.fromkeys(run.agent for run in runs if run.learning_curve):
+            plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
         plot_final_shapes(runs, out / "final_shapes.png")
     return document
 

@@ -130,7 +130,8 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "",
         "Figures: `final_error.png` (IQM and 95 % CI per task and agent), "
         "`learning_curves.png` (RL evaluation error vs env steps, Koopman-MPC's result "
-        "and sample count marked), `final_shapes.png` (final tracking points on C, S, U).",
+        "and sample count marked; `learning_curves_<algo>.png`: one algorithm each), "
+        "`final_shapes.png` (final tracking points on C, S, U).",
         "",
     ]
     return "\n".join(lines)
@@ -253,17 +254,18 @@ def _pyplot() -> Any:
     return plt
 
 
-def _plain_log_ticks(axis: Any, label: Any = "{:g}".format) -> None:
+def _plain_log_ticks(axis: Any, label: Any = "{:g}".format, minor_labels: bool = True) -> None:
     """Log-scale tick labels as plain numbers (0.5, 2, 30 or ``label(value)``), not
-    powers of ten; minor ticks are labelled at 2 and 5 times a power of ten."""
-    from matplotlib.ticker import FuncFormatter
+    powers of ten; minor ticks are labelled at 2 and 5 times a power of ten unless
+    ``minor_labels`` is False."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
 
     def minor(value: float, _: Any) -> str:
         mantissa = value / 10 ** np.floor(np.log10(value)) if value > 0 else 0.0
         return label(value) if round(mantissa) in (2, 5) else ""
 
     axis.set_major_formatter(FuncFormatter(lambda value, _: label(value)))
-    axis.set_minor_formatter(FuncFormatter(minor))
+    axis.set_minor_formatter(FuncFormatter(minor) if minor_labels else NullFormatter())
 
 
 def plot_final_errors(
@@ -306,27 +308,42 @@ def plot_final_errors(
     _save_figure(figure, path)
 
 
-def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
-    """RL evaluation error vs env steps per task and algorithm (one line per seed);
-    Koopman-MPC's final error (dashed)
-    and its identification sample count (dotted, star) marked on the same axes."""
+def _median_curve(runs: Sequence[AgentRun]) -> tuple[list[int], list[float]]:
+    """The seeds' median final error (cm) at every env-step count all of them evaluated."""
+    common = set.intersection(*({p["env_steps"] for p in run.learning_curve} for run in runs))
+    steps = sorted(common)
+    by_run = [{p["env_steps"]: p["final_error_m"] for p in run.learning_curve} for run in runs]
+    errors = [float(np.median([curve[s] for curve in by_run])) * 100 for s in steps]
+    return steps, errors
+
+
+def plot_learning_curves(
+    runs: Sequence[AgentRun], path: Path, algos: Sequence[str] | None = None
+) -> None:
+    """RL evaluation error vs env steps per task: each seed a thin line, the seeds'
+    median a thick one (``algos``: only these algorithms; default every one), with
+    Koopman-MPC's final error (dashed) and identification sample count (dotted, star)
+    and the zero action's error (dash-dot) on the same axes."""
     plt = _pyplot()
     tasks = list(dict.fromkeys(run.task for run in runs))
     figure, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 4.0), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
-        learners = [r for r in runs if r.task == task and r.learning_curve]
+        learners = [
+            r for r in runs
+            if r.task == task and r.learning_curve and (algos is None or r.agent in algos)
+        ]  # fmt: skip
         for algo in dict.fromkeys(r.agent for r in learners):
-            for k, run in enumerate(r for r in learners if r.agent == algo):
+            seeds = [r for r in learners if r.agent == algo]
+            for run in seeds:
                 steps = [p["env_steps"] for p in run.learning_curve]
                 errors = [p["final_error_m"] * 100 for p in run.learning_curve]
-                axis.plot(
-                    steps,
-                    errors,
-                    color=_colour(algo),
-                    alpha=0.7,
-                    marker=".",
-                    label=f"{algo.upper()} (per seed)" if k == 0 else None,
-                )
+                axis.plot(steps, errors, color=_colour(algo), alpha=0.3, lw=0.8)
+            axis.plot(
+                *_median_curve(seeds),
+                color=_colour(algo),
+                lw=2,
+                label=f"{algo.upper()}: median of seeds (thin: each seed)",
+            )
         koopman_runs = (r for r in runs if r.task == task and r.agent.startswith("koopman"))
         for run in koopman_runs:
             error = run.final_error_m * 100
@@ -349,13 +366,19 @@ def plot_learning_curves(runs: Sequence[AgentRun], path: Path) -> None:
         axis.set_xscale("log")
         axis.set_yscale("log")
         _plain_log_ticks(axis.yaxis)
-        _plain_log_ticks(axis.xaxis, lambda value: _count(int(round(value))))
+        _plain_log_ticks(axis.xaxis, lambda value: _count(int(round(value))), minor_labels=False)
         axis.set_xlabel("training samples (env steps)")
         axis.set_title(task)
     axes[0][0].set_ylabel("final tracking error (cm)")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
-    figure.subplots_adjust(bottom=0.27, wspace=0.3)
+    legend: dict[str, Any] = {}
+    for axis in axes[0]:
+        for handle, label in zip(*axis.get_legend_handles_labels(), strict=True):
+            legend.setdefault(label, handle)
+    figure.legend(
+        list(legend.values()), list(legend), loc="lower center", ncol=3, fontsize=8,
+        frameon=False,
+    )  # fmt: skip
+    figure.subplots_adjust(bottom=0.32, wspace=0.3)
     _save_figure(figure, path)
 
 

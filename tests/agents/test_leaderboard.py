@@ -341,6 +341,10 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     markdown = (tmp_path / "board" / "leaderboard.md").read_text()
     assert "| C | sac |" in markdown and "SAC 64 env steps per run" in markdown
     assert "## RL configurations" in markdown and "| C | sac | `sac.yml` |" in markdown
+    for algo in ("ppo", "sac"):  # one learning-curve figure per algorithm, too
+        assert (tmp_path / "board" / f"learning_curves_{algo}.png").read_bytes()[:4] == PNG_MAGIC[
+            :4
+        ]
     with pytest.raises(ValueError, match="a sac run, listed as ppo"):
         run_leaderboard(tmp_path / "b", None, {"ppo": {"C": [sac_run]}}, tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
@@ -404,3 +408,17 @@ def test_the_standing_section_compares_the_best_rl_and_koopman_rows_in_numbers()
     # a task without both kinds of agent has no sentence
     document["rows"] = [r for r in document["rows"] if r["agent"] != "ppo" and r["agent"] != "sac"]
     assert _standing(document) == []
+
+
+def test_the_median_learning_curve_is_taken_where_every_seed_was_evaluated() -> None:
+    from types import SimpleNamespace
+
+    from agents.experiments.report import _median_curve
+
+    def run(points: dict[int, float]) -> SimpleNamespace:
+        curve = [{"env_steps": s, "final_error_m": e} for s, e in points.items()]
+        return SimpleNamespace(learning_curve=curve)
+
+    seeds = [run({10: 0.5, 20: 0.1, 30: 0.02}), run({10: 0.3, 20: 0.2}), run({10: 0.1, 20: 0.4})]
+    steps, errors_cm = _median_curve(seeds)
+    assert steps == [10, 20] and errors_cm == pytest.approx([30.0, 20.0])

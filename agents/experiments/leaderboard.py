@@ -52,7 +52,8 @@ from agents.experiments.statistics import (
 )
 from agents.koopman.lifts import LIFTS, lift_of
 from agents.registry import make_agent
-from agents.rl.hyperparams import ALGORITHMS
+from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
+from agents.rl.run import read_run
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tasks import BENCHMARK_TASKS
@@ -198,23 +199,39 @@ def _evaluate_rl_run(
         hyperparams_file=Path(config["hyperparams_path"]).name
         if config.get("hyperparams_path")
         else None,
+        n_envs=config.get("n_envs"),
     )
 
 
-def _check_one_configuration(runs: Sequence[AgentRun]) -> None:
-    """Refuse a leaderboard row whose seeds trained with different hyperparameters:
-    its spread would mix configurations with seeds."""
-    groups: dict[tuple[str, str], list[AgentRun]] = {}
-    for run in runs:
-        if run.hyperparams is not None:
-            groups.setdefault((run.agent, run.task), []).append(run)
-    for (agent, task), group in groups.items():
-        if any(run.hyperparams != group[0].hyperparams for run in group[1:]):
-            files = ", ".join(f"{run.source} ({run.hyperparams_file})" for run in group)
-            raise ValueError(
-                f"the {agent} runs on {task} trained with different hyperparameters ({files}); "
-                "rank each configuration from its own --rl-root"
-            )
+def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> None:
+    """Refuse, from the runs' ``run.json`` alone and before any evaluation, an RL run
+    that has not finished (``status`` other than complete: a resume in progress or
+    killed) and a leaderboard row whose seeds trained with different hyperparameters or
+    numbers of arms (its spread would mix configurations with seeds; PPO's ``n_steps``
+    and an off-policy ``gradient_steps`` mean what they say at one ``n_envs`` only)."""
+    for algo, by_task in rl_dirs.items():
+        for task, directories in by_task.items():
+            configurations: dict[str, list[str]] = {}
+            for directory in directories:
+                info = read_run(directory)
+                status = info.get("status", "complete")  # legacy records: finished runs
+                if status != "complete":
+                    raise ValueError(
+                        f"{directory}: the {algo} run on {task} is {status!r}, not complete; "
+                        "finish it (softarm train ... --resume) or move it out of the root"
+                    )
+                config = info.get("config") or {}
+                if config.get("hyperparams") is None:
+                    continue
+                digest = hyperparams_digest(config["hyperparams"])[:12]
+                key = f"{digest} x {config.get('n_envs')} arms"
+                configurations.setdefault(key, []).append(str(directory))
+            if len(configurations) > 1:
+                listed = "; ".join(f"{key}: {', '.join(d)}" for key, d in configurations.items())
+                raise ValueError(
+                    f"the {algo} runs on {task} trained with different hyperparameters or arms "
+                    f"({listed}); rank each configuration from its own --rl-root"
+                )
 
 
 def train_missing_runs(
@@ -331,6 +348,7 @@ def run_leaderboard(
         models = [Path(koopman_model)]
     else:
         models = [Path(m) for m in koopman_model]
+    check_rl_runs(rl_dirs)
     start = time.perf_counter()
     runs: list[AgentRun] = []
     jobs = [
@@ -350,7 +368,6 @@ def run_leaderboard(
         futures = [executor.submit(_evaluate_task, *job, random_seed, adaptive) for job in jobs]
         for future in futures:
             runs += future.result()
-    _check_one_configuration(runs)
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:
@@ -409,7 +426,11 @@ def run_leaderboard(
     if plots:
         plot_final_errors(rows, runs, out / "final_error.png")
         plot_learning_curves(runs, out / "learning_curves.png")
-        for algo in dict.fromkeys(run.agent for run in runs if run.learning_curve):
+        learners = list(dict.fromkeys(run.agent for run in runs if run.learning_curve))
+        for stale in out.glob("learning_curves_*.png"):  # an algorithm no longer ranked
+            if stale.stem.removeprefix("learning_curves_") not in learners:
+                stale.unlink()
+        for algo in learners:
             plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
         plot_final_shapes(runs, out / "final_shapes.png")
     return document

@@ -156,26 +156,28 @@ def _standing(document: Mapping[str, Any]) -> list[str]:
         best_rl = min(rl, key=lambda r: r["final_error_m_iqm"])
         best_k = min(koopman, key=lambda r: r["final_error_m_iqm"])
         rl_m, k_m = best_rl["final_error_m_iqm"], best_k["final_error_m_iqm"]
-        ratio = f"{rl_m / k_m:.3g}x" if k_m > 0 else "infinitely"
-        samples = best_rl["training_samples"] / max(best_k["training_samples"] or 1, 1)
+        rl_n, k_n = best_rl["training_samples"], best_k["training_samples"]
         sentence = (
             f"- **{task}**: the best RL row, {best_rl['agent']} ({best_rl['runs']} seed"
             f"{'s' if best_rl['runs'] != 1 else ''}), ends at {_cm(rl_m)} cm after "
-            f"{_count(best_rl['training_samples'])} env steps, "
-            f"{'below' if rl_m < GOAL_M else 'not below'} 2 cm; the best Koopman-MPC, "
-            f"{best_k['agent']}, ends at {_cm3(k_m)} cm from "
-            f"{_count(best_k['training_samples'])} identification samples. RL's error is "
-            f"{ratio} Koopman-MPC's, with {samples:.3g}x the samples."
+            f"{_count(rl_n)} env steps, {'below' if rl_m < GOAL_M else 'not below'} "
+            f"{GOAL_M * 100:g} cm; the best Koopman-MPC, {best_k['agent']}, ends at "
+            f"{_cm3(k_m)} cm from {_count(k_n)} identification samples."
         )
+        if k_m > 0:
+            sentence += f" RL's error is {rl_m / k_m:.3g}x Koopman-MPC's"
+            sentence += f", with {rl_n / k_n:.3g}x the samples." if rl_n and k_n else "."
         equal = [
             e for e in document.get("equal_samples", [])
             if e["task"] == task and e["koopman_agent"] == best_k["agent"]
             and e["rl_agent"] == best_rl["agent"]
         ]  # fmt: skip
         if equal:
+            steps = ", ".join(_count(s) for s in equal[0]["rl_env_steps"])
             sentence += (
-                f" At {_count(equal[0]['samples'])} env steps, the Koopman model's samples, "
-                f"{best_rl['agent']} was at {_cm(equal[0]['rl_final_error_m_iqm'])} cm."
+                f" At the Koopman model's {_count(equal[0]['samples'])} samples, "
+                f"{best_rl['agent']} was at {_cm(equal[0]['rl_final_error_m_iqm'])} cm "
+                f"(its evaluation nearest to them: {steps} env steps)."
             )
         sentences.append(sentence)
     if not sentences:
@@ -192,34 +194,40 @@ def _standing(document: Mapping[str, Any]) -> list[str]:
 
 
 def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The RL rows' hyperparameters: the files they were read from and a hash of the
-    resolved values (every seed of a row shares them; the leaderboard checks)."""
-    files: dict[tuple[str, str], set[str]] = {}
-    digests: dict[tuple[str, str], str] = {}
+    """The RL rows' configurations: the files their hyperparameters were read from, a
+    hash of the resolved values and the number of training arms (each a set over the
+    row's seeds: the leaderboard refuses a row whose seeds differ, and a document
+    rebuilt from JSON shows every value rather than one)."""
+    rows: dict[tuple[str, str], dict[str, set[str]]] = {}
     counts: dict[tuple[str, str], int] = {}
     for run in runs:
         if run.get("hyperparams") is None:
             continue
         key = (run["task"], run["agent"])
-        files.setdefault(key, set()).add(run.get("hyperparams_file") or "-")
-        digests[key] = hyperparams_digest(run["hyperparams"])[:12]
+        row = rows.setdefault(key, {"files": set(), "digests": set(), "arms": set()})
+        row["files"].add(run.get("hyperparams_file") or "-")
+        row["digests"].add(hyperparams_digest(run["hyperparams"])[:12])
+        row["arms"].add(str(run.get("n_envs") or "-"))
         counts[key] = counts.get(key, 0) + 1
-    if not digests:
+    if not rows:
         return []
     lines = [
         "",
         "## RL configurations",
         "",
-        "The hyperparameter files of each RL row and a hash of its resolved values "
-        "(`run.json`'s `config.hyperparams`, the same for every seed of the row, "
-        "whichever file its seeds were read from).",
+        "The hyperparameter files of each RL row, a hash of its resolved values "
+        "(`run.json`'s `config.hyperparams`) and its number of training arms, the same "
+        "for every seed of the row whichever file its seeds were read from.",
         "",
-        "| task | agent | hyperparameter file | sha256 (12) | runs |",
-        "|---|---|---|---|---:|",
+        "| task | agent | hyperparameter file | sha256 (12) | arms | runs |",
+        "|---|---|---|---|---:|---:|",
     ]
-    for key, digest in digests.items():
-        names = ", ".join(f"`{name}`" for name in sorted(files[key]))
-        lines.append(f"| {key[0]} | {key[1]} | {names} | `{digest}` | {counts[key]} |")
+    for (task, agent), row in rows.items():
+        files, digests, arms = (", ".join(f"`{v}`" for v in sorted(row[k])) for k in row)
+        lines.append(
+            f"| {task} | {agent} | {files} | {digests} | {arms.replace('`', '')} | "
+            f"{counts[(task, agent)]} |"
+        )
     return lines
 
 
@@ -268,6 +276,10 @@ def _plain_log_ticks(axis: Any, label: Any = "{:g}".format, minor_labels: bool =
     axis.set_minor_formatter(FuncFormatter(minor) if minor_labels else NullFormatter())
 
 
+LOG_FLOOR_CM = 1e-3
+"""Errors below this are drawn at it on the log-scale figures (an exact 0 would vanish)."""
+
+
 def plot_final_errors(
     rows: Sequence[Mapping[str, Any]], runs: Sequence[AgentRun], path: Path
 ) -> None:
@@ -285,8 +297,10 @@ def plot_final_errors(
                 continue
             row = match[0]
             x = i + (j - (len(agents) - 1) / 2) * width
-            iqm = row["final_error_m_iqm"] * 100
-            low, high = row["final_error_m_ci_low"] * 100, row["final_error_m_ci_high"] * 100
+            iqm, low, high = (
+                max(row[key] * 100, LOG_FLOOR_CM)
+                for key in ("final_error_m_iqm", "final_error_m_ci_low", "final_error_m_ci_high")
+            )
             axis.bar(
                 x,
                 iqm,
@@ -296,7 +310,11 @@ def plot_final_errors(
             )
             labelled.add(agent)
             axis.errorbar(x, iqm, [[iqm - low], [high - iqm]], color="black", capsize=3, lw=1)
-            values = [r.final_error_m * 100 for r in runs if r.task == task and r.agent == agent]
+            values = [
+                max(r.final_error_m * 100, LOG_FLOOR_CM)
+                for r in runs
+                if r.task == task and r.agent == agent
+            ]
             axis.scatter([x] * len(values), values, s=8, color="black", zorder=3)
     axis.set_xticks(range(len(tasks)), tasks)
     axis.set_yscale("log")
@@ -309,12 +327,19 @@ def plot_final_errors(
 
 
 def _median_curve(runs: Sequence[AgentRun]) -> tuple[list[int], list[float]]:
-    """The seeds' median final error (cm) at every env-step count all of them evaluated."""
-    common = set.intersection(*({p["env_steps"] for p in run.learning_curve} for run in runs))
-    steps = sorted(common)
-    by_run = [{p["env_steps"]: p["final_error_m"] for p in run.learning_curve} for run in runs]
-    errors = [float(np.median([curve[s] for curve in by_run])) * 100 for s in steps]
-    return steps, errors
+    """The seeds' median final error (cm) over the env steps where any seed evaluated,
+    within the range every seed covers; a seed is interpolated linearly between its own
+    evaluations (a resumed seed evaluates at steps shifted from the others')."""
+    curves = [
+        (np.array([p["env_steps"] for p in run.learning_curve], dtype=float),
+         np.array([p["final_error_m"] for p in run.learning_curve], dtype=float))
+        for run in runs
+    ]  # fmt: skip
+    low, high = max(s.min() for s, _ in curves), min(s.max() for s, _ in curves)
+    grid = np.unique(np.concatenate([s for s, _ in curves]))
+    grid = grid[(grid >= low) & (grid <= high)]
+    errors = np.median([np.interp(grid, s, e) for s, e in curves], axis=0) * 100
+    return [int(s) for s in grid], [float(e) for e in errors]
 
 
 def plot_learning_curves(
@@ -325,28 +350,29 @@ def plot_learning_curves(
     Koopman-MPC's final error (dashed) and identification sample count (dotted, star)
     and the zero action's error (dash-dot) on the same axes."""
     plt = _pyplot()
-    tasks = list(dict.fromkeys(run.task for run in runs))
+    learning = [r for r in runs if r.learning_curve and (algos is None or r.agent in algos)]
+    tasks = list(dict.fromkeys(run.task for run in (runs if algos is None else learning)))
     figure, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 4.0), squeeze=False)
     for axis, task in zip(axes[0], tasks, strict=True):
-        learners = [
-            r for r in runs
-            if r.task == task and r.learning_curve and (algos is None or r.agent in algos)
-        ]  # fmt: skip
+        learners = [r for r in learning if r.task == task]
         for algo in dict.fromkeys(r.agent for r in learners):
             seeds = [r for r in learners if r.agent == algo]
             for run in seeds:
                 steps = [p["env_steps"] for p in run.learning_curve]
                 errors = [p["final_error_m"] * 100 for p in run.learning_curve]
                 axis.plot(steps, errors, color=_colour(algo), alpha=0.3, lw=0.8)
+            steps, errors = _median_curve(seeds)
             axis.plot(
-                *_median_curve(seeds),
+                steps,
+                errors,
                 color=_colour(algo),
                 lw=2,
+                marker="o" if len(steps) == 1 else None,
                 label=f"{algo.upper()}: median of seeds (thin: each seed)",
             )
         koopman_runs = (r for r in runs if r.task == task and r.agent.startswith("koopman"))
         for run in koopman_runs:
-            error = run.final_error_m * 100
+            error = max(run.final_error_m * 100, LOG_FLOOR_CM)
             colour, name = _colour(run.agent), run.agent.replace("koopman-mpc", "Koopman-MPC")
             axis.axhline(error, color=colour, ls="--", lw=1, label=f"{name} final error")
             if run.training_samples:

@@ -122,6 +122,8 @@ class AgentRun:
     """An RL run's resolved hyperparameters (``run.json``'s ``config.hyperparams``)."""
     hyperparams_file: str | None = None
     """The name of the file they were read from."""
+    n_envs: int | None = None
+    """An RL run's number of training arms (``run.json``'s ``config.n_envs``)."""
 
     @property
     def final_error_m(self) -> float:
@@ -141,6 +143,7 @@ class AgentRun:
             "learning_curve": self.learning_curve,
             "hyperparams": self.hyperparams,
             "hyperparams_file": self.hyperparams_file,
+            "n_envs": self.n_envs,
             "episodes": [
                 {k: v for k, v in r.to_dict().items() if k != "errors_m"} for r in self.records
             ],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -330,6 +331,9 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
         env_kwargs=ENV_KWARGS, progress_bar=False, eval_freq=32,
     )  # fmt: skip
     rl_dirs = {"ppo": {"C": [ppo_run]}, "sac": {"C": [sac_run]}}
+    (tmp_path / "board").mkdir()
+    stale = tmp_path / "board" / "learning_curves_td3.png"  # from an earlier leaderboard
+    stale.write_bytes(PNG_MAGIC)
     document = run_leaderboard(
         tmp_path / "board", koopman_path, rl_dirs, tasks=("C",), env_kwargs=ENV_KWARGS,
         n_bootstrap=50, adaptive=False,
@@ -341,6 +345,7 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     markdown = (tmp_path / "board" / "leaderboard.md").read_text()
     assert "| C | sac |" in markdown and "SAC 64 env steps per run" in markdown
     assert "## RL configurations" in markdown and "| C | sac | `sac.yml` |" in markdown
+    assert not stale.exists()  # no figure of an algorithm this leaderboard does not rank
     for algo in ("ppo", "sac"):  # one learning-curve figure per algorithm, too
         assert (tmp_path / "board" / f"learning_curves_{algo}.png").read_bytes()[:4] == PNG_MAGIC[
             :4
@@ -357,6 +362,22 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     with pytest.raises(ValueError, match="sac runs on C trained with different hyperparameters"):
         run_leaderboard(tmp_path / "c", None, {"sac": {"C": [sac_run, other]}}, tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
+    # ... nor does one with the same values on another number of arms, and an unfinished
+    # run is refused: both from run.json, before anything is evaluated
+    for name, edit, message in [
+        ("arms", {"config": {"n_envs": 2}}, "different hyperparameters or arms"),
+        ("running", {"status": "running"}, "is 'running', not complete"),
+    ]:
+        copy = tmp_path / "sac" / "C" / name
+        shutil.copytree(sac_run, copy)
+        record = json.loads((copy / "run.json").read_text())
+        record["config"].update(edit.get("config", {}))
+        record.update({k: v for k, v in edit.items() if k != "config"})
+        (copy / "run.json").write_text(json.dumps(record))
+        with pytest.raises(ValueError, match=message):
+            run_leaderboard(tmp_path / name, None, {"sac": {"C": [sac_run, copy]}},
+                            tasks=("C",), env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
+        assert not (tmp_path / name).exists()
 
 
 def test_the_configuration_table_names_every_file_a_rows_seeds_were_read_from() -> None:
@@ -364,13 +385,25 @@ def test_the_configuration_table_names_every_file_a_rows_seeds_were_read_from() 
 
     values = {"n_steps": 512, "gamma": 0.95}
     runs = [
-        {"task": "U", "agent": "ppo", "hyperparams": values, "hyperparams_file": "ppo_native8.yml"},
-        {"task": "U", "agent": "ppo", "hyperparams": dict(values), "hyperparams_file": "mine.yml"},
+        {
+            "task": "U",
+            "agent": "ppo",
+            "hyperparams": values,
+            "hyperparams_file": "ppo_native8.yml",
+            "n_envs": 8,
+        },
+        {
+            "task": "U",
+            "agent": "ppo",
+            "hyperparams": dict(values),
+            "hyperparams_file": "mine.yml",
+            "n_envs": 8,
+        },
         {"task": "U", "agent": "zero", "hyperparams": None},
     ]
     [row] = [line for line in _configurations(runs) if line.startswith("| U |")]
     assert row.startswith("| U | ppo | `mine.yml`, `ppo_native8.yml` | `")
-    assert row.endswith("| 2 |")
+    assert row.endswith("| 8 | 2 |")
 
 
 def test_the_standing_section_compares_the_best_rl_and_koopman_rows_in_numbers() -> None:
@@ -397,20 +430,29 @@ def test_the_standing_section_compares_the_best_rl_and_koopman_rows_in_numbers()
                 "rl_agent": "ppo",
                 "samples": 20_000,
                 "rl_final_error_m_iqm": 0.3518,
+                "rl_env_steps": [19_968],
             },
-        ],  # fmt: skip
+        ],
     }
     [sentence] = [line for line in _standing(document) if line.startswith("- **C**")]
     assert "ppo (5 seeds), ends at 0.53 cm after 1.00M env steps, below 2 cm" in sentence
     assert "koopman-mpc-strain, ends at 0.02 cm from 20.0k" in sentence
     assert "26.5x Koopman-MPC's, with 50x the samples" in sentence
-    assert "At 20.0k env steps, the Koopman model's samples, ppo was at 35.18 cm." in sentence
+    assert "20.0k samples, ppo was at 35.18 cm (its evaluation nearest to them: 20.0k" in sentence
+    # no ratio is invented from a missing sample count or a zero error
+    document["rows"][2]["training_samples"] = None
+    [sentence] = [line for line in _standing(document) if line.startswith("- **C**")]
+    assert "after n/a env steps" in sentence and "26.5x Koopman-MPC's." in sentence
+    document["rows"][1]["final_error_m_iqm"] = 0.0
+    [sentence] = [line for line in _standing(document) if line.startswith("- **C**")]
+    assert "ends at 0 cm from 20.0k identification samples." in sentence
+    assert "Koopman-MPC's" not in sentence
     # a task without both kinds of agent has no sentence
     document["rows"] = [r for r in document["rows"] if r["agent"] != "ppo" and r["agent"] != "sac"]
     assert _standing(document) == []
 
 
-def test_the_median_learning_curve_is_taken_where_every_seed_was_evaluated() -> None:
+def test_the_median_learning_curve_covers_the_steps_every_seed_reached() -> None:
     from types import SimpleNamespace
 
     from agents.experiments.report import _median_curve
@@ -422,3 +464,7 @@ def test_the_median_learning_curve_is_taken_where_every_seed_was_evaluated() -> 
     seeds = [run({10: 0.5, 20: 0.1, 30: 0.02}), run({10: 0.3, 20: 0.2}), run({10: 0.1, 20: 0.4})]
     steps, errors_cm = _median_curve(seeds)
     assert steps == [10, 20] and errors_cm == pytest.approx([30.0, 20.0])
+    # a resumed seed evaluates at shifted steps: it is interpolated, the median kept
+    shifted = [run({10: 0.5, 20: 0.1}), run({5: 0.4, 15: 0.2, 25: 0.0})]
+    steps, errors_cm = _median_curve(shifted)
+    assert steps == [10, 15, 20] and errors_cm == pytest.approx([40.0, 25.0, 10.0])

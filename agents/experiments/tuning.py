@@ -12,10 +12,13 @@ Each trial is a real training run (:func:`agents.rl.training.train_rl`) in
   trial whose running score (the same smoothed error) is worse than the median of the
   earlier trials at the same env step, from half the budget on.
 - **Resumable.** The study lives in ``out/study.db`` (SQLite), one study per folder,
-  continued only with the same settings. Call :func:`tune` again with the same ``out``
-  to continue it: a trial whose process was killed (no heartbeat for
-  :data:`HEARTBEAT_GRACE_S`) is then marked failed and retried once with its
-  parameters, and an interrupted baseline is queued again. Trials run one at a time.
+  continued only with the same settings, which are checked before anything is
+  recorded. Call :func:`tune` again with the same ``out`` to continue it: a trial
+  whose process is gone is marked failed and queued again with its parameters (the
+  baseline too). A process on this host is known gone from ``out/tune.lock`` (pid and
+  host; a second live ``tune`` on the folder is refused); one on another host from its
+  heartbeat, silent for :data:`HEARTBEAT_GRACE_S`. A trial stopped by Ctrl-C is queued
+  again the same way. Trials run one at a time.
 - **Outputs** (rewritten atomically after each trial): ``tuning.json`` (every trial:
   params, state, score, wall-clock), ``tuning.md`` (the table), ``tuning.png`` (every
   trial's learning curve) and ``best.yml``, an RL Zoo style hyperparameter file (the
@@ -35,6 +38,8 @@ import dataclasses
 import inspect
 import json
 import math
+import os
+import socket
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -44,14 +49,13 @@ from typing import Any
 import yaml
 
 from agents.rl.hyperparams import (
-    ALGORITHMS,
-    TASKS,
     hyperparams_digest,
     load_hyperparams,
     resolve_hyperparams,
 )
 from agents.rl.hyperparams import hyperparams_path as shipped_hyperparams_path
 from agents.rl.run import REPLAY_BUFFER_FILE, read_run
+from soft_shape_envs import MAX_EPISODE_STEPS
 from soft_shape_envs.provenance import atomic_write_text, git_commit, json_ready, write_json
 
 STUDY_FILE = "study.db"
@@ -162,11 +166,17 @@ def hyperparams_of(algo: str, params: Mapping[str, Any]) -> dict[str, Any]:
     return overrides
 
 
-def baseline_params(algo: str, hyperparams: Mapping[str, Any], target: str) -> dict[str, Any]:
+def baseline_params(
+    algo: str,
+    hyperparams: Mapping[str, Any],
+    target: str,
+    space: Mapping[str, Distribution] | None = None,
+) -> dict[str, Any]:
     """The search-space params of the configuration ``hyperparams`` (a resolved task
-    entry of ``target``), leaving out the keys whose value falls outside the space."""
+    entry of ``target``), leaving out the keys whose value falls outside the space
+    (``space``; default :func:`search_space` of ``algo`` on ``target``)."""
     params: dict[str, Any] = {}
-    for key, distribution in search_space(algo, target).items():
+    for key, distribution in (space or search_space(algo, target)).items():
         value: Any = hyperparams
         for part in key.split("."):
             value = value.get(part) if isinstance(value, Mapping) else None
@@ -201,6 +211,8 @@ HEARTBEAT_INTERVAL_S = 30
 HEARTBEAT_GRACE_S = 120
 """A running trial whose process has sent no heartbeat for this long (it was killed)
 is marked failed, and retried once, when the study is next continued."""
+LOCK_FILE = "tune.lock"
+"""The process running a folder's study (pid and host), removed when it stops."""
 TPE_STARTUP_TRIALS = 4
 """Random trials before TPE models the results (Optuna's default, 10, exceeds the
 handful of trials this search runs)."""
@@ -213,13 +225,19 @@ _RESERVED_OPTIONS = frozenset(
 """``train_rl`` options the tuner sets itself."""
 
 
-def search_space(algo: str, target: str) -> dict[str, Distribution]:
+def search_space(
+    algo: str, target: str, n_envs: int = 8, episode_steps: int = MAX_EPISODE_STEPS
+) -> dict[str, Distribution]:
     """The search space of ``algo`` on ``target``: :data:`SEARCH_SPACES`, with
-    ``learning_starts`` above one episode of every arm where HER relabels (the goal task
-    of SAC and TD3: HER samples finished episodes only)."""
+    ``learning_starts`` above one episode of every arm (``n_envs x episode_steps``)
+    where HER relabels (the goal task of SAC and TD3: HER samples finished episodes
+    only): 5000 and 10000 env steps when both exceed it, else 2 and 4 episodes of
+    every arm."""
     space = dict(SEARCH_SPACES[algo])
     if target == "random" and "learning_starts" in space:
-        space["learning_starts"] = Choice((5000, 10000))
+        episodes = n_envs * episode_steps
+        starts = (5000, 10000) if episodes < 5000 else (2 * episodes, 4 * episodes)
+        space["learning_starts"] = Choice(starts)
     return space
 
 
@@ -307,20 +325,24 @@ def tune(
             options; the message lists both).
     """
     optuna = _import_optuna()
-    from agents.rl.training import train_rl
+    from agents.rl.training import check_training_arguments, train_rl
 
-    if algo not in ALGORITHMS:
-        raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
-    if target not in TASKS:
-        raise ValueError(f"target must be one of {TASKS}, got {target!r}")
-    for name, value in (("n_trials", n_trials), ("timesteps", timesteps), ("n_envs", n_envs)):
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if not isinstance(n_trials, int) or isinstance(n_trials, bool) or n_trials < 1:
+        raise ValueError(f"n_trials must be a positive integer, got {n_trials!r}")
     if score_points < 1:
         raise ValueError(f"score_points must be >= 1, got {score_points}")
     reserved = sorted(_RESERVED_OPTIONS & set(train_options))
     if reserved:
         raise ValueError(f"tune sets {reserved} itself; leave them out of the training options")
+    # every trial's arguments are checked before the study records them as its identity:
+    # a typo must not leave a folder that the corrected call is refused
+    options = {**_training_defaults(train_rl), **train_options}
+    unknown = sorted(set(options) - set(inspect.signature(train_rl).parameters))
+    if unknown:
+        raise ValueError(f"unknown training options {unknown}; train_rl takes {sorted(options)}")
+    check_training_arguments(
+        algo, target, timesteps, n_envs, options["vector"], options["eval_freq"]
+    )
     out = Path(out_dir)
     copy = out / SEARCHED_FILE
     if hyperparams_path is None and copy.is_file():
@@ -340,7 +362,6 @@ def tune(
             f"not fit {algo} on {target} ({error}); another algorithm or task needs another "
             "folder"
         ) from error
-    options = {**_training_defaults(train_rl), **train_options}
     options["env_kwargs"] = dict(options.get("env_kwargs") or {})  # None is no kwargs
     identity = _identity(algo, target, timesteps, seed, n_envs, score_points, shipped, options)
     study = _open_study(optuna, out, identity, pruner)
@@ -350,13 +371,14 @@ def tune(
         study.set_user_attr("searched_around", source.name)
     path = copy
     report_info = {**identity, "searched_around": study.user_attrs.get("searched_around")}
-    space = search_space(algo, target)
+    episode_steps = int(options["env_kwargs"].get("max_episode_steps", MAX_EPISODE_STEPS))
+    space = search_space(algo, target, n_envs, episode_steps)
     queued = ("COMPLETE", "PRUNED", "WAITING", "RUNNING")
     if not any(
         t.user_attrs.get("baseline") and t.state.name in queued
         for t in study.get_trials(deepcopy=False)
     ):  # a new study, or one whose baseline was interrupted: (re)queue the baseline
-        baseline = baseline_params(algo, shipped, target)
+        baseline = baseline_params(algo, shipped, target, space)
         study.enqueue_trial(
             baseline, user_attrs={"baseline": True, "searched_keys": sorted(baseline)}
         )
@@ -407,16 +429,25 @@ def tune(
     start = time.perf_counter()
     done_before = len(finished())
     result = None
-    while len(finished()) < n_trials:
-        study.optimize(objective, n_trials=1, catch=())
-        result = _write_reports(study, out, algo, target, path, report_info)
-        done = len(finished())
-        if progress is not None:
-            ran = max(done - done_before, 1)
-            elapsed = time.perf_counter() - start
-            progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
-    # a study already at n_trials runs nothing: its reports are rewritten all the same
-    return result or _write_reports(study, out, algo, target, path, report_info)
+    try:
+        while len(finished()) < n_trials:
+            failed = {t.number for t in study.get_trials(deepcopy=False) if _failed(t)}
+            try:
+                study.optimize(objective, n_trials=1, catch=())
+            except KeyboardInterrupt:  # Optuna marks the trial failed: queue it again
+                stopped = study.get_trials(deepcopy=False)
+                _retry(study, [t for t in stopped if _failed(t) and t.number not in failed])
+                raise
+            result = _write_reports(study, out, algo, target, path, report_info)
+            done = len(finished())
+            if progress is not None:
+                ran = max(done - done_before, 1)
+                elapsed = time.perf_counter() - start
+                progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
+        # a study already at n_trials runs nothing: its reports are rewritten all the same
+        return result or _write_reports(study, out, algo, target, path, report_info)
+    finally:
+        (out / LOCK_FILE).unlink(missing_ok=True)
 
 
 def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any) -> Any:
@@ -447,11 +478,13 @@ def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any
             differ = sorted(k for k in identity if theirs[k] != identity[k])
             raise ValueError(
                 f"{out}: holds another study (differs in {differ}: {theirs}); this call is "
-                f"{dict(identity)}"
+                f"{dict(identity)}. Continue it with its settings, or give this search "
+                "another folder (or delete this one)"
             )
     else:
         for key, value in identity.items():
             study.set_user_attr(key, value)
+    _claim_folder(out, study)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(study)  # killed trials: failed, queued again
@@ -461,6 +494,55 @@ def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any
         n_startup_trials=PRUNE_STARTUP_TRIALS, n_warmup_steps=int(identity["timesteps"]) // 2
     )
     return study
+
+
+def _claim_folder(out: Path, study: Any) -> None:
+    """Record this process in ``out/tune.lock``; ``ValueError`` if a live process on
+    this host holds it. A lock left by a process that is gone makes its running trials
+    orphans, failed and queued again at once (without waiting for their heartbeat to go
+    stale, which covers a process on another host)."""
+    lock, host = out / LOCK_FILE, socket.gethostname()
+    if lock.is_file():
+        try:
+            holder = json.loads(lock.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            holder = {}
+        pid = holder.get("pid")
+        if holder.get("host") == host and isinstance(pid, int):
+            if _process_alive(pid):
+                raise ValueError(
+                    f"{out}: another softarm tune (pid {pid}) is running this study; wait "
+                    f"for it, or stop it and run this again"
+                )
+            orphans = [t for t in study.get_trials(deepcopy=False) if t.state.name == "RUNNING"]
+            _retry(study, orphans)
+    write_json(lock, {"pid": os.getpid(), "host": host})
+
+
+def _failed(trial: Any) -> bool:
+    return bool(trial.state.name == "FAIL")
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def _retry(study: Any, trials: Sequence[Any]) -> None:
+    """Mark ``trials`` failed and queue each again with its parameters (as Optuna's
+    heartbeat retry does), keeping whether it is the baseline and which keys it searches."""
+    from optuna.trial import TrialState
+
+    for trial in trials:
+        if trial.state == TrialState.RUNNING:
+            study._storage.set_trial_state_values(trial._trial_id, state=TrialState.FAIL)
+        kept = {k: v for k, v in trial.user_attrs.items() if k in ("baseline", "searched_keys")}
+        study.enqueue_trial(trial.params, user_attrs={**kept, "retry_of": trial.number})
 
 
 def _trial_record(trial: Any, algo: str) -> dict[str, Any]:
@@ -505,7 +587,8 @@ def _write_reports(
         default = document.get("default") or {}
         header = (
             f"# {algo.upper()} hyperparameters tuned on task {target} by `softarm tune` "
-            f"(Optuna, {len(trials)} trials of {identity['timesteps']} env steps, seed "
+            f"(Optuna, {sum(t['state'] in ('complete', 'pruned') for t in trials)} finished "
+            f"trials of {identity['timesteps']} env steps, seed "
             f"{identity['seed']}, {identity['n_envs']} arms).\n# Best: trial {best['number']}, "
             f"{100 * best['score_m']:.2f} cm (mean final error of the last "
             f"{identity['score_points']} evaluations). Searched around "
@@ -547,7 +630,8 @@ def _table(
         f"{identity['n_envs']} arms; score: mean final tracking error of the last "
         f"{identity['score_points']} evaluations (cm; a pruned trial shows its running "
         f"score in brackets). The (shipped) row is the configuration of "
-        f"{identity['searched_around']}; - marks a value left to that file.",
+        f"{identity['searched_around']}; - marks a value left to that file. Every trial "
+        f"trains with seed {identity['seed']}: the best is chosen on one training seed.",
         "",
         "| trial | state | score (cm) | env steps | wall-clock (s) | " + " | ".join(keys) + " |",
         "|---|---|---:|---:|---:|" + "---|" * len(keys),

@@ -67,6 +67,31 @@ def train_ppo(
     return train_rl("ppo", target, timesteps, seed, n_envs, out_dir, hyperparams_path, **options)
 
 
+def check_training_arguments(
+    algo: str,
+    target: str,
+    timesteps: int,
+    n_envs: int,
+    vector: str = "native",
+    eval_freq: int = 10_000,
+    checkpoint_freq: int = 50_000,
+) -> None:
+    """``ValueError`` naming the first of :func:`train_rl`'s arguments that is bad (the
+    tuner checks its trials' arguments with it before it opens a study)."""
+    if algo not in ALGORITHM_CLASSES:
+        raise ValueError(f"algo must be one of {tuple(ALGORITHM_CLASSES)}, got {algo!r}")
+    if target not in TASKS:
+        raise ValueError(f"target must be one of {TASKS}, got {target!r}")
+    if vector not in VECTOR_MODES:
+        raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")
+    for name, value in (("timesteps", timesteps), ("n_envs", n_envs)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    for name, value in (("eval_freq", eval_freq), ("checkpoint_freq", checkpoint_freq)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be a positive integer of env steps, got {value!r}")
+
+
 def train_rl(
     algo: str,
     target: str,
@@ -136,20 +161,9 @@ def train_rl(
     Returns:
         ``out_dir``.
     """
-    if algo not in ALGORITHM_CLASSES:
-        raise ValueError(f"algo must be one of {tuple(ALGORITHM_CLASSES)}, got {algo!r}")
+    check_training_arguments(algo, target, timesteps, n_envs, vector, eval_freq, checkpoint_freq)
     if hyperparams_path is None:
         hyperparams_path = hyperparams_path_of(algo)
-    if target not in TASKS:
-        raise ValueError(f"target must be one of {TASKS}, got {target!r}")
-    if vector not in VECTOR_MODES:
-        raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")
-    for name, value in (("timesteps", timesteps), ("n_envs", n_envs)):
-        if not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    for name, value in (("eval_freq", eval_freq), ("checkpoint_freq", checkpoint_freq)):
-        if value < 1:
-            raise ValueError(f"{name} must be >= 1 env steps, got {value}")
     out = Path(out_dir)
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: resume continues the run")

@@ -174,9 +174,78 @@ def test_a_killed_trial_is_retried_with_its_parameters(
     assert result.trials[2]["params"]["learning_rate"] == stale.params["learning_rate"]
 
 
+def test_an_orphan_of_a_dead_process_is_retried_at_once_and_a_live_one_refused(
+    tmp_path: Path, tiny_hyperparams: Path
+) -> None:
+    """A lock left by a process that is gone: its running trial is retried without
+    waiting for the heartbeat grace; a lock held by a live process refuses the call."""
+    import os
+    import socket
+    import subprocess
+
+    import optuna
+
+    out = tmp_path / "orphan"
+    options = {"n_envs": 1, "hyperparams_path": tiny_hyperparams, "eval_freq": 32}
+    options["env_kwargs"] = ENV_KWARGS
+    tune("ppo", "C", out, 1, 64, **options)  # type: ignore[arg-type]
+    assert not (out / "tune.lock").exists()  # released when tune returns
+    study = optuna.load_study(study_name="ppo-C", storage=f"sqlite:///{out / 'study.db'}")
+    lr = optuna.distributions.FloatDistribution(5e-5, 1e-3, log=True)
+    orphan = study.ask({"learning_rate": lr})  # its heartbeat is fresh: not yet stale
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    lock = {"pid": int(dead.stdout), "host": socket.gethostname()}
+    (out / "tune.lock").write_text(json.dumps({**lock, "pid": os.getpid()}))
+    with pytest.raises(ValueError, match=r"another softarm tune \(pid \d+\) is running"):
+        tune("ppo", "C", out, 2, 64, **options)  # type: ignore[arg-type]
+    (out / "tune.lock").write_text(json.dumps(lock))
+    result = tune("ppo", "C", out, 2, 64, **options)  # type: ignore[arg-type]
+    assert [t["state"] for t in result.trials] == ["complete", "fail", "complete"]
+    assert result.trials[2]["params"]["learning_rate"] == orphan.params["learning_rate"]
+
+
+def test_a_trial_stopped_by_ctrl_c_is_queued_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import functools
+
+    import optuna
+
+    import agents.rl.training as training
+
+    @functools.wraps(training.train_rl)
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training, "train_rl", interrupted)
+    out = tmp_path / "ctrl_c"
+    with pytest.raises(KeyboardInterrupt):
+        tune("ppo", "C", out, 1, 64)
+    study = optuna.load_study(study_name="ppo-C", storage=f"sqlite:///{out / 'study.db'}")
+    failed, queued = study.trials
+    assert (failed.state.name, queued.state.name) == ("FAIL", "WAITING")
+    assert queued.user_attrs["baseline"] and queued.user_attrs["retry_of"] == 0
+    assert not (out / "tune.lock").exists()
+
+
+def test_bad_training_options_are_refused_before_a_study_is_recorded(tmp_path: Path) -> None:
+    out = tmp_path / "typo"
+    with pytest.raises(ValueError, match=r"unknown training options \['eval_fre'\]"):
+        tune("ppo", "C", out, 1, 64, eval_fre=32)
+    with pytest.raises(ValueError, match="eval_freq must be a positive integer"):
+        tune("ppo", "C", out, 1, 64, eval_freq=0)
+    with pytest.raises(ValueError, match="vector must be one of"):
+        tune("ppo", "C", out, 1, 64, vector="bogus")
+    assert not out.exists()  # nothing recorded: the corrected call starts afresh
+
+
 def test_her_search_starts_learning_after_a_whole_episode_of_every_arm() -> None:
     from agents.experiments.tuning import search_space
 
+    for n_envs, episode_steps in ((8, 300), (1, 10), (32, 300), (8, 1000)):
+        starts = search_space("sac", "random", n_envs, episode_steps)["learning_starts"]
+        assert min(starts.values) > n_envs * episode_steps  # type: ignore[union-attr]
     assert set(search_space("sac", "random")["learning_starts"].values) == {5000, 10000}  # type: ignore[union-attr]
     assert 1000 in search_space("sac", "C")["learning_starts"].values  # type: ignore[union-attr]
 

@@ -67,6 +67,22 @@ LETTERS = tuple(name for name, task in TASKS.items() if task.letter)
 """``("C", "S", "U")``: the letter references."""
 BENCHMARK_TASKS = tuple(name for name, task in TASKS.items() if task.benchmark)
 """``("tip", "C", "S", "U")``: the leaderboard's default tasks."""
+GOAL_TASK = "random"
+"""The goal-conditioned task (a new pool target every episode)."""
+HELDOUT_TASK = "heldout"
+"""The goal task ranked on the 20 held-out pool targets (``target="random"``,
+``random_target_split="heldout"``, reset seeds 0..19: every target once); its RL runs
+are those trained on :data:`GOAL_TASK` (the training split). Robustness cells name it
+``heldout-<perturbation>``."""
+LEADERBOARD_TASKS = (*BENCHMARK_TASKS, HELDOUT_TASK)
+"""The leaderboard's default tasks."""
+
+
+def training_task(task: str) -> str:
+    """The task whose RL runs an evaluation of ``task`` loads: :data:`GOAL_TASK` for
+    :data:`HELDOUT_TASK` (and its robustness cells), else ``task`` itself."""
+    held_out = task == HELDOUT_TASK or task.startswith(f"{HELDOUT_TASK}-")
+    return GOAL_TASK if held_out else task
 
 
 def get_task(name: str) -> Task:

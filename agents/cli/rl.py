@@ -16,7 +16,7 @@ from typing import Any
 
 from agents.cli.env import add_executor_options
 from agents.rl.run import VECTOR_MODES
-from soft_shape_envs.tasks import BENCHMARK_TASKS, TASK_NAMES
+from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, TASK_NAMES
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -103,7 +103,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def parse_tasks(text: str) -> list[str]:
     """A comma-separated subset of the task table's names and ``heldout``."""
-    names = (*TASK_NAMES, "heldout")
+    names = (*TASK_NAMES, HELDOUT_TASK)
     tasks = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in tasks if t not in names]
     if bad or not tasks:
@@ -164,15 +164,9 @@ def _rank(
     executor: Executor,
 ) -> int:
     from agents.experiments.leaderboard import run_leaderboard
-    from agents.rl.run import run_dirs
+    from agents.rl.run import rl_run_dirs
 
-    # the held-out task is evaluated with the runs trained on the goal task
-    rl_dirs = {
-        algo: {
-            task: run_dirs(root / algo, "random" if task == "heldout" else task) for task in tasks
-        }
-        for algo in algos
-    }
+    rl_dirs = rl_run_dirs(root, algos, tasks)
     for algo, by_task in rl_dirs.items():
         missing = [task for task, dirs in by_task.items() if not dirs]
         if missing:
@@ -283,7 +277,7 @@ def register(sub: Any) -> None:
     )
     board.add_argument(
         "--tasks",
-        default=",".join((*BENCHMARK_TASKS, "heldout")),
+        default=",".join(LEADERBOARD_TASKS),
         help="comma-separated; heldout: the 20 held-out targets of the goal task",
     )
     board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")

@@ -56,14 +56,7 @@ from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
 from agents.rl.run import read_run
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
-from soft_shape_envs.tasks import BENCHMARK_TASKS
-
-HELDOUT_TASK = "heldout"
-"""The goal-conditioned task on the 20 held-out pool targets (``target="random"``,
-``random_target_split="heldout"``, reset seeds 0..19: every target once); its RL runs
-are those trained on ``"random"`` (the training split)."""
-LEADERBOARD_TASKS = (*BENCHMARK_TASKS, HELDOUT_TASK)
-"""The leaderboard's default tasks."""
+from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, training_task
 
 LEADERBOARD_FORMAT = "softarm-leaderboard"
 LEADERBOARD_FORMAT_VERSION = 1
@@ -165,7 +158,7 @@ def _evaluate_rl_run(
     info = agent.run_info  # type: ignore[attr-defined]
     config = info.get("config") or {}
     trained_on = config.get("target")
-    expected = "random" if task == HELDOUT_TASK else task
+    expected = training_task(task)
     if trained_on is not None and trained_on != expected:
         raise ValueError(f"{directory}: {algo} run trained on task {trained_on!r}, not {task!r}")
     trained_algo = config.get("algo", "ppo")
@@ -272,7 +265,7 @@ def train_missing_runs(
 
     root = Path(rl_root) / algo
     # the held-out task is evaluated with the runs trained on the goal task
-    training_tasks = list(dict.fromkeys("random" if t == HELDOUT_TASK else t for t in tasks))
+    training_tasks = list(dict.fromkeys(training_task(t) for t in tasks))
     missing = [
         (task, seed, root / task / f"seed_{seed}")
         for task in training_tasks

@@ -32,6 +32,7 @@ import numpy as np
 
 from agents.experiments.report import format_csv
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
+from soft_shape_envs.tasks import training_task
 
 ROBUSTNESS_FORMAT = "softarm-robustness"
 ROBUSTNESS_FORMAT_VERSION = 1
@@ -92,8 +93,7 @@ class AgentEntry:
         """What the agent is loaded from on ``task``."""
         if self.source is None or self.seed is None:
             return self.source
-        trained_on = "random" if task.startswith("heldout-") else task
-        return str(Path(self.source) / trained_on / f"seed_{self.seed}")
+        return str(Path(self.source) / training_task(task) / f"seed_{self.seed}")
 
     def covers(self, task: str) -> bool:
         """False for an RL agent whose run for ``task`` holds no final model yet.

@@ -7,8 +7,11 @@ run folders through this module.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
+
+from soft_shape_envs.tasks import training_task
 
 RUN_FORMAT = "softarm-rl-run"
 LEGACY_RUN_FORMATS = frozenset({"softarm-ppo-run"})
@@ -59,3 +62,15 @@ def run_dirs(root: Path | str, task: str) -> list[Path]:
         return (int(suffix), "") if suffix.isdigit() else (1 << 30, suffix)
 
     return sorted(found, key=seed_of)
+
+
+def rl_run_dirs(
+    root: Path | str, algos: Sequence[str], tasks: Sequence[str]
+) -> dict[str, dict[str, list[Path]]]:
+    """``{algo: {task: run folders}}`` under ``root/<algo>/<task>/seed_*`` (see
+    :func:`run_dirs`), a held-out task's being its goal task's
+    (:func:`soft_shape_envs.tasks.training_task`); an empty list where there are none."""
+    base = Path(root)
+    return {
+        algo: {task: run_dirs(base / algo, training_task(task)) for task in tasks} for algo in algos
+    }

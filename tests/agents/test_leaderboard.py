@@ -468,3 +468,23 @@ def test_the_median_learning_curve_covers_the_steps_every_seed_reached() -> None
     shifted = [run({10: 0.5, 20: 0.1}), run({5: 0.4, 15: 0.2, 25: 0.0})]
     steps, errors_cm = _median_curve(shifted)
     assert steps == [10, 15, 20] and errors_cm == pytest.approx([40.0, 25.0, 10.0])
+
+
+def test_the_held_out_task_and_its_robustness_cells_load_the_goal_tasks_runs(
+    tmp_path: Path,
+) -> None:
+    from agents.rl.run import rl_run_dirs
+    from soft_shape_envs.tasks import training_task
+
+    assert [training_task(t) for t in ("heldout", "heldout-E x0.7", "C", "random")] == [
+        "random", "random", "C", "random",
+    ]  # fmt: skip
+    for task, seed in (("random", 1), ("random", 0), ("C", 0)):
+        (tmp_path / "sac" / task / f"seed_{seed}").mkdir(parents=True)
+        (tmp_path / "sac" / task / f"seed_{seed}" / "model.zip").write_bytes(b"")
+    (tmp_path / "sac" / "C" / "seed_1").mkdir()  # no model: not a run yet
+    found = rl_run_dirs(tmp_path, ["sac", "td3"], ["heldout", "C"])
+    assert [p.name for p in found["sac"]["heldout"]] == ["seed_0", "seed_1"]
+    assert [p.parent.name for p in found["sac"]["heldout"]] == ["random", "random"]
+    assert [p.name for p in found["sac"]["C"]] == ["seed_0"]
+    assert found["td3"] == {"heldout": [], "C": []}

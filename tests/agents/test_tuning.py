@@ -19,6 +19,7 @@ from agents.experiments.tuning import (
 )
 from agents.rl.hyperparams import load_hyperparams
 
+ROOT = Path(__file__).resolve().parents[2]
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
 TINY_FILE = {
     "default": {
@@ -49,7 +50,7 @@ def test_search_space_params_become_hyperparameters_and_back() -> None:
     assert hyperparams_of("sac", {"policy_kwargs.net_arch": "400-300"}) == {
         "policy_kwargs": {"net_arch": [400, 300]}
     }
-    shipped = load_hyperparams("S", Path("agents/rl/hyperparams/sac.yml"), algo="sac")
+    shipped = load_hyperparams("S", ROOT / "agents/rl/hyperparams/sac.yml", algo="sac")
     params = baseline_params("sac", shipped, "S")
     assert params["learning_rate"] == 3.0e-4 and params["policy_kwargs.net_arch"] == "256-256"
     assert params["gradient_steps"] == 1 and params["learning_starts"] == 1000
@@ -112,7 +113,7 @@ def test_a_study_scores_real_runs_writes_best_yml_and_resumes(
         tune("ppo", "C", out, 3, 64, env_kwargs={"n_elements": 10}, **same)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="another algorithm or task needs another folder"):
         tune("sac", "C", out, 3, 64, env_kwargs=ENV_KWARGS, n_envs=1, eval_freq=32)
-    sac_file = Path("agents/rl/hyperparams/sac.yml")
+    sac_file = ROOT / "agents/rl/hyperparams/sac.yml"
     with pytest.raises(ValueError, match=r"differs in \['algo', 'hyperparams_sha256'\]"):
         tune("sac", "C", out, 3, 64, n_envs=1, hyperparams_path=sac_file, eval_freq=32,
              env_kwargs=ENV_KWARGS)  # fmt: skip
@@ -264,7 +265,7 @@ def test_the_shipped_c_entries_are_the_published_best_trials(algo: str, shipped_
     """The tuned entry a user trains with is the best trial of the committed search."""
     from agents.rl.hyperparams import resolve_hyperparams
 
-    published = Path("results/tuning") / f"{algo}_C"
+    published = ROOT / "results" / "tuning" / f"{algo}_C"
     best = load_hyperparams("C", published / "best.yml", algo=algo)
     assert load_hyperparams("C", resolve_hyperparams(shipped_file), algo=algo) == best
     # and best.yml is the searched file's entry with the best trial's values over it

@@ -72,8 +72,8 @@ GOAL_TASK = "random"
 HELDOUT_TASK = "heldout"
 """The goal task ranked on the 20 held-out pool targets (``target="random"``,
 ``random_target_split="heldout"``, reset seeds 0..19: every target once); its RL runs
-are those trained on :data:`GOAL_TASK` (the training split). Robustness cells name it
-``heldout-<perturbation>``."""
+are those trained on :data:`GOAL_TASK` (the training split). Robustness cells name
+its targets ``heldout-<target id>``."""
 LEADERBOARD_TASKS = (*BENCHMARK_TASKS, HELDOUT_TASK)
 """The leaderboard's default tasks."""
 

@@ -216,8 +216,7 @@ def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> 
                 config = info.get("config") or {}
                 if config.get("hyperparams") is None:
                     continue
-                digest = hyperparams_digest(config["hyperparams"])[:12]
-                key = f"{digest} x {config.get('n_envs')} arms"
+                key = _configuration(config["hyperparams"], config.get("n_envs"))
                 configurations.setdefault(key, []).append(str(directory))
             if len(configurations) > 1:
                 listed = "; ".join(f"{key}: {', '.join(d)}" for key, d in configurations.items())
@@ -225,6 +224,11 @@ def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> 
                     f"the {algo} runs on {task} trained with different hyperparameters or arms "
                     f"({listed}); rank each configuration from its own --rl-root"
                 )
+
+
+def _configuration(hyperparams: Mapping[str, Any], n_envs: int | None) -> str:
+    """A run's configuration in messages: its hyperparameters' hash and its arms."""
+    return f"{hyperparams_digest(hyperparams)[:12]} x {n_envs} arms"
 
 
 def train_missing_runs(
@@ -272,6 +276,7 @@ def train_missing_runs(
         for seed in range(n_seeds)
         if not (root / task / f"seed_{seed}" / MODEL_FILE).is_file()
     ]
+    _check_planned_configuration(root, missing, algo, n_envs, train_options)
     futures = []
     for task, seed, directory in missing:
         if log is not None:
@@ -285,6 +290,36 @@ def train_missing_runs(
     for future in futures:
         future.result()
     return [directory for _, _, directory in missing]
+
+
+def _check_planned_configuration(
+    root: Path,
+    missing: Sequence[tuple[str, int, Path]],
+    algo: str,
+    n_envs: int,
+    train_options: Mapping[str, Any],
+) -> None:
+    """Refuse, before training anything, new seeds whose configuration (resolved
+    hyperparameters and arms) differs from the finished seeds of their task: the
+    leaderboard would refuse the row after hours of training."""
+    from agents.rl.hyperparams import hyperparams_path, load_hyperparams, resolve_hyperparams
+    from agents.rl.run import run_dirs
+
+    path = resolve_hyperparams(train_options.get("hyperparams_path") or hyperparams_path(algo))
+    overrides = train_options.get("hyperparams")
+    for task in dict.fromkeys(task for task, _, _ in missing):
+        planned = _configuration(load_hyperparams(task, path, overrides, algo), n_envs)
+        for directory in run_dirs(root, task):
+            config = read_run(directory).get("config") or {}
+            if config.get("hyperparams") is None:
+                continue
+            theirs = _configuration(config["hyperparams"], config.get("n_envs"))
+            if theirs != planned:
+                raise ValueError(
+                    f"{directory}: trained with {theirs}, but the new {algo} seeds of {task} "
+                    f"would train with {planned}; pass its --n-envs and --hyperparams, or "
+                    "train into another --rl-root"
+                )
 
 
 def run_leaderboard(

@@ -325,7 +325,7 @@ def tune(
             options; the message lists both).
     """
     optuna = _import_optuna()
-    from agents.rl.training import check_training_arguments, train_rl
+    from agents.rl.training import check_her_start, check_training_arguments, train_rl
 
     if not isinstance(n_trials, int) or isinstance(n_trials, bool) or n_trials < 1:
         raise ValueError(f"n_trials must be a positive integer, got {n_trials!r}")
@@ -339,7 +339,8 @@ def tune(
     options = {**_training_defaults(train_rl), **train_options}
     unknown = sorted(set(options) - set(inspect.signature(train_rl).parameters))
     if unknown:
-        raise ValueError(f"unknown training options {unknown}; train_rl takes {sorted(options)}")
+        known = sorted(set(options) - set(unknown))
+        raise ValueError(f"unknown training options {unknown}; train_rl takes {known}")
     check_training_arguments(
         algo, target, timesteps, n_envs, options["vector"], options["eval_freq"]
     )
@@ -363,6 +364,7 @@ def tune(
             "folder"
         ) from error
     options["env_kwargs"] = dict(options.get("env_kwargs") or {})  # None is no kwargs
+    check_her_start(algo, target, shipped, n_envs, options["env_kwargs"])  # the baseline's
     identity = _identity(algo, target, timesteps, seed, n_envs, score_points, shipped, options)
     study = _open_study(optuna, out, identity, pruner)
     if not copy.is_file():  # the study keeps the file it searches around: later edits
@@ -509,10 +511,12 @@ def _claim_folder(out: Path, study: Any) -> None:
             holder = {}
         pid = holder.get("pid")
         if holder.get("host") == host and isinstance(pid, int):
-            if _process_alive(pid):
+            # a lock naming this process was left by an earlier call that failed
+            if pid != os.getpid() and _process_alive(pid):
                 raise ValueError(
                     f"{out}: another softarm tune (pid {pid}) is running this study; wait "
-                    f"for it, or stop it and run this again"
+                    f"for it, or stop it and run this again (if pid {pid} is no softarm "
+                    f"tune, delete {lock})"
                 )
             orphans = [t for t in study.get_trials(deepcopy=False) if t.state.name == "RUNNING"]
             _retry(study, orphans)

@@ -92,6 +92,28 @@ def check_training_arguments(
             raise ValueError(f"{name} must be a positive integer of env steps, got {value!r}")
 
 
+def check_her_start(
+    algo: str,
+    target: str,
+    hyperparams: Mapping[str, Any],
+    n_envs: int,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> None:
+    """``ValueError`` if HER relabels (an off-policy algorithm on the goal task, unless
+    ``her`` is false) and ``learning_starts`` does not exceed one episode of every arm:
+    HER samples finished episodes only."""
+    if algo == "ppo" or not hyperparams.get("her", target == "random"):
+        return
+    episode = int((env_kwargs or {}).get("max_episode_steps", MAX_EPISODE_STEPS))
+    starts = int(hyperparams.get("learning_starts", 100))  # SB3's default
+    if starts <= n_envs * episode:
+        raise ValueError(
+            f"learning_starts {starts} must exceed n_envs x episode length = {n_envs} x "
+            f"{episode} with HER (it samples only finished episodes); raise learning_starts "
+            "in the hyperparameters"
+        )
+
+
 def train_rl(
     algo: str,
     target: str,
@@ -173,6 +195,7 @@ def train_rl(
             f"replace it or resume=True (--resume) to train it further"
         )
     resolved = load_hyperparams(target, hyperparams_path, hyperparams, algo)
+    check_her_start(algo, target, resolved, n_envs, env_kwargs)
     if overwrite:  # the replaced run's final files must not stand beside the new record
         for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):
             (out / name).unlink(missing_ok=True)
@@ -236,16 +259,6 @@ def train_rl(
     algorithm = ALGORITHM_CLASSES[algo]
     off_policy = algo in OFF_POLICY
     sb3_kwargs = algo_kwargs(algo, resolved, goal_task=target == "random")
-    if "replay_buffer_class" in sb3_kwargs:  # HER samples whole episodes only
-        episode = int(env_kwargs.get("max_episode_steps", MAX_EPISODE_STEPS))
-        if int(sb3_kwargs.get("learning_starts", 100)) <= n_envs * episode:
-            train_env.close()
-            eval_env.close()
-            raise ValueError(
-                f"learning_starts {sb3_kwargs.get('learning_starts', 100)} must exceed "
-                f"n_envs x episode length = {n_envs} x {episode} with HER (it samples only "
-                "finished episodes); raise learning_starts in the hyperparameters"
-            )
     try:
         if point is None:
             model = algorithm(

@@ -227,6 +227,13 @@ def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_
     ppo = [row for row in document["rows"] if row["agent"] == "ppo"]
     assert len(ppo) == 1 and ppo[0]["runs"] == 2
     assert all((out / name).is_file() for name in FIGURES)
+    # a third seed on other arms is refused before it trains: the row would mix them
+    from agents.experiments.leaderboard import train_missing_runs
+
+    with pytest.raises(ValueError, match=r"seed_0: trained with \w+ x 1 arms, .* x 2 arms"):
+        train_missing_runs(root, ["U"], 3, 32, 2, env_kwargs={"n_elements": 5},
+                           hyperparams_path=hyperparams)  # fmt: skip
+    assert not (root / "ppo" / "U" / "seed_2").exists()
 
 
 def test_leaderboard_warns_when_ppo_was_trained_on_another_arm(

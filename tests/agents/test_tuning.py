@@ -180,7 +180,6 @@ def test_an_orphan_of_a_dead_process_is_retried_at_once_and_a_live_one_refused(
 ) -> None:
     """A lock left by a process that is gone: its running trial is retried without
     waiting for the heartbeat grace; a lock held by a live process refuses the call."""
-    import os
     import socket
     import subprocess
 
@@ -197,9 +196,12 @@ def test_an_orphan_of_a_dead_process_is_retried_at_once_and_a_live_one_refused(
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)  # fmt: skip
     lock = {"pid": int(dead.stdout), "host": socket.gethostname()}
-    (out / "tune.lock").write_text(json.dumps({**lock, "pid": os.getpid()}))
-    with pytest.raises(ValueError, match=r"another softarm tune \(pid \d+\) is running"):
-        tune("ppo", "C", out, 2, 64, **options)  # type: ignore[arg-type]
+    with subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"]) as live:
+        (out / "tune.lock").write_text(json.dumps({**lock, "pid": live.pid}))
+        with pytest.raises(ValueError, match=rf"another softarm tune \(pid {live.pid}\)"):
+            tune("ppo", "C", out, 2, 64, **options)  # type: ignore[arg-type]
+        assert json.loads((out / "tune.lock").read_text())["pid"] == live.pid  # kept
+        live.kill()
     (out / "tune.lock").write_text(json.dumps(lock))
     result = tune("ppo", "C", out, 2, 64, **options)  # type: ignore[arg-type]
     assert [t["state"] for t in result.trials] == ["complete", "fail", "complete"]
@@ -238,6 +240,9 @@ def test_bad_training_options_are_refused_before_a_study_is_recorded(tmp_path: P
         tune("ppo", "C", out, 1, 64, eval_freq=0)
     with pytest.raises(ValueError, match="vector must be one of"):
         tune("ppo", "C", out, 1, 64, vector="bogus")
+    # HER's baseline must start learning after one episode of every arm (16 x 300 here)
+    with pytest.raises(ValueError, match="learning_starts 4800 must exceed"):
+        tune("sac", "random", out, 1, 64, n_envs=16)
     assert not out.exists()  # nothing recorded: the corrected call starts afresh
 
 

@@ -199,8 +199,8 @@ def _evaluate_rl_run(
 def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> None:
     """Refuse, from the runs' ``run.json`` alone and before any evaluation, an RL run
     that has not finished (``status`` other than complete: a resume in progress or
-    killed) and a leaderboard row whose seeds trained with different hyperparameters or
-    numbers of arms (its spread would mix configurations with seeds; PPO's ``n_steps``
+    killed) and a leaderboard row whose seeds trained with different hyperparameters,
+    numbers of arms or budgets (its spread would mix configurations with seeds; PPO's ``n_steps``
     and an off-policy ``gradient_steps`` mean what they say at one ``n_envs`` only)."""
     for algo, by_task in rl_dirs.items():
         for task, directories in by_task.items():
@@ -216,19 +216,24 @@ def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> 
                 config = info.get("config") or {}
                 if config.get("hyperparams") is None:
                     continue
-                key = _configuration(config["hyperparams"], config.get("n_envs"))
+                key = _configuration(config["hyperparams"], config.get("n_envs"), _budget(info))
                 configurations.setdefault(key, []).append(str(directory))
             if len(configurations) > 1:
                 listed = "; ".join(f"{key}: {', '.join(d)}" for key, d in configurations.items())
                 raise ValueError(
-                    f"the {algo} runs on {task} trained with different hyperparameters or arms "
+                    f"the {algo} runs on {task} trained with different hyperparameters, arms or "
+                    "budgets "
                     f"({listed}); rank each configuration from its own --rl-root"
                 )
 
 
-def _configuration(hyperparams: Mapping[str, Any], n_envs: int | None) -> str:
-    """A run's configuration in messages: its hyperparameters' hash and its arms."""
-    return f"{hyperparams_digest(hyperparams)[:12]} x {n_envs} arms"
+def _configuration(hyperparams: Mapping[str, Any], n_envs: int | None, timesteps: Any) -> str:
+    """A run's configuration in messages: its hyperparameters' hash, arms and budget."""
+    return f"{hyperparams_digest(hyperparams)[:12]} x {n_envs} arms x {timesteps} timesteps"
+
+
+def _budget(info: Mapping[str, Any]) -> Any:
+    return (info.get("budget") or {}).get("timesteps")
 
 
 def train_missing_runs(
@@ -276,7 +281,7 @@ def train_missing_runs(
         for seed in range(n_seeds)
         if not (root / task / f"seed_{seed}" / MODEL_FILE).is_file()
     ]
-    _check_planned_configuration(root, missing, algo, n_envs, train_options)
+    _check_planned_configuration(root, missing, algo, n_envs, timesteps, train_options)
     futures = []
     for task, seed, directory in missing:
         if log is not None:
@@ -297,10 +302,11 @@ def _check_planned_configuration(
     missing: Sequence[tuple[str, int, Path]],
     algo: str,
     n_envs: int,
+    timesteps: int,
     train_options: Mapping[str, Any],
 ) -> None:
     """Refuse, before training anything, new seeds whose configuration (resolved
-    hyperparameters and arms) differs from the finished seeds of their task: the
+    hyperparameters, arms and budget) differs from the finished seeds of their task: the
     leaderboard would refuse the row after hours of training."""
     from agents.rl.hyperparams import hyperparams_path, load_hyperparams, resolve_hyperparams
     from agents.rl.run import run_dirs
@@ -308,12 +314,14 @@ def _check_planned_configuration(
     path = resolve_hyperparams(train_options.get("hyperparams_path") or hyperparams_path(algo))
     overrides = train_options.get("hyperparams")
     for task in dict.fromkeys(task for task, _, _ in missing):
-        planned = _configuration(load_hyperparams(task, path, overrides, algo), n_envs)
+        resolved = load_hyperparams(task, path, overrides, algo)
+        planned = _configuration(resolved, n_envs, timesteps)
         for directory in run_dirs(root, task):
-            config = read_run(directory).get("config") or {}
+            info = read_run(directory)
+            config = info.get("config") or {}
             if config.get("hyperparams") is None:
                 continue
-            theirs = _configuration(config["hyperparams"], config.get("n_envs"))
+            theirs = _configuration(config["hyperparams"], config.get("n_envs"), _budget(info))
             if theirs != planned:
                 raise ValueError(
                     f"{directory}: trained with {theirs}, but the new {algo} seeds of {task} "

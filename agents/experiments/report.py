@@ -329,17 +329,20 @@ def plot_final_errors(
 def _median_curve(runs: Sequence[AgentRun]) -> tuple[list[int], list[float]]:
     """The seeds' median final error (cm) over the env steps where any seed evaluated,
     within the range every seed covers; a seed is interpolated linearly between its own
-    evaluations (a resumed seed evaluates at steps shifted from the others')."""
+    evaluations (a resumed seed evaluates at steps shifted from the others'); nothing
+    where the seeds' ranges do not overlap. Floored at :data:`LOG_FLOOR_CM`."""
     curves = [
         (np.array([p["env_steps"] for p in run.learning_curve], dtype=float),
          np.array([p["final_error_m"] for p in run.learning_curve], dtype=float))
         for run in runs
     ]  # fmt: skip
     low, high = max(s.min() for s, _ in curves), min(s.max() for s, _ in curves)
+    if low > high:
+        return [], []
     grid = np.unique(np.concatenate([s for s, _ in curves]))
     grid = grid[(grid >= low) & (grid <= high)]
     errors = np.median([np.interp(grid, s, e) for s, e in curves], axis=0) * 100
-    return [int(s) for s in grid], [float(e) for e in errors]
+    return [int(s) for s in grid], [max(float(e), LOG_FLOOR_CM) for e in errors]
 
 
 def plot_learning_curves(
@@ -359,9 +362,11 @@ def plot_learning_curves(
             seeds = [r for r in learners if r.agent == algo]
             for run in seeds:
                 steps = [p["env_steps"] for p in run.learning_curve]
-                errors = [p["final_error_m"] * 100 for p in run.learning_curve]
+                errors = [max(p["final_error_m"] * 100, LOG_FLOOR_CM) for p in run.learning_curve]
                 axis.plot(steps, errors, color=_colour(algo), alpha=0.3, lw=0.8)
             steps, errors = _median_curve(seeds)
+            if not steps:  # the seeds' step ranges do not overlap: no median to draw
+                continue
             axis.plot(
                 steps,
                 errors,

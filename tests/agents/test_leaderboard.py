@@ -230,7 +230,9 @@ def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_
     # a third seed on other arms is refused before it trains: the row would mix them
     from agents.experiments.leaderboard import train_missing_runs
 
-    with pytest.raises(ValueError, match=r"seed_0: trained with \w+ x 1 arms, .* x 2 arms"):
+    with pytest.raises(
+        ValueError, match=r"seed_0: trained with \w+ x 1 arms x 32 timesteps, .* x 2 arms"
+    ):
         train_missing_runs(root, ["U"], 3, 32, 2, env_kwargs={"n_elements": 5},
                            hyperparams_path=hyperparams)  # fmt: skip
     assert not (root / "ppo" / "U" / "seed_2").exists()
@@ -372,7 +374,8 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     # ... nor does one with the same values on another number of arms, and an unfinished
     # run is refused: both from run.json, before anything is evaluated
     for name, edit, message in [
-        ("arms", {"config": {"n_envs": 2}}, "different hyperparameters or arms"),
+        ("arms", {"config": {"n_envs": 2}}, "different hyperparameters, arms or budgets"),
+        ("budget", {"budget": {"timesteps": 128}}, r"x 1 arms x 128 timesteps: .*budget"),
         ("running", {"status": "running"}, "is 'running', not complete"),
     ]:
         copy = tmp_path / "sac" / "C" / name
@@ -475,6 +478,7 @@ def test_the_median_learning_curve_covers_the_steps_every_seed_reached() -> None
     shifted = [run({10: 0.5, 20: 0.1}), run({5: 0.4, 15: 0.2, 25: 0.0})]
     steps, errors_cm = _median_curve(shifted)
     assert steps == [10, 15, 20] and errors_cm == pytest.approx([40.0, 25.0, 10.0])
+    assert _median_curve([run({10: 0.5, 20: 0.1}), run({30: 0.2, 40: 0.1})]) == ([], [])
 
 
 def test_the_held_out_task_and_its_robustness_cells_load_the_goal_tasks_runs(

@@ -19,6 +19,7 @@ recomputed, never reused.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import time
@@ -154,6 +155,18 @@ def _is_current(path: Path, settings: Mapping[str, Any]) -> bool:
     return bool(json.loads(path.read_text()).get("agent_settings", {}) == settings)
 
 
+def _run_fingerprint(agent: AgentEntry, task: str) -> dict[str, Any]:
+    """What identifies an RL agent's run on ``task`` in its cells: the sha256 of its
+    final model, so that a run retrained in the same folder is evaluated again; {} for
+    an agent that is not an RL run."""
+    if agent.seed is None:
+        return {}
+    from agents.rl.run import MODEL_FILE
+
+    model = Path(str(agent.source_for(task))) / MODEL_FILE
+    return {"model_sha256": hashlib.sha256(model.read_bytes()).hexdigest()}
+
+
 def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
     from agents.registry import make_agent
 
@@ -163,7 +176,7 @@ def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
 
 def _current_settings(agent: AgentEntry, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The settings of ``agent`` as the grid would build it (one env and one load); {}
-    for RL runs, whose run folders are their record."""
+    for RL runs, whose cells record their model's hash instead (:func:`_run_fingerprint`)."""
     if agent.seed is not None:
         return {}
     import gymnasium as gym
@@ -189,7 +202,8 @@ def _job(
     commit: str = "",
     settings: Mapping[str, Any] | None = None,
 ) -> int:
-    """Evaluate one agent on one task under every missing perturbation; cells written."""
+    """Evaluate one agent on one task under every missing perturbation; cells written
+    (``settings``: the agent's as :func:`_current_settings` gives them)."""
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)
@@ -199,7 +213,8 @@ def _job(
     root = Path(out_dir)
     predictor = None
     written = 0
-    settings = dict(settings or {})
+    fingerprint = _run_fingerprint(agent, task)
+    settings = {**(settings or {}), **fingerprint}
     for name, perturbation in perturbations.items():
         path = _cell_path(root, agent, task, name)
         if _is_current(path, settings):
@@ -234,7 +249,7 @@ def _job(
             "diverged": summary["diverged"],
             "time_to_1cm_s": summary["time_to_1cm_s"],
             "control_ms_median": summary["control_ms_median"],
-            "agent_settings": agent_settings(predictor),
+            "agent_settings": {**agent_settings(predictor), **fingerprint},
         }
         write_json(path, cell)
         written += 1
@@ -287,7 +302,13 @@ def run_robustness(
         for agent in agents
         for task, target in tasks.items()
         if task in covered[agent]
-        and any(not _is_current(_cell_path(out, agent, task, p), settings[agent]) for p in grid)
+        and any(
+            not _is_current(
+                _cell_path(out, agent, task, p),
+                {**settings[agent], **_run_fingerprint(agent, task)},
+            )
+            for p in grid
+        )
     ]
     start = time.perf_counter()
     own = executor is None

@@ -132,5 +132,19 @@ def test_an_rl_agent_is_evaluated_with_its_run_of_each_task(tmp_path: Path) -> N
     markdown = (tmp_path / "grid" / "robustness.md").read_text()
     section = markdown.split("## ppo (ppo-seed_3)")[1].split("## zero")[0]
     assert "| C | " in section and "| tip | - | - |" in section
+    # a run retrained in its folder is evaluated again; an unchanged one is not
+    cell = tmp_path / "grid" / "cells" / "ppo" / "ppo-seed_3" / "C" / "nominal.json"
+    recorded = json.loads(cell.read_text())["agent_settings"]["model_sha256"]
+    rerun = dict(executor=CountingExecutor(), plots=False, n_heldout=1, env_kwargs=env_kwargs)
+    run_robustness(tmp_path / "grid", agents, grid, **rerun)  # type: ignore[arg-type]
+    assert json.loads(cell.read_text())["agent_settings"]["model_sha256"] == recorded
+    assert rerun["executor"].jobs == 0  # type: ignore[attr-defined]
+    train_ppo(
+        "C", 16, 4, 1, root / "C" / "seed_3", hyperparams=tiny, env_kwargs=env_kwargs,
+        progress_bar=False, eval_freq=16, overwrite=True,
+    )  # fmt: skip
+    run_robustness(tmp_path / "grid", agents, grid, **rerun)  # type: ignore[arg-type]
+    assert rerun["executor"].jobs == 1  # type: ignore[attr-defined]  (ppo on C only)
+    assert json.loads(cell.read_text())["agent_settings"]["model_sha256"] != recorded
     with pytest.raises(ValueError, match="a ppo run, listed as sac"):
         run_robustness(tmp_path / "g2", [AgentEntry("sac", str(root), seed=3)], grid, n_heldout=1)

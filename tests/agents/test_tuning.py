@@ -50,7 +50,8 @@ def test_search_space_params_become_hyperparameters_and_back() -> None:
     assert hyperparams_of("sac", {"policy_kwargs.net_arch": "400-300"}) == {
         "policy_kwargs": {"net_arch": [400, 300]}
     }
-    shipped = load_hyperparams("S", ROOT / "agents/rl/hyperparams/sac.yml", algo="sac")
+    first_guess = ROOT / "results" / "tuning" / "sac_C" / "searched.yml"
+    shipped = load_hyperparams("S", first_guess, algo="sac")
     params = baseline_params("sac", shipped, "S")
     assert params["learning_rate"] == 3.0e-4 and params["policy_kwargs.net_arch"] == "256-256"
     assert params["gradient_steps"] == 1 and params["learning_starts"] == 1000

@@ -5,21 +5,29 @@
 # `her`: hindsight relabelling with SB3's HerReplayBuffer; by default on for the
 # goal-conditioned task (random) and off for the fixed targets, where relabelling a
 # fixed goal has nothing to teach. A mapping sets its options (n_sampled_goal,
-# goal_selection_strategy). The defaults are a first guess from SB3's and DisMech-RL's
-# SAC settings (256-256 networks, batch 256, tau 0.005, automatic entropy); C is tuned.
+# goal_selection_strategy).
+#
+# The default is tuned on C and used on every fixed target: the best of 8 trials of
+# `softarm tune --algo sac --target C --trials 8 --timesteps 100000` (trial 8: 0.56 cm at
+# 100k env steps, against 7.92 cm for the first guess; results/tuning/sac_C, whose
+# searched.yml is the first guess, from SB3's and DisMech-RL's SAC settings: 256-256
+# networks, batch 256, tau 0.005, gamma 0.99, one gradient step per vector step).
+# Against the first guess: a higher learning rate, 400-300 networks, tau 0.01, a shorter
+# horizon (gamma 0.95) and two gradient steps per vector step of the 8 arms (one update
+# per four transitions), which makes it about 2x slower per env step.
 
 default:
-  learning_rate: 3.0e-4
+  learning_rate: 8.116967997589119e-04
   buffer_size: 300000
   learning_starts: 1000
   batch_size: 256
-  tau: 0.005
-  gamma: 0.99
+  tau: 0.01
+  gamma: 0.95
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 2
   ent_coef: auto
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [400, 300]
     activation_fn: relu
   normalize:            # VecNormalize on observations only (rewards: SAC's own scale)
     norm_obs: true
@@ -27,19 +35,18 @@ default:
     clip_obs: 10.0
 
 tip: {}
-# C: the best of the first two trials of `softarm tune --algo sac --target C --trials 8
-# --timesteps 100000` (trial 1: 1.85 cm at 100k env steps against the shipped
-# configuration's 7.92 cm; results/tuning/sac_C). Four gradient steps per vector step
-# (one update per two transitions of the 8 arms instead of one per eight) is the change.
-C:
-  learning_rate: 2.417917724332947e-4
-  tau: 0.01
-  gradient_steps: 4
-  policy_kwargs:
-    net_arch: [400, 300]
+C: {}
 S: {}
 U: {}
+# random: the first guess, kept. The search on C says nothing about HER on the goal
+# task, and the published HER run (runs/sac/random/seed_0) trained with these values.
 random:
+  learning_rate: 3.0e-4
+  tau: 0.005
+  gamma: 0.99
+  gradient_steps: 1
+  policy_kwargs:
+    net_arch: [256, 256]
   learning_starts: 4800  # HER samples finished episodes: > 8 arms x 300 steps
   her:
     n_sampled_goal: 4

@@ -1,5 +1,5 @@
-# SAC hyperparameters tuned on task C by `softarm tune` (Optuna, 4 trials of 100000 env steps, seed 0, 8 arms).
-# Best: trial 1, 1.85 cm (mean final error of the last 3 evaluations). Searched around sac.yml.
+# SAC hyperparameters tuned on task C by `softarm tune` (Optuna, 8 finished trials of 100000 env steps, seed 0, 8 arms).
+# Best: trial 8, 0.56 cm (mean final error of the last 3 evaluations). Searched around sac.yml.
 default:
   learning_rate: 0.0003
   buffer_size: 300000
@@ -20,14 +20,14 @@ default:
     norm_reward: false
     clip_obs: 10.0
 C:
-  learning_rate: 0.0002417917724332947
+  learning_rate: 0.0008116967997589119
   buffer_size: 300000
   learning_starts: 1000
   batch_size: 256
   tau: 0.01
-  gamma: 0.99
+  gamma: 0.95
   train_freq: 1
-  gradient_steps: 4
+  gradient_steps: 2
   ent_coef: auto
   policy_kwargs:
     net_arch:

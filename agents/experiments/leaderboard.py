@@ -213,11 +213,9 @@ def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> 
                         f"{directory}: the {algo} run on {task} is {status!r}, not complete; "
                         "finish it (softarm train ... --resume) or move it out of the root"
                     )
-                config = info.get("config") or {}
-                if config.get("hyperparams") is None:
-                    continue
-                key = _configuration(config["hyperparams"], config.get("n_envs"), _budget(info))
-                configurations.setdefault(key, []).append(str(directory))
+                key = _run_configuration(info)
+                if key is not None:
+                    configurations.setdefault(key, []).append(str(directory))
             if len(configurations) > 1:
                 listed = "; ".join(f"{key}: {', '.join(d)}" for key, d in configurations.items())
                 raise ValueError(
@@ -232,8 +230,14 @@ def _configuration(hyperparams: Mapping[str, Any], n_envs: int | None, timesteps
     return f"{hyperparams_digest(hyperparams)[:12]} x {n_envs} arms x {timesteps} timesteps"
 
 
-def _budget(info: Mapping[str, Any]) -> Any:
-    return (info.get("budget") or {}).get("timesteps")
+def _run_configuration(info: Mapping[str, Any]) -> str | None:
+    """:func:`_configuration` of a run's ``run.json`` (None: a record without
+    hyperparameters, written before they were recorded)."""
+    config = info.get("config") or {}
+    if config.get("hyperparams") is None:
+        return None
+    budget = (info.get("budget") or {}).get("timesteps")
+    return _configuration(config["hyperparams"], config.get("n_envs"), budget)
 
 
 def train_missing_runs(
@@ -317,12 +321,8 @@ def _check_planned_configuration(
         resolved = load_hyperparams(task, path, overrides, algo)
         planned = _configuration(resolved, n_envs, timesteps)
         for directory in run_dirs(root, task):
-            info = read_run(directory)
-            config = info.get("config") or {}
-            if config.get("hyperparams") is None:
-                continue
-            theirs = _configuration(config["hyperparams"], config.get("n_envs"), _budget(info))
-            if theirs != planned:
+            theirs = _run_configuration(read_run(directory))
+            if theirs is not None and theirs != planned:
                 raise ValueError(
                     f"{directory}: trained with {theirs}, but the new {algo} seeds of {task} "
                     f"would train with {planned}; pass its --n-envs and --hyperparams, or "

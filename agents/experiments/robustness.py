@@ -167,6 +167,42 @@ def _run_fingerprint(agent: AgentEntry, task: str) -> dict[str, Any]:
     return {"model_sha256": hashlib.sha256(model.read_bytes()).hexdigest()}
 
 
+def _rl_runs(covered: Mapping[AgentEntry, Sequence[str]]) -> list[dict[str, Any]]:
+    """What each RL row evaluated, task by task (training tasks once each): the run
+    folder, its hyperparameter file, a hash of the resolved values, arms and budget,
+    from its ``run.json``. A row may hold runs of different configurations (one task
+    retrained with a newer tuned file), which its section then says."""
+    from agents.rl.hyperparams import hyperparams_digest
+    from agents.rl.run import RUN_FILE, read_run
+
+    runs: list[dict[str, Any]] = []
+    for agent, tasks in covered.items():
+        if agent.seed is None:
+            continue
+        for task in dict.fromkeys(training_task(t) for t in tasks):
+            source = Path(str(agent.source_for(task)))
+            info = read_run(source) if (source / RUN_FILE).is_file() else {}
+            config = info.get("config") or {}
+            hyperparams = config.get("hyperparams")
+            runs.append(
+                {
+                    "agent": agent.name,
+                    "run": agent.run,
+                    "task": task,
+                    "source": str(source),
+                    "hyperparams_file": Path(config["hyperparams_path"]).name
+                    if config.get("hyperparams_path")
+                    else None,
+                    "hyperparams_sha256": None
+                    if hyperparams is None
+                    else hyperparams_digest(hyperparams),
+                    "n_envs": config.get("n_envs"),
+                    "timesteps": (info.get("budget") or {}).get("timesteps"),
+                }
+            )
+    return runs
+
+
 def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
     from agents.registry import make_agent
 
@@ -360,6 +396,7 @@ def run_robustness(
             "(RANDOM_TARGET_POOL_SEED), on the nominal arm",
         },
         "rows": cells,
+        "runs": _rl_runs(covered),
         "wall_clock_s": time.perf_counter() - start,
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -481,8 +518,28 @@ def format_markdown(document: Mapping[str, Any]) -> str:
                     text += " !"
                 cells.append(text)
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
+        lines += _run_lines(document.get("runs", []), agent, run)
         lines.append("")
     return "\n".join(lines)
+
+
+def _run_lines(runs: Sequence[Mapping[str, Any]], agent: str, run: str) -> list[str]:
+    """The runs an RL section evaluated: per training task its folder, hyperparameter
+    file and hash (12 characters), arms and budget; [] for a section without runs."""
+    mine = [r for r in runs if r["agent"] == agent and r["run"] == run]
+    if not mine:
+        return []
+    lines = ["", "Runs evaluated (`run.json`):", ""]
+    for r in mine:
+        digest = (r["hyperparams_sha256"] or "-")[:12]
+        lines.append(
+            f"- {r['task']}: `{r['source']}`, `{r['hyperparams_file'] or '-'}` "
+            f"(sha256 {digest}), {r['n_envs'] or '-'} arms, {r['timesteps'] or '-'} env steps"
+        )
+    digests = {r["hyperparams_sha256"] for r in mine}
+    if len(digests) > 1:
+        lines += ["", f"These runs trained with {len(digests)} different configurations."]
+    return lines
 
 
 def plot_heat_map(document: Mapping[str, Any], path: Path) -> Path:

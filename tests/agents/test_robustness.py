@@ -132,6 +132,10 @@ def test_an_rl_agent_is_evaluated_with_its_run_of_each_task(tmp_path: Path) -> N
     markdown = (tmp_path / "grid" / "robustness.md").read_text()
     section = markdown.split("## ppo (ppo-seed_3)")[1].split("## zero")[0]
     assert "| C | " in section and "| tip | - | - |" in section
+    [record] = document["runs"]  # what the row evaluated, from the run's run.json
+    assert (record["task"], record["n_envs"], record["timesteps"]) == ("C", 1, 16)
+    assert f"- C: `{root / 'C' / 'seed_3'}`" in section
+    assert f"(sha256 {record['hyperparams_sha256'][:12]}), 1 arms, 16 env steps" in section
     # a run retrained in its folder is evaluated again; an unchanged one is not
     cell = tmp_path / "grid" / "cells" / "ppo" / "ppo-seed_3" / "C" / "nominal.json"
     recorded = json.loads(cell.read_text())["agent_settings"]["model_sha256"]
@@ -146,5 +150,14 @@ def test_an_rl_agent_is_evaluated_with_its_run_of_each_task(tmp_path: Path) -> N
     run_robustness(tmp_path / "grid", agents, grid, **rerun)  # type: ignore[arg-type]
     assert rerun["executor"].jobs == 1  # type: ignore[attr-defined]  (ppo on C only)
     assert json.loads(cell.read_text())["agent_settings"]["model_sha256"] != recorded
+    # a row whose tasks trained with different configurations says so
+    train_ppo(
+        "U", 16, 3, 1, root / "U" / "seed_3", hyperparams={**tiny, "n_epochs": 2},
+        env_kwargs=env_kwargs, progress_bar=False, eval_freq=16,
+    )  # fmt: skip
+    document = run_robustness(tmp_path / "grid", agents, grid, **rerun)  # type: ignore[arg-type]
+    assert [r["task"] for r in document["runs"]] == ["C", "U"]
+    markdown = (tmp_path / "grid" / "robustness.md").read_text()
+    assert "These runs trained with 2 different configurations." in markdown
     with pytest.raises(ValueError, match="a ppo run, listed as sac"):
         run_robustness(tmp_path / "g2", [AgentEntry("sac", str(root), seed=3)], grid, n_heldout=1)

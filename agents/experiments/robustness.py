@@ -333,17 +333,18 @@ def run_robustness(
     covered = {agent: [task for task in tasks if agent.covers(task)] for agent in agents}
     env_kwargs = dict(env_kwargs or {})
     settings = {agent: _current_settings(agent, env_kwargs) for agent in agents}
+    current = {  # what a current cell records: one model hash per agent and task
+        (agent, task): {**settings[agent], **_run_fingerprint(agent, task)}
+        for agent in agents
+        for task in covered[agent]
+    }
     jobs = [
         (agent, task, target)
         for agent in agents
         for task, target in tasks.items()
         if task in covered[agent]
         and any(
-            not _is_current(
-                _cell_path(out, agent, task, p),
-                {**settings[agent], **_run_fingerprint(agent, task)},
-            )
-            for p in grid
+            not _is_current(_cell_path(out, agent, task, n), current[agent, task]) for n in grid
         )
     ]
     start = time.perf_counter()

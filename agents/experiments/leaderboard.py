@@ -53,7 +53,7 @@ from agents.experiments.statistics import (
 from agents.koopman.lifts import LIFTS, lift_of
 from agents.registry import make_agent
 from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
-from agents.rl.run import read_run
+from agents.rl.run import read_run, run_configuration
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, training_task
@@ -178,6 +178,7 @@ def _evaluate_rl_run(
             f"with {dict(env_kwargs)} (they differ in {differing})",
             stacklevel=3,
         )
+    recorded = run_configuration(info)
     return AgentRun(
         agent=algo,
         task=task,
@@ -188,11 +189,9 @@ def _evaluate_rl_run(
         training_samples_kind="env steps",
         training_wall_clock_s=info.get("wall_clock_s"),
         learning_curve=list(info.get("learning_curve") or []),
-        hyperparams=config.get("hyperparams"),
-        hyperparams_file=Path(config["hyperparams_path"]).name
-        if config.get("hyperparams_path")
-        else None,
-        n_envs=config.get("n_envs"),
+        hyperparams=recorded["hyperparams"],
+        hyperparams_file=recorded["hyperparams_file"],
+        n_envs=recorded["n_envs"],
     )
 
 
@@ -233,11 +232,10 @@ def _configuration(hyperparams: Mapping[str, Any], n_envs: int | None, timesteps
 def _run_configuration(info: Mapping[str, Any]) -> str | None:
     """:func:`_configuration` of a run's ``run.json`` (None: a record without
     hyperparameters, written before they were recorded)."""
-    config = info.get("config") or {}
-    if config.get("hyperparams") is None:
+    recorded = run_configuration(info)
+    if recorded["hyperparams"] is None:
         return None
-    budget = (info.get("budget") or {}).get("timesteps")
-    return _configuration(config["hyperparams"], config.get("n_envs"), budget)
+    return _configuration(recorded["hyperparams"], recorded["n_envs"], recorded["timesteps"])
 
 
 def train_missing_runs(

@@ -173,7 +173,7 @@ def _rl_runs(covered: Mapping[AgentEntry, Sequence[str]]) -> list[dict[str, Any]
     from its ``run.json``. A row may hold runs of different configurations (one task
     retrained with a newer tuned file), which its section then says."""
     from agents.rl.hyperparams import hyperparams_digest
-    from agents.rl.run import RUN_FILE, read_run
+    from agents.rl.run import RUN_FILE, read_run, run_configuration
 
     runs: list[dict[str, Any]] = []
     for agent, tasks in covered.items():
@@ -182,22 +182,18 @@ def _rl_runs(covered: Mapping[AgentEntry, Sequence[str]]) -> list[dict[str, Any]
         for task in dict.fromkeys(training_task(t) for t in tasks):
             source = Path(str(agent.source_for(task)))
             info = read_run(source) if (source / RUN_FILE).is_file() else {}
-            config = info.get("config") or {}
-            hyperparams = config.get("hyperparams")
+            recorded = run_configuration(info)
+            hyperparams = recorded.pop("hyperparams")
             runs.append(
                 {
                     "agent": agent.name,
                     "run": agent.run,
                     "task": task,
                     "source": str(source),
-                    "hyperparams_file": Path(config["hyperparams_path"]).name
-                    if config.get("hyperparams_path")
-                    else None,
                     "hyperparams_sha256": None
                     if hyperparams is None
                     else hyperparams_digest(hyperparams),
-                    "n_envs": config.get("n_envs"),
-                    "timesteps": (info.get("budget") or {}).get("timesteps"),
+                    **recorded,
                 }
             )
     return runs

@@ -7,7 +7,7 @@ run folders through this module.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -50,6 +50,21 @@ def read_run(directory: Path | str) -> dict[str, Any]:
     ):
         raise RLRunError(f"{path}: not a {RUN_FORMAT} record")
     return document
+
+
+def run_configuration(info: Mapping[str, Any]) -> dict[str, Any]:
+    """What a run's ``run.json`` says it trained with: ``hyperparams`` (the resolved
+    values, None in records written before they were recorded), ``hyperparams_file``
+    (the name of the file they were read from, or None), ``n_envs`` and ``timesteps``
+    (the budget)."""
+    config = info.get("config") or {}
+    path = config.get("hyperparams_path")
+    return {
+        "hyperparams": config.get("hyperparams"),
+        "hyperparams_file": Path(path).name if path else None,
+        "n_envs": config.get("n_envs"),
+        "timesteps": (info.get("budget") or {}).get("timesteps"),
+    }
 
 
 def run_dirs(root: Path | str, task: str) -> list[Path]:

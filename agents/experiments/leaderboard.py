@@ -49,6 +49,7 @@ from agents.experiments.statistics import (
     aggregate,
     equal_sample_comparison,
     koopman_training_samples,
+    learning_curve_plateau,
 )
 from agents.koopman.lifts import LIFTS, lift_of
 from agents.registry import make_agent
@@ -450,6 +451,7 @@ def run_leaderboard(
         "row_fields": list(ROW_FIELDS),
         "rows": rows,
         "equal_samples": equal_sample_comparison(runs),
+        "plateau": learning_curve_plateau(runs),
         "runs": [run.to_dict() for run in runs],
         "evaluation_wall_clock_s": time.perf_counter() - start,
     }

@@ -14,7 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from agents.experiments.statistics import ROW_FIELDS, AgentRun
+from agents.experiments.statistics import (
+    PLATEAU_WINDOWS,
+    ROW_FIELDS,
+    STILL_IMPROVING_RATIO,
+    AgentRun,
+)
 from agents.registry import AGENTS, get_agent_spec
 from agents.rl.hyperparams import hyperparams_digest
 from soft_shape_envs.provenance import atomic_write_bytes, json_ready
@@ -125,6 +130,7 @@ def format_markdown(document: Mapping[str, Any]) -> str:
                 f"{_cm(entry['rl_final_error_m'])} +- {_cm(entry['rl_final_error_m_std'])} | "
                 f"{_cm(entry['rl_final_error_m_iqm'])} | {steps} | {entry['rl_runs']} |"
             )
+    lines += _plateau(document.get("plateau", []))
     lines += _configurations(document.get("runs", []))
     lines += [
         "",
@@ -191,6 +197,36 @@ def _standing(document: Mapping[str, Any]) -> list[str]:
         "",
         *sentences,
     ]
+
+
+def _plateau(entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The table of :func:`agents.experiments.statistics.learning_curve_plateau`."""
+    if not entries:
+        return []
+    (early_lo, early_hi), (late_lo, _) = PLATEAU_WINDOWS
+    lines = [
+        "",
+        "## Have the learning curves flattened?",
+        "",
+        f"Each run's median evaluation error over {early_lo:.0%}-{early_hi:.0%} of its "
+        f"budget and over its last {1 - late_lo:.0%} (medians over training seeds); a "
+        f"seed is still improving when the second is more than "
+        f"{1 - STILL_IMPROVING_RATIO:.0%} below the first.",
+        "",
+        f"| task | RL agent | env steps | median at {early_lo:.0%}-{early_hi:.0%} (cm) | "
+        f"median in the last {1 - late_lo:.0%} (cm) | change per seed (cm) | "
+        "seeds still improving |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for e in entries:
+        lines.append(
+            f"| {e['task']} | {e['rl_agent']} | "
+            f"{', '.join(_count(s) for s in e['env_steps'])} | "
+            f"{_cm(e['earlier_median_m'])} | {_cm(e['late_median_m'])} | "
+            f"{e['change_m_min'] * 100:+.2f} to {e['change_m_max'] * 100:+.2f} | "
+            f"{e['still_improving']} of {e['runs']} |"
+        )
+    return lines
 
 
 def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -260,3 +260,58 @@ def equal_sample_comparison(runs: Sequence[AgentRun]) -> list[dict[str, Any]]:
                     }
                 )
     return comparison
+
+
+PLATEAU_WINDOWS = ((0.7, 0.8), (0.9, 1.0))
+"""The two stretches of a run's budget whose evaluations :func:`learning_curve_plateau`
+compares, as fractions of its last learning-curve point: 70-80 % and the last tenth."""
+
+STILL_IMPROVING_RATIO = 0.9
+"""A run is still improving when its last tenth's median error is below this fraction
+of its 70-80 % median (more than 10 % lower)."""
+
+
+def learning_curve_plateau(runs: Sequence[AgentRun]) -> list[dict[str, Any]]:
+    """Has each RL algorithm's learning curve flattened by the end of its budget?
+
+    Per (task, RL algorithm): each run's median evaluation error over 70-80 % of its
+    budget and over the last 10 % (:data:`PLATEAU_WINDOWS`), their medians over the
+    training seeds, the range of the per-seed changes, and how many seeds are still
+    improving (:data:`STILL_IMPROVING_RATIO`). A run with no evaluation in either
+    stretch is left out; a task whose runs all are has no entry.
+    """
+    (early_lo, early_hi), (late_lo, late_hi) = PLATEAU_WINDOWS
+    entries = []
+    for task in dict.fromkeys(run.task for run in runs):
+        learners = [r for r in runs if r.task == task and r.learning_curve]
+        for algo in dict.fromkeys(r.agent for r in learners):
+            earlier, late, budgets = [], [], []
+            for run in (r for r in learners if r.agent == algo):
+                steps = np.array([p["env_steps"] for p in run.learning_curve], dtype=float)
+                errors = np.array([p["final_error_m"] for p in run.learning_curve])
+                budget = steps.max()
+                before = errors[(steps > early_lo * budget) & (steps <= early_hi * budget)]
+                end = errors[(steps > late_lo * budget) & (steps <= late_hi * budget)]
+                if before.size and end.size:
+                    earlier.append(float(np.median(before)))
+                    late.append(float(np.median(end)))
+                    budgets.append(int(budget))
+            if not budgets:
+                continue
+            change = np.subtract(late, earlier)
+            entries.append(
+                {
+                    "task": task,
+                    "rl_agent": algo,
+                    "runs": len(budgets),
+                    "env_steps": sorted(set(budgets)),
+                    "earlier_median_m": float(np.median(earlier)),
+                    "late_median_m": float(np.median(late)),
+                    "change_m_min": float(change.min()),
+                    "change_m_max": float(change.max()),
+                    "still_improving": int(
+                        np.sum(np.less(late, STILL_IMPROVING_RATIO * np.asarray(earlier)))
+                    ),
+                }
+            )
+    return entries

@@ -22,6 +22,7 @@ from agents.experiments.statistics import (
     equal_sample_comparison,
     interquartile_mean,
     koopman_training_samples,
+    learning_curve_plateau,
 )
 from agents.koopman.edmd import KoopmanModel
 from agents.rl import train_ppo
@@ -112,6 +113,39 @@ def test_equal_sample_comparison_takes_the_nearest_learning_curve_point() -> Non
     assert equal_sample_comparison(runs[:2]) == []  # no PPO runs: nothing to compare
 
 
+def test_learning_curve_plateau_compares_the_last_tenth_with_70_to_80_percent() -> None:
+    from agents.experiments.report import _plateau
+
+    def curve(errors: list[float], every: int = 10_000) -> list[dict[str, float]]:
+        return [{"env_steps": every * (k + 1), "final_error_m": e} for k, e in enumerate(errors)]
+
+    flat = [0.5] * 6 + [0.02, 0.03, 0.02, 0.02]  # 70-80 %: 0.03; last tenth: 0.02
+    falling = [0.5] * 6 + [0.10, 0.09, 0.05, 0.04]  # 0.09 -> 0.04
+    runs = [
+        AgentRun("koopman-mpc-strain", "C", "strain", [_record(0.001)], training_samples=20_000),
+        AgentRun("ppo", "C", "seed_0", [_record(0.02)], learning_curve=curve(flat)),
+        AgentRun("ppo", "C", "seed_1", [_record(0.04)], learning_curve=curve(falling)),
+        # a shorter run is judged on its own budget: 70-80 % of 50k is 40k, the end 50k
+        AgentRun("sac", "C", "seed_0", [_record(0.1)], learning_curve=curve([1, 1, 1, 0.2, 0.1])),
+        AgentRun("sac", "S", "seed_0", [_record(0.1)], learning_curve=curve([0.3])),
+    ]
+    ppo, sac = learning_curve_plateau(runs)
+    assert (ppo["task"], ppo["rl_agent"], ppo["runs"]) == ("C", "ppo", 2)
+    assert ppo["env_steps"] == [100_000]
+    assert ppo["earlier_median_m"] == pytest.approx(0.06)  # median of 0.03 and 0.09
+    assert ppo["late_median_m"] == pytest.approx(0.03)  # median of 0.02 and 0.04
+    assert ppo["change_m_min"] == pytest.approx(-0.05)
+    assert ppo["change_m_max"] == pytest.approx(-0.01)
+    assert ppo["still_improving"] == 2  # 0.02 < 0.9 x 0.03 and 0.04 < 0.9 x 0.09
+    assert sac["env_steps"] == [50_000] and sac["late_median_m"] == pytest.approx(0.1)
+    assert sac["earlier_median_m"] == pytest.approx(0.2) and sac["still_improving"] == 1
+    # S's single evaluation lies in neither stretch: no entry rather than a made-up one
+    table = _plateau([ppo, sac])
+    assert "| C | ppo | 100.0k | 6.00 | 3.00 | -5.00 to -1.00 | 2 of 2 |" in table
+    assert table[1] == "## Have the learning curves flattened?"
+    assert _plateau([]) == []
+
+
 def test_random_action_agent_is_seeded_and_batched() -> None:
     obs = {"observation": np.zeros((3, 118), np.float32)}
     first, _ = RandomActionAgent(seed=4).predict(obs)
@@ -192,6 +226,7 @@ def test_run_leaderboard_writes_tables_and_figures(
     assert saved["generated_by"] == GENERATED_HEADER
     assert saved["config"]["env_kwargs"] == ENV_KWARGS and saved["commit"]
     assert saved["rows"] == json.loads(json.dumps(document["rows"]))
+    assert saved["plateau"] == []  # evaluations at 32 and 64 steps: none at 70-80 %
     with open(out / "leaderboard.csv", newline="") as handle:
         table = list(csv.DictReader(handle))
     assert tuple(table[0]) == ROW_FIELDS and len(table) == 9

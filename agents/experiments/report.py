@@ -204,18 +204,18 @@ def _plateau(entries: Sequence[Mapping[str, Any]]) -> list[str]:
     if not entries:
         return []
     (early_lo, early_hi), (late_lo, _) = PLATEAU_WINDOWS
+    earlier = f"{early_lo * 100:.0f}-{early_hi * 100:.0f} %"
+    last = f"last {(1 - late_lo) * 100:.0f} %"
     lines = [
         "",
         "## Have the learning curves flattened?",
         "",
-        f"Each run's median evaluation error over {early_lo:.0%}-{early_hi:.0%} of its "
-        f"budget and over its last {1 - late_lo:.0%} (medians over training seeds); a "
-        f"seed is still improving when the second is more than "
-        f"{1 - STILL_IMPROVING_RATIO:.0%} below the first.",
+        f"Each run's median evaluation error over {earlier} of its budget and over its "
+        f"{last} (medians over training seeds); a seed is still improving when the second "
+        f"is more than {(1 - STILL_IMPROVING_RATIO) * 100:.0f} % below the first.",
         "",
-        f"| task | RL agent | env steps | median at {early_lo:.0%}-{early_hi:.0%} (cm) | "
-        f"median in the last {1 - late_lo:.0%} (cm) | change per seed (cm) | "
-        "seeds still improving |",
+        f"| task | RL agent | env steps | median at {earlier} (cm) | median in the {last} "
+        "(cm) | change per seed (cm) | seeds still improving |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
     for e in entries:

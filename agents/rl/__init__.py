@@ -21,7 +21,7 @@ A run folder written by :func:`train_rl`:
 | `vecnormalize.pkl` | the observation (and reward) normalisation statistics at the end |
 | `run.json`         | config, budget, seed, wall-clock, versions, commit, learning curve |
 | `best/`            | `model.zip` + `vecnormalize.pkl` with the lowest evaluation error |
-| `checkpoints/`     | SB3 ``CheckpointCallback`` snapshots (with their VecNormalize) |
+| `checkpoints/`     | model + VecNormalize per ``checkpoint_freq``; SAC, TD3: the newest's buffer |
 | `tb/`              | TensorBoard logs (``eval/final_tracking_error_m`` is the task metric) |
 | `evaluations.npz`  | SB3 ``EvalCallback`` returns and episode lengths |
 | `replay_buffer.pkl`| SAC and TD3: the replay buffer at the end (for ``resume``) |

@@ -1,7 +1,9 @@
-"""SB3 callbacks of an RL run: a progress bar and the tracking-error evaluation."""
+"""SB3 callbacks of an RL run: a progress bar, the tracking-error evaluation and the
+checkpoints."""
 
 from __future__ import annotations
 
+import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -11,6 +13,8 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.rl.agent import RLAgent
+from agents.rl.run import CheckpointFiles
+from soft_shape_envs.provenance import atomic_write_bytes
 
 
 class ProgressBar(BaseCallback):
@@ -111,3 +115,39 @@ class TrackingEvalCallback(EvalCallback):
         self.eval_time_s += time.perf_counter() - start
         self._on_evaluation()
         return continue_training
+
+
+class RunCheckpoint(BaseCallback):
+    """Every ``save_freq`` calls, a checkpoint ``resume`` can start from (the file names
+    of :class:`~agents.rl.run.CheckpointFiles`), each file written atomically.
+
+    Unlike SB3's ``CheckpointCallback`` it keeps the replay buffer of the newest
+    checkpoint only: SAC's 300k-transition buffer is 354 MB, 2.1 GB per run at SB3's
+    one per checkpoint. Older checkpoints keep their model and VecNormalize statistics
+    (for evaluation), so the newest is the only one that resumes off-policy. The model
+    is written last: a checkpoint whose ``.zip`` exists is whole.
+    """
+
+    def __init__(self, save_freq: int, directory: Path, algo: str, replay_buffer: bool) -> None:
+        super().__init__()
+        self._save_freq = save_freq
+        self._directory = directory
+        self._algo = algo
+        self._replay_buffer = replay_buffer
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self._save_freq == 0:
+            self._save()
+        return True
+
+    def _save(self) -> None:
+        files = CheckpointFiles.of(self._directory, self._algo, self.num_timesteps)
+        if self._replay_buffer:
+            atomic_write_bytes(files.replay_buffer, self.model.save_replay_buffer)  # type: ignore[attr-defined]
+        normalizer = self.model.get_vec_normalize_env()
+        if normalizer is not None:
+            atomic_write_bytes(files.normalizer, lambda handle: pickle.dump(normalizer, handle))
+        atomic_write_bytes(files.model, self.model.save)
+        for older in CheckpointFiles.replay_buffers(self._directory, self._algo):
+            if older != files.replay_buffer:
+                older.unlink()

@@ -6,6 +6,7 @@ run folders through this module.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -23,6 +24,35 @@ VECNORMALIZE_FILE = "vecnormalize.pkl"
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 """Off-policy runs (SAC, TD3): the replay buffer at the end, for ``--resume``."""
 RUN_FILE = "run.json"
+CHECKPOINT_DIR = "checkpoints"
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointFiles:
+    """The files of one checkpoint in ``<run>/checkpoints/``, after ``env_steps``.
+
+    ``replay_buffer`` is written by off-policy runs for the newest checkpoint only.
+    """
+
+    model: Path
+    normalizer: Path
+    replay_buffer: Path
+
+    @classmethod
+    def of(cls, directory: Path, algo: str, env_steps: int | str) -> CheckpointFiles:
+        """The checkpoint of ``algo`` after ``env_steps`` in ``directory``."""
+        return cls(
+            model=directory / f"{algo}_{env_steps}_steps.zip",
+            normalizer=directory / f"{algo}_vecnormalize_{env_steps}_steps.pkl",
+            replay_buffer=directory / f"{algo}_replay_buffer_{env_steps}_steps.pkl",
+        )
+
+    @staticmethod
+    def replay_buffers(directory: Path, algo: str) -> list[Path]:
+        """Every checkpoint replay buffer of ``algo`` in ``directory``."""
+        return sorted(directory.glob(f"{algo}_replay_buffer_*_steps.pkl"))
+
+
 VectorMode = Literal["native", "split", "subproc"]
 VECTOR_MODES: tuple[str, ...] = ("native", "split", "subproc")
 """How a run's training envs step (``run.json``'s ``config.vector``)."""

@@ -1,10 +1,11 @@
 """``train_rl``: one SB3 run (PPO, SAC or TD3) on one task, written to a run folder
 (resumable); ``train_ppo`` is ``train_rl("ppo", ...)``.
 
-Off-policy runs (SAC, TD3) keep their replay buffer beside every checkpoint and beside
-the final model, so ``resume`` continues from the same buffer; on the goal-conditioned
-task (``target="random"``) they relabel with SB3's ``HerReplayBuffer`` (its defaults:
-``future`` goals, 4 per transition) unless the hyperparameters say ``her: false``.
+Off-policy runs (SAC, TD3) keep their replay buffer beside the newest checkpoint and,
+once complete, beside the final model only, so ``resume`` continues from the same
+buffer; on the goal-conditioned task (``target="random"``) they relabel with SB3's
+``HerReplayBuffer`` (its defaults: ``future`` goals, 4 per transition) unless the
+hyperparameters say ``her: false``.
 """
 
 from __future__ import annotations
@@ -17,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.rl.agent import ALGORITHM_CLASSES, RLAgent
-from agents.rl.callbacks import ProgressBar, TrackingEvalCallback
+from agents.rl.callbacks import ProgressBar, RunCheckpoint, TrackingEvalCallback
 from agents.rl.envs import (
     EVAL_SEED_OFFSET,
     VEC_ENV_NAMES,
@@ -39,6 +40,7 @@ from agents.rl.hyperparams import (
 )
 from agents.rl.hyperparams import hyperparams_path as hyperparams_path_of
 from agents.rl.run import (
+    CHECKPOINT_DIR,
     MODEL_FILE,
     REPLAY_BUFFER_FILE,
     RUN_FILE,
@@ -46,12 +48,19 @@ from agents.rl.run import (
     RUN_FORMAT_VERSION,
     VECNORMALIZE_FILE,
     VECTOR_MODES,
+    CheckpointFiles,
     RLRunError,
     VectorMode,
     read_run,
 )
 from soft_shape_envs import ENV_ID, MAX_EPISODE_STEPS
-from soft_shape_envs.provenance import git_commit, json_ready, package_versions, write_json
+from soft_shape_envs.provenance import (
+    atomic_write_bytes,
+    git_commit,
+    json_ready,
+    package_versions,
+    write_json,
+)
 
 
 def train_ppo(
@@ -307,12 +316,11 @@ def train_rl(
             evaluation.restore(out, point.curve)
         callbacks: list[BaseCallback] = [
             evaluation,
-            CheckpointCallback(
+            RunCheckpoint(
                 save_freq=max(checkpoint_freq // n_envs, 1),
-                save_path=str(out / "checkpoints"),
-                name_prefix=algo,
-                save_vecnormalize=True,
-                save_replay_buffer=off_policy,
+                directory=out / CHECKPOINT_DIR,
+                algo=algo,
+                replay_buffer=off_policy,
             ),
         ]
         if progress_bar:
@@ -325,7 +333,7 @@ def train_rl(
         wall_clock_s = time.perf_counter() - start
         RLAgent(model, train_env).save(out)
         if off_policy:
-            model.save_replay_buffer(out / REPLAY_BUFFER_FILE)
+            atomic_write_bytes(out / REPLAY_BUFFER_FILE, model.save_replay_buffer)
     finally:
         train_env.close()
         eval_env.close()
@@ -347,6 +355,9 @@ def train_rl(
     )
     document["budget"]["env_steps"] = int(model.num_timesteps)
     write_json(out / RUN_FILE, document, sort_keys=True)
+    # complete: resume starts from the final model and its buffer, not a checkpoint's
+    for buffer in CheckpointFiles.replay_buffers(out / CHECKPOINT_DIR, algo):
+        buffer.unlink()
     return out
 
 
@@ -404,12 +415,14 @@ def _resume_point(
         buffer = out / REPLAY_BUFFER_FILE if off_policy else None
         if model.is_file() and normalizer.is_file() and (buffer is None or buffer.is_file()):
             candidates.append((int(previous["budget"]["env_steps"]), model, normalizer, buffer))
-    for model in (out / "checkpoints").glob(f"{algo}_*_steps.zip"):
+    for model in (out / CHECKPOINT_DIR).glob(f"{algo}_*_steps.zip"):
         label = model.stem.split("_")[1]
-        normalizer = model.with_name(f"{algo}_vecnormalize_{label}_steps.pkl")
-        buffer = model.with_name(f"{algo}_replay_buffer_{label}_steps.pkl") if off_policy else None
-        if label.isdigit() and normalizer.is_file() and (buffer is None or buffer.is_file()):
-            candidates.append((int(label), model, normalizer, buffer))
+        if not label.isdigit():
+            continue
+        files = CheckpointFiles.of(out / CHECKPOINT_DIR, algo, label)
+        buffer = files.replay_buffer if off_policy else None
+        if files.normalizer.is_file() and (buffer is None or buffer.is_file()):
+            candidates.append((int(label), model, files.normalizer, buffer))
     if not candidates:
         extra = f" and {algo}_replay_buffer_<steps>_steps.pkl" if off_policy else ""
         raise RLRunError(

@@ -34,7 +34,14 @@ def test_sac_run_folder_and_resume_with_its_replay_buffer(tmp_path: Path) -> Non
     assert run["config"]["algo"] == "sac" and run["status"] == "complete"
     assert run["budget"]["env_steps"] == 64
     assert _buffer_size(out / "replay_buffer.pkl") == 64
-    assert (out / "checkpoints" / "sac_replay_buffer_32_steps.pkl").is_file()
+    # complete: the final buffer supersedes the checkpoints' (models and statistics stay)
+    checkpoints = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert checkpoints == [
+        "sac_32_steps.zip",
+        "sac_64_steps.zip",
+        "sac_vecnormalize_32_steps.pkl",
+        "sac_vecnormalize_64_steps.pkl",
+    ]
     agent = RLAgent.load(out)
     assert type(agent.model).__name__ == "SAC"
     import gymnasium as gym
@@ -52,6 +59,50 @@ def test_sac_run_folder_and_resume_with_its_replay_buffer(tmp_path: Path) -> Non
     assert _buffer_size(out / "replay_buffer.pkl") == 96
     with pytest.raises(ValueError, match="algo"):
         train_rl("td3", "C", 128, 0, 1, out, hyperparams=TINY, resume=True, **OPTIONS)
+
+
+class _Killed(Exception):
+    """Stands for the process being killed mid-run (raised from the evaluation hook)."""
+
+
+def test_an_interrupted_sac_run_keeps_one_replay_buffer_and_resumes_from_it(
+    tmp_path: Path,
+) -> None:
+    """Only the newest checkpoint keeps its replay buffer (SAC's 300k-transition one is
+    354 MB, and a disk filled by one per checkpoint once killed a grid), and --resume
+    after a kill starts from that checkpoint with its buffer."""
+    out = tmp_path / "sac"
+    buffers_seen: list[list[str]] = []
+
+    def kill_at_80_steps(curve: list[dict[str, float]]) -> None:
+        names = sorted(p.name for p in (out / "checkpoints").glob("*replay_buffer*"))
+        buffers_seen.append(names)
+        if curve[-1]["env_steps"] == 80:
+            raise _Killed
+
+    options = {**OPTIONS, "eval_freq": 16}
+    with pytest.raises(_Killed):
+        train_rl("sac", "C", 128, 0, 1, out, hyperparams=TINY, on_evaluation=kill_at_80_steps,
+                 **options)  # fmt: skip
+    # an evaluation runs before the checkpoint of the same step
+    assert buffers_seen == [
+        [],
+        [],
+        ["sac_replay_buffer_32_steps.pkl"],
+        ["sac_replay_buffer_32_steps.pkl"],
+        ["sac_replay_buffer_64_steps.pkl"],
+    ]
+    assert json.loads((out / "run.json").read_text())["status"] == "running"
+    assert not list(out.glob("**/*.tmp"))  # no partial file left behind
+    # SB3 stores a step's transition after its callbacks: the checkpoint at 64 holds 63
+    assert _buffer_size(out / "checkpoints" / "sac_replay_buffer_64_steps.pkl") == 63
+
+    train_rl("sac", "C", 96, 0, 1, out, hyperparams=TINY, resume=True, **options)
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "complete" and run["budget"]["env_steps"] == 96
+    assert run["resumed"][0]["from"] == "checkpoints/sac_64_steps.zip"
+    assert _buffer_size(out / "replay_buffer.pkl") == 95  # 63 restored + 32 new
+    assert not list((out / "checkpoints").glob("*replay_buffer*"))
 
 
 def test_sac_uses_her_on_the_goal_task_and_td3_trains_on_a_fixed_target(tmp_path: Path) -> None:

@@ -428,7 +428,8 @@ def _resume_point(
         raise RLRunError(
             f"{out}: nothing to resume from: no {MODEL_FILE} of a complete run and no "
             f"checkpoints/{algo}_<steps>_steps.zip with its "
-            f"{algo}_vecnormalize_<steps>_steps.pkl{extra}"
+            f"{algo}_vecnormalize_<steps>_steps.pkl{extra} (a run killed before its first "
+            f"checkpoint): start it again with overwrite=True (--overwrite)"
         )
     steps, model, normalizer, buffer = max(candidates, key=lambda c: c[0])
     if steps >= timesteps:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.rl import RLAgent
+from agents.rl import RLAgent, RLRunError
 from agents.rl.training import train_rl
 
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
@@ -103,6 +103,15 @@ def test_an_interrupted_sac_run_keeps_one_replay_buffer_and_resumes_from_it(
     assert run["resumed"][0]["from"] == "checkpoints/sac_64_steps.zip"
     assert _buffer_size(out / "replay_buffer.pkl") == 95  # 63 restored + 32 new
     assert not list((out / "checkpoints").glob("*replay_buffer*"))
+
+    def kill(curve: list[dict[str, float]]) -> None:
+        raise _Killed
+
+    early = tmp_path / "early"  # killed at 16 steps, before its first checkpoint
+    with pytest.raises(_Killed):
+        train_rl("sac", "C", 128, 0, 1, early, hyperparams=TINY, on_evaluation=kill, **options)
+    with pytest.raises(RLRunError, match=r"nothing to resume from.*--overwrite"):
+        train_rl("sac", "C", 128, 0, 1, early, hyperparams=TINY, resume=True, **options)
 
 
 def test_sac_uses_her_on_the_goal_task_and_td3_trains_on_a_fixed_target(tmp_path: Path) -> None:

@@ -1,25 +1,23 @@
 """Soft-arm shape-control environments on PyElastica physics.
 
-``import soft_shape_envs`` registers ``SoftArmShape-v0`` without importing PyElastica
-(the env module is loaded by ``gymnasium.make``), so ``agents`` can import the pure
-modules (``layout``, ``dataset``) without the simulator.
+``import soft_shape_envs`` registers ``SoftArmShape-v0`` and one id per task
+(``soft_shape_envs.tasks.task_env_id``: ``SoftArmShapeC-v0`` is
+``SoftArmShape-v0`` with ``target="C"``) without importing PyElastica (the env module
+is loaded by ``gymnasium.make``), so ``agents`` can import the pure modules
+(``layout``, ``dataset``) without the simulator.
 """
 
 from __future__ import annotations
 
-import gymnasium as gym
+from soft_shape_envs.plugins import PLUGIN_GROUP, load_plugins
+from soft_shape_envs.tasks import ENV_ID, MAX_EPISODE_STEPS, task_env_id
 
 __version__ = "0.1.0"
-__all__ = ["ENV_ID", "__version__"]
-
-ENV_ID = "SoftArmShape-v0"
-MAX_EPISODE_STEPS = 300
-
-if ENV_ID not in gym.registry:
-    gym.register(
-        id=ENV_ID,
-        entry_point="soft_shape_envs.arm_shape_v0:SoftArmShapeEnv",
-        # gym.make_vec(ENV_ID, num_envs=K, vectorization_mode="vector_entry_point")
-        vector_entry_point="soft_shape_envs.vector:SoftArmShapeVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+__all__ = [
+    "ENV_ID",
+    "MAX_EPISODE_STEPS",
+    "PLUGIN_GROUP",
+    "__version__",
+    "load_plugins",
+    "task_env_id",
+]

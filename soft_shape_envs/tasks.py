@@ -12,6 +12,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import gymnasium as gym
+
+ENV_ID = "SoftArmShape-v0"
+"""The env of every task (``target=`` picks the task; default ``"tip"``)."""
+MAX_EPISODE_STEPS = 300
+"""Truncation of every registered env id (3 s at the 0.01 s control period)."""
+ENTRY_POINT = "soft_shape_envs.arm_shape_v0:SoftArmShapeEnv"
+VECTOR_ENTRY_POINT = "soft_shape_envs.vector:SoftArmShapeVectorEnv"
+
 TaskKind = Literal["tip", "shape"]
 
 TIP_TRACKED_POINTS = (5,)
@@ -91,3 +100,33 @@ def get_task(name: str) -> Task:
         return TASKS[name]
     except KeyError:
         raise ValueError(f"unknown task {name!r}; tasks: {', '.join(TASK_NAMES)}") from None
+
+
+def task_env_id(name: str) -> str:
+    """The Gymnasium id of task ``name``: ``SoftArmShape`` + ``name`` capitalised + ``-v0``.
+
+    ``"tip"`` -> ``"SoftArmShapeTip-v0"``, ``"C"`` -> ``"SoftArmShapeC-v0"``,
+    ``"random"`` -> ``"SoftArmShapeRandom-v0"``. ``gym.make(task_env_id(name))`` is
+    ``gym.make(ENV_ID, target=name)``.
+    """
+    return "SoftArmShape" + name[:1].upper() + name[1:] + "-v0"
+
+
+def register_env_id(env_id: str, kwargs: dict[str, str] | None = None) -> None:
+    """Register ``env_id`` with Gymnasium (once): the entry points and episode length of
+    :data:`ENV_ID`, with ``kwargs`` as its default arguments."""
+    if env_id in gym.registry:
+        return
+    gym.register(
+        id=env_id,
+        entry_point=ENTRY_POINT,
+        # gym.make_vec(env_id, num_envs=K, vectorization_mode="vector_entry_point")
+        vector_entry_point=VECTOR_ENTRY_POINT,
+        max_episode_steps=MAX_EPISODE_STEPS,
+        kwargs=dict(kwargs or {}),
+    )
+
+
+register_env_id(ENV_ID)
+for _name in TASKS:
+    register_env_id(task_env_id(_name), {"target": _name})

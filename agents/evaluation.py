@@ -109,10 +109,22 @@ def time_to_threshold(errors_m: Sequence[float], dt_s: float, threshold_m: float
     return None if last == len(errors) - 1 else (last + 1) * dt_s
 
 
+def tell_task(predictor: Predictor, env: gym.Env[Any, Any]) -> None:
+    """Tell ``predictor`` the task ``env`` runs, if it wants to know: its
+    ``set_task(tracked_points)`` gets the env's declared ``tracked_points`` (the
+    tracking-point indices its goals hold). SB3 policies have no ``set_task``: their
+    observation space already fixes the goal."""
+    set_task = getattr(predictor, "set_task", None)
+    if callable(set_task):
+        set_task(tuple(env.unwrapped.tracked_points))  # type: ignore[attr-defined]
+
+
 def run_episode(
     predictor: Predictor, env: gym.Env[Any, Any], seed: int, max_steps: int | None = None
 ) -> EpisodeRecord:
-    """One episode from ``env.reset(seed=seed)`` until termination or truncation."""
+    """One episode from ``env.reset(seed=seed)`` until termination or truncation
+    (the predictor is told the env's task first: :func:`tell_task`)."""
+    tell_task(predictor, env)
     obs, info = env.reset(seed=seed)
     dt_s = float(env.unwrapped.rod_config.control_period_s)  # type: ignore[attr-defined]
     errors = [info["tracking_error_m"]]

@@ -2,44 +2,24 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from numpy.typing import NDArray
 
 from soft_shape_envs.actuation import SplineTorqueMap
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
-from soft_shape_envs.perturbations import (
-    ActionDelay,
-    add_noise,
-    check_action_delay_steps,
-    check_observation_noise_std,
-    noise_generator,
-    noise_scales,
-)
+from soft_shape_envs.perturbations import ActionDelay, add_noise, noise_generator
 from soft_shape_envs.physics import ArmSimulator
-from soft_shape_envs.targets import (
-    LETTERS,
-    N_HELDOUT_TARGETS,
-    NAMED_TARGETS,
-    PAPER_TIP_TARGET_M,
-    RANDOM_TARGET_SPLITS,
-    RandomTargetSplit,
-    Target,
-    custom_target,
-    heldout_target_ids,
-    letter_target,
-    pool_target,
-    random_target,
-    split_target_id,
-    tip_target,
-)
+from soft_shape_envs.settings import DEFAULT_MAX_TORQUE_DENSITY as DEFAULT_MAX_TORQUE_DENSITY
+from soft_shape_envs.settings import EnvSettings, json_ready
+from soft_shape_envs.targets import Target
+from soft_shape_envs.tasks import Task
 
-DEFAULT_MAX_TORQUE_DENSITY = 1000.0
 RenderMode = Literal["rgb_array", "human"]
 
 
@@ -54,8 +34,31 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     origin, pointing up (+z), integrated by PositionVerlet at dt = 1e-4 s with
     PyElastica's ``AnalyticalLinearDamper(damping_constant=10)``. Each ``step`` holds the
     action for one control period Ts = 0.01 s (100 substeps). Six tracking points sit
-    equally spaced on the arm, base included. The goal is to bring the tip (task
-    ``"tip"``) or tracking points 1..5 (every other task) to a target.
+    equally spaced on the arm, base included. The goal is to bring the tracking points
+    the task scores to a target: the tip (task ``"tip"``) or points 1..5 (the letters,
+    ``"random"``, an array), or any set a registered task names.
+
+    ## Task
+
+    ``target=`` names a task of the registry (:data:`soft_shape_envs.tasks.TASKS`:
+    the built-in ones and any added with ``soft_shape_envs.register_task``, for
+    example by a plugin) or is a (5, 3) array. Each task also has its own id,
+    ``soft_shape_envs.task_env_id(name)`` (``SoftArmShapeC-v0`` is ``target="C"``).
+    The env declares the task it runs, so that no agent infers it from the size of
+    a goal vector:
+
+    - ``env.unwrapped.task``: the :class:`~soft_shape_envs.tasks.Task` object (its
+      ``name``, ``description`` and ``tracked_points``); a ``target=`` array is a
+      ``PointsTask`` named ``"custom"``;
+    - ``env.unwrapped.tracked_points``: the tracking-point indices (0 = base) that
+      ``achieved_goal`` / ``desired_goal`` hold, in order, xyz each;
+    - ``env.spec.kwargs["target"]``: the task name (or the array as nested lists).
+
+    (Not in ``info``: a per-step string would burden every info consumer, such as
+    the vector env's info arrays and dataset recorders, for a constant.)
+
+    The evaluator (``agents.evaluation``) hands ``tracked_points`` to an agent with a
+    ``set_task`` method (Koopman-MPC) before each episode.
 
     ## Action Space
 
@@ -79,7 +82,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     | Key             | Shape              | Content |
     |-----------------|--------------------|---------|
     | `observation`   | (118,)             | the tracking points' poses (Eq. 1 of the paper), rates and the previous action; layout below |
-    | `achieved_goal` | (15,) or (3,)      | tracked points now [m]: points 1..5 (shape tasks) or the tip (tip task), xyz flattened |
+    | `achieved_goal` | (3 * n_tracked,)   | the task's tracked points now [m], xyz flattened: (15,) for points 1..5, (3,) for the tip task |
     | `desired_goal`  | same as achieved   | the target [m] |
 
     Layout of `observation` (``soft_shape_envs.layout.OBSERVATION_LAYOUT`` gives slices):
@@ -109,7 +112,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     ## Starting State
 
     The straight rest shape (tip at [0, 0, 1]) at rest, zero previous action. ``reset``
-    is deterministic except for ``target="random"``, whose target is drawn from the seed.
+    is deterministic except for tasks that draw a new target every reset (``"random"``,
+    a ``SamplerTask``), whose target is drawn from the seed.
 
     ## Episode End
 
@@ -120,19 +124,26 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
 
     ## Arguments
 
+    Every argument is a field of :class:`soft_shape_envs.settings.EnvSettings`
+    (checked there: a bad value raises ``ValueError`` naming it); pass them as
+    keywords, or one ``settings=EnvSettings(...)`` (keywords then replace its fields).
+    An unknown keyword raises ``soft_shape_envs.settings.UnknownArgumentError``, a
+    ``TypeError`` (and ``ValueError``) worded as Python's.
+
     | Parameter            | Type                    | Default           | Description |
     |----------------------|-------------------------|-------------------|-------------|
-    | `target`             | str or (5, 3) array     | `"tip"`           | `"tip"`, `"C"`, `"S"`, `"U"` (inverted U), `"random"` or (5, 3) positions [m] of tracking points 1..5 |
+    | `target`             | str or (5, 3) array     | `"tip"`           | a registered task: `"tip"`, `"C"`, `"S"`, `"U"` (inverted U), `"random"`, or one from `register_task`; or (5, 3) positions [m] of tracking points 1..5 |
     | `tip_target`         | 3 floats                | `(0.1, 0.2, 0.3)` | the tip set point [m] of `target="tip"` (the paper's) |
     | `max_torque_density` | float                   | `1000.0`          | torque density [N*m/m] of a control point at action 1 |
-    | `ctrl_cost_weight`   | float                   | `0.0001`          | weight of the action penalty |
+    | `ctrl_cost_weight`   | float                   | `0.0001`          | weight of the action penalty [m^2 per unit action^2] |
     | `success_threshold_m`| float                   | `0.01`            | `is_success` threshold on `tracking_error_m` [m] |
-    | `random_target_scale`| float                   | `0.3`             | `target="random"`: constant actions uniform in [-scale, scale]^10 |
+    | `random_target_scale`| float                   | `0.3`             | `target="random"`: constant actions uniform in [-scale, scale]^10 (at most 1) |
     | `random_target_split`| str                     | `"any"`           | `target="random"`: `"any"` (a fresh action each reset), `"train"` (pool targets never held out) or `"heldout"` (one of the 20 held-out pool targets: number `seed % 20` on `reset(seed=...)`) |
     | `observation_noise_std` | float                | `0.0`             | Gaussian noise on `observation` [m on positions; scales of the other blocks in `soft_shape_envs.perturbations`]; `achieved_goal`, reward and info stay noise-free |
     | `action_delay_steps` | int                     | `0`               | the action reaches the arm this many control steps late (zero torque before) |
-    | `rod_config`         | RodConfig or None       | `None`            | the arm; None is Table I with 50 elements |
-    | `render_mode`        | str or None             | `None`            | `"rgb_array"` or `"human"` |
+    | `rod_config`         | RodConfig               | `RodConfig()`     | the arm: Table I with 50 elements (None is accepted for the default) |
+    | `settings`           | EnvSettings or None     | `None`            | all of the above in one object; keywords given beside it replace its fields |
+    | `render_mode`        | str or None             | `None`            | `"rgb_array"` or `"human"` (Gymnasium's argument, not a setting) |
     | `**rod_overrides`    | RodConfig fields        |                   | e.g. `n_elements=20`, `gravity=True`, `damping_model="uniform"`, `youngs_modulus_pa=1.3e7`, `tip_mass_kg=0.05`, `physics_backend="pyelastica"` |
 
     Why 1000 N*m/m: the paper's tip target [0.1, 0.2, 0.3] lies 0.37 m from the base,
@@ -151,54 +162,32 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release. Later, without changing the dynamics, reward or spaces of
+      any existing task: the registered tasks, their ids, ``settings=`` and the
+      task declaration above.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 100}
 
     def __init__(
         self,
-        target: str | NDArray[np.floating] = "tip",
-        tip_target: tuple[float, float, float] = PAPER_TIP_TARGET_M,
-        max_torque_density: float = DEFAULT_MAX_TORQUE_DENSITY,
-        ctrl_cost_weight: float = 1e-4,
-        success_threshold_m: float = 0.01,
-        random_target_scale: float = 0.3,
-        random_target_split: RandomTargetSplit = "any",
-        observation_noise_std: float = 0.0,
-        action_delay_steps: int = 0,
-        rod_config: RodConfig | None = None,
+        settings: EnvSettings | None = None,
         render_mode: RenderMode | None = None,
-        **rod_overrides: Any,
+        **kwargs: Any,
     ) -> None:
-        settings = task_settings(
-            target,
-            tip_target,
-            max_torque_density,
-            ctrl_cost_weight,
-            success_threshold_m,
-            random_target_scale,
-            rod_config,
-            render_mode,
-            self.metadata["render_modes"],
-            rod_overrides,
-            observation_noise_std=observation_noise_std,
-            action_delay_steps=action_delay_steps,
-            random_target_split=random_target_split,
-        )
-        self._settings = settings
-        self.rod_config = settings.rod_config
+        settings = EnvSettings.from_kwargs(settings, type(self).__name__, **kwargs)
+        check_render_mode(render_mode, self.metadata["render_modes"])
+        self.settings = settings
+        """The validated arguments (:class:`~soft_shape_envs.settings.EnvSettings`)."""
+        self.task: Task = settings.task
+        """The task the env runs (see Task above)."""
+        self.tracked_points: tuple[int, ...] = self.task.tracked_points
+        """Tracking-point indices the goals hold, in order (0 is the base)."""
+        self.rod_config: RodConfig = settings.rod_config
         self.max_torque_density = settings.max_torque_density
-        self.ctrl_cost_weight = settings.ctrl_cost_weight
-        self.success_threshold_m = settings.success_threshold_m
-        self.random_target_scale = settings.random_target_scale
-        self.random_target_split = settings.random_target_split
-        self.observation_noise_std = settings.observation_noise_std
-        self.action_delay_steps = settings.action_delay_steps
         self.render_mode = render_mode
-        self.target_spec = settings.target_spec
-        self._tip_target = settings.tip_target
-        self.target = self._make_target(np.random.default_rng(0))
+        # a placeholder before the first reset, built from a fixed generator
+        self.target: Target = self.task.target(settings, np.random.default_rng(0))
 
         # a block of one rod: the vector env's simulator, so there is one stepping path
         self._sim = ArmSimulator(self.rod_config, n_arms=1)
@@ -206,9 +195,9 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             self.rod_config.n_elements, self.rod_config.length_m, self.max_torque_density
         )
         self._substeps = self.rod_config.substeps_per_control
-        self._tracked = np.array(self.target.tracked_indices)
+        self._tracked = np.array(self.tracked_points)
         self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
-        self.observation_space = observation_space(3 * len(self._tracked))  # type: ignore[assignment]
+        self.observation_space = observation_space(self.task.goal_dim)  # type: ignore[assignment]
         self._previous_action = np.zeros(ACTION_DIM)
         self._last_obs: dict[str, NDArray[np.float32]] | None = None
         self._renderer: Any = None
@@ -216,10 +205,19 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self._noise_rng: np.random.Generator | None = None
         self._delay = ActionDelay(settings.action_delay_steps)
 
-    # -- task ---------------------------------------------------------------------------
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The env's ``EnvSpec``, JSON-serialisable: ``gym.make`` hands it the keywords
+        it was called with, and the setter stores them as :func:`spec_kwargs` does
+        (arrays as nested lists), so ``EnvSpec.to_json`` and Minari's
+        ``recover_environment`` rebuild this env."""
+        return self._spec
 
-    def _make_target(self, rng: np.random.Generator, seed: int | None = None) -> Target:
-        return self._settings.make_target(rng, seed)
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = None if value is None else spec_with_json_kwargs(value)
+
+    _spec: EnvSpec | None = None
 
     # -- gymnasium API ------------------------------------------------------------------
 
@@ -229,8 +227,8 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         super().reset(seed=seed)
         if seed is not None or self._noise_rng is None:
             self._noise_rng = noise_generator(self.np_random)
-        if isinstance(self.target_spec, str) and self.target_spec == "random":
-            self.target = self._make_target(self.np_random, seed)
+        if self.task.resample:
+            self.target = self.task.target(self.settings, self.np_random, seed)
         self._sim.reset()
         self._delay.clear()
         self._previous_action = np.zeros(ACTION_DIM)
@@ -251,7 +249,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
         self._torque_map.element_torques(applied, self._sim.element_torques[0])
         self._sim.advance(self._substeps)
         self._previous_action = clipped
-        reward_ctrl = -self.ctrl_cost_weight * float(clipped @ clipped)
+        reward_ctrl = -self.settings.ctrl_cost_weight * float(clipped @ clipped)
         diverged = bool(self._sim.is_diverged()[0])
         if diverged:
             observation = self._last_obs  # never hand NaN to the agent
@@ -321,7 +319,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
     ) -> dict[str, NDArray[np.float32]]:
         """A copy of ``observation`` as the agent senses it (with the noise, if any)."""
         sensed = _copy_obs(observation)
-        if self.observation_noise_std > 0:
+        if self.settings.observation_noise_std > 0:
             assert self._noise_rng is not None  # set by reset
             sensed["observation"] = add_noise(
                 sensed["observation"], self._noise_scales, self._noise_rng
@@ -349,7 +347,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
             "reward_ctrl": reward_ctrl,
             "tracking_error_m": float(tracking_error),
             "point_errors_m": errors,
-            "is_success": bool(tracking_error < self.success_threshold_m),
+            "is_success": bool(tracking_error < self.settings.success_threshold_m),
             "diverged": diverged,
             "time_s": float(self._sim.time_s[0]),
         }
@@ -358,96 +356,38 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
 # -- task helpers shared with the vector env (soft_shape_envs.vector) ---------------------
 
 
-@dataclass(frozen=True)
-class TaskSettings:
-    """The validated task arguments of ``SoftArmShape-v0`` (see the env's Arguments)."""
-
-    rod_config: RodConfig
-    target_spec: str | NDArray[np.float64]
-    tip_target: tuple[float, float, float]
-    max_torque_density: float
-    ctrl_cost_weight: float
-    success_threshold_m: float
-    random_target_scale: float
-    observation_noise_std: float = 0.0
-    action_delay_steps: int = 0
-    random_target_split: RandomTargetSplit = "any"
-
-    def noise_scales(self) -> NDArray[np.float64]:
-        """(observation size,) noise standard deviation per observation entry."""
-        return noise_scales(self.observation_noise_std, self.rod_config.length_m)
-
-    @property
-    def random(self) -> bool:
-        """True if every reset draws a new target."""
-        return isinstance(self.target_spec, str) and self.target_spec == "random"
-
-    def make_target(self, rng: np.random.Generator, seed: int | None = None) -> Target:
-        """The target of the spec; ``"random"`` draws from ``rng``, except the held-out
-        split on a seeded reset, which takes held-out target ``seed % 20`` (so reset
-        seeds 0..19 enumerate them)."""
-        spec = self.target_spec
-        if isinstance(spec, np.ndarray):
-            return custom_target(spec)
-        if spec == "tip":
-            return tip_target(self.tip_target)
-        if spec in LETTERS:
-            return letter_target(spec, self.rod_config, self.max_torque_density)
-        if self.random_target_split == "any":
-            return random_target(
-                self.rod_config, self.max_torque_density, rng, self.random_target_scale
-            )
-        if self.random_target_split == "heldout" and seed is not None:
-            target_id = heldout_target_ids()[seed % N_HELDOUT_TARGETS]
-        else:
-            target_id = split_target_id(self.random_target_split, rng)
-        return pool_target(
-            self.rod_config, self.max_torque_density, self.random_target_scale, target_id
-        )
-
-
-def task_settings(
-    target: Any,
-    tip_target: tuple[float, float, float],
-    max_torque_density: float,
-    ctrl_cost_weight: float,
-    success_threshold_m: float,
-    random_target_scale: float,
-    rod_config: RodConfig | None,
-    render_mode: str | None,
-    render_modes: list[str],
-    rod_overrides: dict[str, Any],
-    observation_noise_std: float = 0.0,
-    action_delay_steps: int = 0,
-    random_target_split: str = "any",
-) -> TaskSettings:
-    """Check the env arguments (``ValueError`` naming a bad one) and bundle them."""
-    config = _rod_config(rod_config, rod_overrides)
-    _check_positive("max_torque_density", max_torque_density)
-    _check_non_negative("ctrl_cost_weight", ctrl_cost_weight)
-    _check_positive("success_threshold_m", success_threshold_m)
-    _check_positive("random_target_scale", random_target_scale)
-    if random_target_scale > 1.0:
-        raise ValueError(f"random_target_scale must be <= 1, got {random_target_scale}")
-    if random_target_split not in RANDOM_TARGET_SPLITS:
-        raise ValueError(
-            f"random_target_split must be one of {RANDOM_TARGET_SPLITS}, "
-            f"got {random_target_split!r}"
-        )
+def check_render_mode(render_mode: str | None, render_modes: list[str]) -> None:
+    """``ValueError`` unless ``render_mode`` is None or one of ``render_modes``."""
     if render_mode is not None and render_mode not in render_modes:
         raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
-    return TaskSettings(
-        rod_config=config,
-        target_spec=_parse_target(target),
-        tip_target=tip_target,
-        max_torque_density=float(max_torque_density),
-        ctrl_cost_weight=float(ctrl_cost_weight),
-        success_threshold_m=float(success_threshold_m),
-        random_target_scale=float(random_target_scale),
-        observation_noise_std=check_observation_noise_std(observation_noise_std),
-        action_delay_steps=check_action_delay_steps(action_delay_steps),
-        random_target_split=random_target_split,  # type: ignore[arg-type]
-    )
+
+
+def spec_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` as they can sit in a JSON ``EnvSpec``: a ``settings`` object or a
+    ``rod_config`` is replaced by the keywords that rebuild it, numpy arrays and
+    tuples by lists; a keyword given beside ``settings`` still wins."""
+    out = dict(kwargs)
+    settings = out.pop("settings", None)
+    rod = out.pop("rod_config", None)
+    flat: dict[str, Any] = {}
+    if isinstance(settings, EnvSettings):
+        flat.update(settings.to_kwargs())
+    elif settings is not None:
+        out["settings"] = settings
+    if isinstance(rod, RodConfig):
+        # a rod_config replaces the settings' rod: drop the settings' rod fields
+        flat = {k: v for k, v in flat.items() if k not in rod.to_dict()}
+        flat.update(EnvSettings(rod_config=rod).to_kwargs())
+    elif rod is not None:
+        out["rod_config"] = rod
+    return {**flat, **{key: json_ready(value) for key, value in out.items()}}
+
+
+def spec_with_json_kwargs(spec: EnvSpec) -> EnvSpec:
+    """``spec`` with :func:`spec_kwargs` applied to its kwargs."""
+    from dataclasses import replace
+
+    return replace(spec, kwargs=spec_kwargs(dict(spec.kwargs)))
 
 
 def observation_space(goal_dim: int) -> spaces.Dict:
@@ -521,37 +461,3 @@ def _tracking_reward(
 
 def _copy_obs(observation: dict[str, NDArray[np.float32]]) -> dict[str, NDArray[np.float32]]:
     return {key: value.copy() for key, value in observation.items()}
-
-
-def _parse_target(target: Any) -> str | NDArray[np.float64]:
-    if isinstance(target, str):
-        if target not in NAMED_TARGETS:
-            raise ValueError(
-                f"target must be one of {NAMED_TARGETS} or a (5, 3) array, got {target!r}"
-            )
-        return target
-    return custom_target(np.asarray(target, dtype=np.float64)).points_m
-
-
-def _rod_config(base: RodConfig | None, overrides: dict[str, Any]) -> RodConfig:
-    config = base if base is not None else RodConfig()
-    if not overrides:
-        return config
-    known = {f.name for f in fields(RodConfig)}
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        raise ValueError(
-            f"unknown argument(s) {unknown}: not an env argument nor a RodConfig field "
-            f"({sorted(known)})"
-        )
-    return replace(config, **overrides)
-
-
-def _check_positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-
-
-def _check_non_negative(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")

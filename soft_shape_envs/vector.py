@@ -15,25 +15,27 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from soft_shape_envs import MAX_EPISODE_STEPS
 from soft_shape_envs.actuation import SplineTorqueMap
 from soft_shape_envs.arm_shape_v0 import (
-    DEFAULT_MAX_TORQUE_DENSITY,
+    check_render_mode,
     compute_reward,
     goal_metrics,
     observation_space,
-    task_settings,
+    spec_with_json_kwargs,
 )
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.perturbations import ActionDelay, add_noise, noise_generator
 from soft_shape_envs.physics import ArmSimulator
-from soft_shape_envs.targets import PAPER_TIP_TARGET_M, RandomTargetSplit, Target
+from soft_shape_envs.settings import EnvSettings
+from soft_shape_envs.targets import Target
+from soft_shape_envs.tasks import MAX_EPISODE_STEPS, Task
 
 Obs = dict[str, NDArray[np.float32]]
 
@@ -63,9 +65,16 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
     Gymnasium vector infos: a dict of arrays with a leading ``num_envs`` axis and a
     boolean mask ``_key`` per key (here every sub-env has every key).
 
+    ## Task
+
+    One task for every sub-env, declared as the single env declares it:
+    ``task``, ``tracked_points`` and ``spec.kwargs["target"]``; ``targets`` holds each
+    sub-env's current target.
+
     ## Arguments
 
-    The single env's arguments (the same names, defaults and checks) plus:
+    The single env's arguments (the same ``EnvSettings``: names, defaults and checks)
+    plus:
 
     | Parameter           | Type | Default | Description |
     |---------------------|------|---------|-------------|
@@ -85,19 +94,10 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
     def __init__(
         self,
         num_envs: int = 1,
-        target: str | NDArray[np.floating] = "tip",
-        tip_target: tuple[float, float, float] = PAPER_TIP_TARGET_M,
-        max_torque_density: float = DEFAULT_MAX_TORQUE_DENSITY,
-        ctrl_cost_weight: float = 1e-4,
-        success_threshold_m: float = 0.01,
-        random_target_scale: float = 0.3,
-        random_target_split: RandomTargetSplit = "any",
-        observation_noise_std: float = 0.0,
-        action_delay_steps: int = 0,
-        rod_config: RodConfig | None = None,
+        settings: EnvSettings | None = None,
         render_mode: str | None = None,
         max_episode_steps: int = MAX_EPISODE_STEPS,
-        **rod_overrides: Any,
+        **kwargs: Any,
     ) -> None:
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -109,36 +109,24 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             raise ValueError(
                 f"max_episode_steps must be a positive integer, got {max_episode_steps!r}"
             )
-        self._settings = task_settings(
-            target,
-            tip_target,
-            max_torque_density,
-            ctrl_cost_weight,
-            success_threshold_m,
-            random_target_scale,
-            rod_config,
-            render_mode,
-            self.metadata["render_modes"],
-            rod_overrides,
-            observation_noise_std=observation_noise_std,
-            action_delay_steps=action_delay_steps,
-            random_target_split=random_target_split,
-        )
-        settings = self._settings
+        settings = EnvSettings.from_kwargs(settings, type(self).__name__, **kwargs)
+        check_render_mode(render_mode, self.metadata["render_modes"])
+        self.settings = settings
+        """The validated arguments, shared by every sub-env."""
+        self.task: Task = settings.task
+        """The task every sub-env runs."""
+        self.tracked_points: tuple[int, ...] = self.task.tracked_points
+        """Tracking-point indices the goals hold, in order (0 is the base)."""
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
-        self.rod_config = settings.rod_config
+        self.rod_config: RodConfig = settings.rod_config
         self.max_torque_density = settings.max_torque_density
-        self.ctrl_cost_weight = settings.ctrl_cost_weight
-        self.success_threshold_m = settings.success_threshold_m
-        self.observation_noise_std = settings.observation_noise_std
-        self.action_delay_steps = settings.action_delay_steps
         # as SoftArmShapeEnv: a placeholder target before the first reset
-        first = settings.make_target(np.random.default_rng(0))
+        first = self.task.target(settings, np.random.default_rng(0))
         self.targets: list[Target] = [first] * num_envs
         """The current target of each sub-env."""
-        self._tracked = np.array(first.tracked_indices)
+        self._tracked = np.array(self.tracked_points)
         self._goals = np.stack([first.goal] * num_envs)
 
         self._sim = ArmSimulator(self.rod_config, num_envs)
@@ -148,7 +136,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self._substeps = self.rod_config.substeps_per_control
         self.single_action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.single_observation_space = observation_space(3 * len(self._tracked))
+        self.single_observation_space = observation_space(self.task.goal_dim)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
@@ -162,6 +150,18 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self._last_sensed: Obs | None = None
         """The last observation returned (with noise), kept by sub-envs a reset skips."""
         self._renderer: Any = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` ``gym.make_vec`` gives, with JSON-ready kwargs (as the
+        single env's)."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = None if value is None else spec_with_json_kwargs(value)
+
+    _spec: EnvSpec | None = None
 
     # -- gymnasium API ------------------------------------------------------------------
 
@@ -229,7 +229,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self._sim.advance(self._substeps)
         self._previous_actions = clipped
         self._steps += 1
-        weight = self.ctrl_cost_weight
+        weight = self.settings.ctrl_cost_weight
         # row by row, as the single env computes it (a batched dot may round differently)
         reward_ctrl = np.array([-weight * float(row @ row) for row in clipped])
         diverged = self._sim.is_diverged()
@@ -311,17 +311,16 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
     # -- helpers -----------------------------------------------------------------------
 
     def _reset_sub_envs(self, indices: NDArray[np.intp], seeds: list[int | None]) -> None:
-        settings = self._settings
         for i, seed in zip(indices, seeds, strict=True):
             # SoftArmShapeEnv.reset: gymnasium seeds np_random only when given a seed,
             # else keeps it (created unseeded on first use)
             if seed is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seed)
                 self._noise_rngs[i] = noise_generator(self._rngs[i])
-            if settings.random:
+            if self.task.resample:
                 rng = self._rngs[i]
                 assert rng is not None
-                self.targets[i] = settings.make_target(rng, seed)
+                self.targets[i] = self.task.target(self.settings, rng, seed)
                 self._goals[i] = self.targets[i].goal
         self._sim.reset(indices)
         self._delay.clear(indices)
@@ -343,7 +342,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         """A copy of ``observation`` as the agents sense it: noise on ``rows``, each
         sub-env's from its own generator, as ``SoftArmShapeEnv`` draws it."""
         sensed = _copy_obs(observation)
-        if self.observation_noise_std > 0:
+        if self.settings.observation_noise_std > 0:
             for i in rows:
                 rng = self._noise_rngs[i]
                 assert rng is not None  # set by reset
@@ -375,7 +374,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
             "reward_ctrl": np.asarray(reward_ctrl, dtype=np.float64),
             "tracking_error_m": np.asarray(tracking_error, dtype=np.float64),
             "point_errors_m": errors,
-            "is_success": np.asarray(tracking_error < self.success_threshold_m),
+            "is_success": np.asarray(tracking_error < self.settings.success_threshold_m),
             "diverged": np.asarray(diverged, dtype=np.bool_),
             "time_s": self._sim.time_s,
         }

@@ -42,8 +42,10 @@ def test_the_subcommands_are_the_published_ones() -> None:
 
 
 def test_choices_come_from_the_registries(capsys: pytest.CaptureFixture[str]) -> None:
+    from soft_shape_envs.tasks import TASKS
+
     assert main(["evaluate", "--agent", "zero", "--target", "W"]) == 2
-    assert "--target must be tip, C, S, U, random" in capsys.readouterr().err
+    assert f"--target must be {', '.join(TASKS)} or" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["evaluate", "--agent", "dqn"])
     from agents.registry import AGENTS

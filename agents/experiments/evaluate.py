@@ -12,19 +12,22 @@ import numpy as np
 from agents.evaluation import evaluate, summarise
 from agents.registry import make_agent
 from soft_shape_envs import ENV_ID
-from soft_shape_envs.tasks import TASK_NAMES
+from soft_shape_envs.tasks import task_names
 
 TargetSpec = str | np.ndarray
 """A task name or (5, 3) tracking points [m]."""
 
 
 def parse_target(text: str) -> TargetSpec:
-    """A task name of the task table, or a ``.npy`` file of (5, 3) tracking points [m]."""
-    if text in TASK_NAMES:
+    """A registered task's name (plugins' included), or a ``.npy`` file of (5, 3)
+    tracking points [m]."""
+    if text in task_names():
         return text
     path = Path(text)
     if path.suffix != ".npy":
-        raise ValueError(f"--target must be {', '.join(TASK_NAMES)} or a (5, 3) .npy file: {text}")
+        raise ValueError(
+            f"--target must be {', '.join(task_names())} or a (5, 3) .npy file: {text}"
+        )
     points = np.load(path, allow_pickle=False)
     if points.shape != (5, 3):
         raise ValueError(f"{path}: target points must have shape (5, 3), got {points.shape}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -15,30 +15,38 @@ from agents.koopman.lifts import lift_of
 from agents.mpc.latency import ActuationDelay, smith_prediction
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
-from soft_shape_envs.layout import (
-    ACTION_DIM,
-    N_TRACKING_POINTS,
-    OBSERVATION_LAYOUT,
-    TIP_INDEX,
-)
+from soft_shape_envs.layout import ACTION_DIM, N_TRACKING_POINTS, OBSERVATION_LAYOUT
+from soft_shape_envs.targets import SHAPE_TRACKED_POINTS, TIP_TRACKED_POINTS, check_tracked_points
+from soft_shape_envs.tasks import get_task
 
 FloatArray = NDArray[np.float64]
 
-TIP_OUTPUTS = tuple(range(3 * TIP_INDEX, 3 * TIP_INDEX + 3))
+
+def tracked_outputs(tracked_points: Sequence[int]) -> tuple[int, ...]:
+    """Rows of y (the 6 tracking points' xyz, 18) that hold ``tracked_points``."""
+    return tuple(3 * point + axis for point in tracked_points for axis in range(3))
+
+
+TIP_OUTPUTS = tracked_outputs(TIP_TRACKED_POINTS)
 """Rows of y (18) tracked for the tip task: point 5, xyz."""
-SHAPE_OUTPUTS = tuple(range(3, 3 * N_TRACKING_POINTS))
+SHAPE_OUTPUTS = tracked_outputs(SHAPE_TRACKED_POINTS)
 """Rows of y tracked for shape tasks: points 1..5, xyz (the base never moves)."""
 
 
-def tracked_outputs_for_goal(goal_size: int) -> tuple[int, ...]:
-    """Tracked output rows from the size of ``desired_goal`` (3: tip, 15: shape)."""
-    if goal_size == len(TIP_OUTPUTS):
-        return TIP_OUTPUTS
-    if goal_size == len(SHAPE_OUTPUTS):
-        return SHAPE_OUTPUTS
-    raise ValueError(
-        f"desired_goal has {goal_size} values; expected 3 (tip) or 15 (tracking points 1..5)"
-    )
+def task_tracked_points(task: str | Sequence[int] | Any) -> tuple[int, ...]:
+    """The tracking-point indices of ``task``: a registered task's name, an object
+    with ``tracked_points`` (a :class:`soft_shape_envs.tasks.Task`, an env), or the
+    indices themselves (``ValueError`` for anything else)."""
+    if isinstance(task, str):
+        return get_task(task).tracked_points
+    points = getattr(task, "tracked_points", task)
+    try:
+        indices = tuple(int(p) for p in points)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"a task is a task name, an object with tracked_points or indices, got {task!r}"
+        ) from None
+    return check_tracked_points(indices)
 
 
 @dataclass
@@ -68,6 +76,10 @@ class KoopmanMPCAgent:
             :attr:`agent_defaults` (what a result records as this agent's settings).
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
         disturbance_gain: the offset-free filter gain in use (see ``MPCSettings``).
+        tracked_points: the tracking-point indices (0 = base) that ``desired_goal``
+            holds, as the env declares them (``env.unwrapped.tracked_points``); set it
+            with :meth:`set_task` (``agents.evaluation`` does, before each episode).
+            Default: points 1..5, every shape task's.
     """
 
     n_model_outputs = 3 * N_TRACKING_POINTS
@@ -116,6 +128,13 @@ class KoopmanMPCAgent:
         )
         self._retired_times: list[float] = []
         self._retired_counts = [0, 0]
+        self.tracked_points: tuple[int, ...] = SHAPE_TRACKED_POINTS
+
+    def set_task(self, task: str | Sequence[int] | Any) -> None:
+        """Track the points of ``task`` from the next ``predict`` on: a registered
+        task's name (``"tip"``), an object with ``tracked_points`` (the env's
+        ``unwrapped``, a ``Task``) or the indices themselves (``(5,)``)."""
+        self.tracked_points = task_tracked_points(task)
 
     @classmethod
     def load(
@@ -183,7 +202,8 @@ class KoopmanMPCAgent:
 
         Args:
             observation: the env's Dict, single (``observation`` ``(118,)``) or batched
-                (``(n_envs, 118)``, ``desired_goal`` ``(n_envs, 3 | 15)``).
+                (``(n_envs, 118)``, ``desired_goal`` ``(n_envs, 3 * n_tracked)`` for the
+                :attr:`tracked_points`).
             state: passed through unchanged (no recurrent state).
             episode_start: ``(n_envs,)`` bool; True resets that env's delay history
                 (y_{k-1} = y_k, u_{k-1} = previous action). The first call per env
@@ -209,6 +229,13 @@ class KoopmanMPCAgent:
                 f"observation must be ({OBSERVATION_LAYOUT.size},) or (n_envs, "
                 f"{OBSERVATION_LAYOUT.size}) with one desired_goal per env; got "
                 f"{flat.shape} and desired_goal {goal.shape}"
+            )
+        if goal.shape[1] != 3 * len(self.tracked_points):
+            raise ValueError(
+                f"desired_goal has {goal.shape[1]} values, but this agent tracks points "
+                f"{self.tracked_points} ({3 * len(self.tracked_points)} values): tell it the "
+                "env's task with agent.set_task(env.unwrapped.tracked_points) (or a task "
+                "name); agents.evaluation does it for you"
             )
         starts = np.zeros(n_envs, dtype=bool)
         if episode_start is not None:
@@ -271,8 +298,9 @@ class KoopmanMPCAgent:
         return OBSERVATION_LAYOUT.positions(flat).reshape(flat.shape[0], -1)
 
     def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
-        """Tracked rows of y and their reference for one env's ``desired_goal``."""
-        return tracked_outputs_for_goal(goal.shape[0]), goal
+        """Tracked rows of y and their reference for one env's ``desired_goal`` (which
+        holds the :attr:`tracked_points`' xyz)."""
+        return tracked_outputs(self.tracked_points), goal
 
     def _update_history(
         self, env_index: int, y: FloatArray, previous_action: FloatArray, start: bool

@@ -26,8 +26,9 @@ from agents.koopman.strain import (
 from agents.mpc.agent import FloatArray, KoopmanMPCAgent
 from agents.mpc.settings import MPCSettings
 from soft_shape_envs.config import RodConfig
-from soft_shape_envs.layout import OBSERVATION_LAYOUT
+from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.statics import fit_constant_action, random_starts, steady_tracking_frames
+from soft_shape_envs.targets import SHAPE_TRACKED_POINTS, TIP_TRACKED_POINTS
 
 TIP_STRAIN_RIDGE = 1e-2
 """Weight of the segment strains [rad] in the tip-target fit: 10 actions for 3
@@ -55,21 +56,33 @@ def fit_target_action(
     max_torque_density: float,
     n_starts: int = 4,
     seed: int = 0,
+    tracked_points: tuple[int, ...] | None = None,
 ) -> tuple[FloatArray, float]:
     """Bounded constant action whose steady state best matches ``goal_m``.
 
     Args:
         config: the rod (as identified).
-        goal_m: (15,) tracking points 1..5 or (3,) the tip [m].
+        goal_m: (3 * len(tracked_points),) the tracked points' positions [m].
         max_torque_density: action scale [N*m/m].
+        tracked_points: the tracking-point indices ``goal_m`` holds (the task's);
+            None keeps the two built-in layouts for direct callers: 15 values are
+            points 1..5, 3 values the tip. The agent always passes its task's.
 
     Returns:
         The action (10,) in [-1, 1] and the mean Euclidean residual over the goal
         points [m].
     """
     goal = np.asarray(goal_m, dtype=np.float64).reshape(-1, 3)
-    points = slice(1, 6) if goal.shape[0] == 5 else slice(5, 6)
-    ridge = 0.0 if goal.shape[0] == 5 else TIP_STRAIN_RIDGE
+    if tracked_points is None:
+        tracked_points = SHAPE_TRACKED_POINTS if goal.shape[0] == 5 else TIP_TRACKED_POINTS
+    if goal.shape[0] != len(tracked_points):
+        raise ValueError(
+            f"goal_m has {goal.shape[0]} points, tracked_points {tracked_points} names "
+            f"{len(tracked_points)}"
+        )
+    points = list(tracked_points)
+    # fewer goal values than actions: prefer the least-bent of the matching shapes
+    ridge = 0.0 if goal.size >= ACTION_DIM else TIP_STRAIN_RIDGE
 
     def residual(action: FloatArray) -> FloatArray:
         positions, orientations = steady_tracking_frames(config, action, max_torque_density)
@@ -92,8 +105,8 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
     (:data:`STRAIN_DISTURBANCE_GAIN` unless the settings say otherwise).
 
     Attributes:
-        target_fits: per target (bytes of ``desired_goal``): the fitted action and the
-            residual of its steady state to the target [m].
+        target_fits: per target (bytes of ``desired_goal`` and of the tracked points):
+            the fitted action and the residual of its steady state to the target [m].
     """
 
     n_model_outputs = N_STRAIN_MODEL_OUTPUTS
@@ -117,10 +130,15 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
         return strain_outputs(layout.positions(flat), layout.orientations(flat))
 
     def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
-        key = np.asarray(goal, dtype=np.float32).tobytes()
+        key = np.asarray(goal, dtype=np.float32).tobytes() + bytes(self.tracked_points)
         reference = self._references.get(key)
         if reference is None:
-            action, residual = fit_target_action(self.rod_config, goal, self.max_torque_density)
+            action, residual = fit_target_action(
+                self.rod_config,
+                goal,
+                self.max_torque_density,
+                tracked_points=self.tracked_points,
+            )
             positions, orientations = steady_tracking_frames(
                 self.rod_config, action, self.max_torque_density
             )

@@ -88,6 +88,7 @@ def test_episode_start_and_reset_restore_the_identified_model(
 
 def _tip_errors(agent: Any, steps: int) -> np.ndarray:
     env = gym.make("SoftArmShape-v0", target="tip", n_elements=20, max_episode_steps=steps)
+    agent.set_task(env.unwrapped.tracked_points)
     obs, _ = env.reset(seed=0)
     errors = []
     for k in range(steps):

@@ -338,6 +338,7 @@ def test_agent_single_observation_contract(
     arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
 ) -> None:
     agent = _agent(arm_model)
+    agent.set_task("tip")
     assert isinstance(agent, Predictor)
     obs = observation_factory(arm_plant.y_rest, np.zeros(10), arm_plant.y_rest[15:] + 0.2)
     sentinel = (np.zeros(3),)
@@ -379,6 +380,7 @@ def test_episode_start_resets_the_delay_history(
     arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
 ) -> None:
     agent = _agent(arm_model)
+    agent.set_task("tip")
     goal = arm_plant.y_rest[15:]
     first = arm_plant.y_rest + 0.01 * (np.arange(18) >= 3)
     agent.predict(observation_factory(first, np.zeros(10), goal))
@@ -397,6 +399,7 @@ def test_agent_falls_back_and_counts_failures(
     arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
 ) -> None:
     agent = _agent(arm_model, max_iter=1, check_termination=1)
+    agent.set_task("tip")
     previous = np.linspace(-0.3, 0.3, 10)
     obs = observation_factory(arm_plant.y_rest, previous, arm_plant.y_rest[15:] + 0.1)
     action, _ = agent.predict(obs)
@@ -432,6 +435,7 @@ def test_closed_loop_on_linear_plant_reaches_reachable_target(
     reference = target[list(tracked)]
     # the model is exact here: no need for the tip task's robustness regularisation
     agent = _agent(arm_model, tip_input_weight=1e-6)
+    agent.set_task("tip" if tracked == TIP_OUTPUTS else (1, 2, 3, 4, 5))
     y_prev = y = arm_plant.y_rest.copy()
     u_prev = np.zeros(10)
     initial_error = np.abs(y[list(tracked)] - reference).max()

@@ -13,8 +13,15 @@ from agents.koopman.edmd import KoopmanModel
 from agents.koopman.lifts import LIFTS, get_lift, lift_of
 from agents.mpc.agent import KoopmanMPCAgent, load_agent
 from agents.registry import AGENTS, make_agent
-from soft_shape_envs.targets import NAMED_TARGETS
-from soft_shape_envs.tasks import BENCHMARK_TASKS, LETTERS, TASK_NAMES, TASKS, get_task
+from soft_shape_envs.tasks import (
+    BENCHMARK_TASKS,
+    LETTERS,
+    TASK_NAMES,
+    TASKS,
+    LetterTask,
+    get_task,
+    task_names,
+)
 
 
 def test_unknown_agent_names_the_registered_ones() -> None:
@@ -67,10 +74,17 @@ def test_the_leaderboard_refuses_runs_of_unregistered_agents(tmp_path: Path) -> 
         )
 
 
-def test_the_task_table_is_the_one_source() -> None:
-    assert TASK_NAMES == ("tip", "C", "S", "U", "random") == NAMED_TARGETS
-    assert LETTERS == ("C", "S", "U") and BENCHMARK_TASKS == ("tip", "C", "S", "U")
+def test_the_task_registry_is_the_one_source() -> None:
+    assert task_names() == tuple(TASKS)
+    assert set(TASK_NAMES) <= set(TASKS)  # the built-in ones, registered first
+    assert LETTERS == tuple(n for n, t in TASKS.items() if isinstance(t, LetterTask))
+    assert set(BENCHMARK_TASKS) == {n for n, t in TASKS.items() if t.benchmark}
+    for name, task in TASKS.items():
+        assert get_task(name) is task and task.name == name
+        assert task.goal_dim == 3 * len(task.tracked_points)
+        assert 0 not in task.tracked_points  # the base never moves
     assert get_task("tip").tracked_points == (5,)
     assert all(TASKS[name].tracked_points == (1, 2, 3, 4, 5) for name in LETTERS)
-    with pytest.raises(ValueError, match="unknown task 'W'; tasks: tip, C"):
+    listed = ", ".join(TASKS)
+    with pytest.raises(ValueError, match=f"unknown task 'W'; tasks: {listed}$"):
         get_task("W")

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import re
 import subprocess
@@ -13,9 +14,13 @@ from gymnasium.wrappers import FlattenObservation
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
+from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import OBSERVATION_LAYOUT
+from soft_shape_envs.settings import EnvSettings, UnknownArgumentError
+from soft_shape_envs.tasks import TASKS, get_task
+from soft_shape_envs.vector import SoftArmShapeVectorEnv
 
-TARGETS = ["tip", "C", "S", "U", "random", "custom"]
+TARGETS = [*TASKS, "custom"]
 CUSTOM = np.array([[0.0, 0.05 * k, 0.2 * k] for k in range(1, 6)])
 
 
@@ -206,18 +211,96 @@ def test_flatten_observation_gives_a_flat_vector(make_env):
     assert env.observation_space.contains(obs)
 
 
-def test_documented_defaults_equal_the_signature():
-    doc = inspect.getdoc(SoftArmShapeEnv)
-    table = doc.split("## Arguments")[1].split("##")[0]
-    rows = re.findall(r"^\| `(\w+)`\s*\|[^|]*\|\s*`([^`]*)`\s*\|", table, re.MULTILINE)
-    parameters = inspect.signature(SoftArmShapeEnv.__init__).parameters
-    documented = dict(rows)
-    expected = {
-        name: p.default for name, p in parameters.items() if p.default is not inspect._empty
-    }
-    assert set(documented) == set(expected)
+def _documented_arguments(cls: type) -> dict[str, str]:
+    """The Arguments table of ``cls``'s docstring: parameter -> its Default cell."""
+    table = inspect.getdoc(cls).split("## Arguments")[1].split("##")[0]
+    return dict(re.findall(r"^\| `(\w+)`\s*\|[^|]*\|\s*`([^`]*)`\s*\|", table, re.MULTILINE))
+
+
+def test_documented_arguments_are_the_settings_fields_with_their_defaults():
+    documented = _documented_arguments(SoftArmShapeEnv)
+    settings_fields = {f.name: f for f in dataclasses.fields(EnvSettings)}
+    signature = inspect.signature(SoftArmShapeEnv.__init__).parameters
+    own = {n: p.default for n, p in signature.items() if p.default is not inspect.Parameter.empty}
+    assert set(documented) == set(settings_fields) | set(own)
+    assert set(own) == {"settings", "render_mode"}  # every other argument is a field
     for name, text in documented.items():
-        assert eval(text) == expected[name], name  # literals only  # noqa: S307
+        value = eval(text, {"RodConfig": RodConfig})  # literals only  # noqa: S307
+        if name in own:
+            assert value == own[name], name
+            continue
+        item = settings_fields[name]
+        default = item.default_factory() if item.default is dataclasses.MISSING else item.default
+        assert value == default, name
+    # the vector env takes the same settings plus its own arguments
+    vector = inspect.signature(SoftArmShapeVectorEnv.__init__).parameters
+    assert set(vector) == {"self", "num_envs", "settings", "render_mode", "max_episode_steps"} | {
+        "kwargs"
+    }
+    assert set(_documented_arguments(SoftArmShapeVectorEnv)) == {"num_envs", "max_episode_steps"}
+
+
+def test_keywords_and_a_settings_object_build_the_same_env():
+    keywords = {"target": "S", "n_elements": 10, "ctrl_cost_weight": 1e-3, "gravity": True}
+    settings = EnvSettings(
+        target="S", ctrl_cost_weight=1e-3, rod_config=RodConfig(n_elements=10, gravity=True)
+    )
+    assert EnvSettings.from_kwargs(**keywords) == settings
+    assert EnvSettings.from_kwargs(**settings.to_kwargs()) == settings
+    assert settings.to_kwargs() == keywords  # only what differs from the defaults
+    by_keywords = gym.make("SoftArmShape-v0", **keywords)
+    by_object = gym.make("SoftArmShape-v0", settings=settings)
+    assert by_keywords.unwrapped.settings == by_object.unwrapped.settings == settings
+    actions = np.random.default_rng(2).uniform(-0.3, 0.3, (5, 10)).astype(np.float32)
+    np.testing.assert_array_equal(
+        _rollout(by_keywords, actions, seed=0), _rollout(by_object, actions, seed=0)
+    )
+    # keywords beside settings replace its fields; the vector env takes the same names
+    replaced = gym.make("SoftArmShape-v0", settings=settings, target="U", n_elements=5)
+    assert replaced.unwrapped.task.name == "U"
+    assert replaced.unwrapped.rod_config == RodConfig(n_elements=5, gravity=True)
+    vector = gym.make_vec(
+        "SoftArmShape-v0", num_envs=2, vectorization_mode="vector_entry_point", **keywords
+    )
+    assert vector.unwrapped.settings == settings
+    for env in (by_keywords, by_object, replaced, vector):
+        env.close()
+
+
+@pytest.mark.parametrize("make", ["single", "vector"])
+def test_an_unknown_keyword_is_a_type_error_worded_as_pythons(make):
+    # TorchRL's GymEnv passes frameskip= and drops it only on a TypeError saying so
+    if make == "single":
+        call, owner = (lambda: gym.make("SoftArmShape-v0", frameskip=2)), "SoftArmShapeEnv"
+    else:
+        call = lambda: gym.make_vec(  # noqa: E731
+            "SoftArmShape-v0", num_envs=2, vectorization_mode="vector_entry_point", frameskip=2
+        )
+        owner = "SoftArmShapeVectorEnv"
+    with pytest.raises(TypeError) as error:
+        call()
+    assert f"{owner}.__init__() got an unexpected keyword argument 'frameskip'" in str(error.value)
+    assert isinstance(error.value, ValueError) and isinstance(error.value, UnknownArgumentError)
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_the_env_declares_the_task_it_runs(make_env, name):
+    env = make_env(target=name)
+    task = env.unwrapped.task
+    assert task is get_task(name) and env.unwrapped.tracked_points == task.tracked_points
+    assert env.spec.kwargs["target"] == name
+    obs, _ = env.reset(seed=0)
+    tracked = list(task.tracked_points)
+    assert obs["desired_goal"].shape == (3 * len(tracked),)
+    positions = OBSERVATION_LAYOUT.positions(obs["observation"][None])[0]
+    np.testing.assert_array_equal(obs["achieved_goal"], positions[tracked].ravel())
+
+
+def test_an_array_target_is_a_custom_points_task(make_env):
+    env = make_env(target=CUSTOM)
+    assert env.unwrapped.task.name == "custom" and env.unwrapped.tracked_points == (1, 2, 3, 4, 5)
+    np.testing.assert_allclose(env.reset(seed=0)[0]["desired_goal"], CUSTOM.ravel(), atol=1e-7)
+    assert env.spec.kwargs["target"] == CUSTOM.tolist()  # nested lists, JSON-ready
 
 
 def test_agents_package_never_imports_pyelastica():

@@ -3,12 +3,17 @@ before the parser builds its choices; every task has its own Gymnasium id."""
 
 from __future__ import annotations
 
+import json
+import os
+import re
+import subprocess
 import sys
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import soft_shape_envs
@@ -160,3 +165,82 @@ def test_a_task_env_id_makes_the_env_of_its_task() -> None:
     finally:
         env.close()
         reference.close()
+
+
+# -- the README's "Extending" section, followed literally from outside the repository ----
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_task_module() -> str:
+    """The ``my_tasks.py`` code block of the README's Extending section."""
+    section = (ROOT / "README.md").read_text(encoding="utf-8").split("## Extending")[1]
+    blocks = re.findall(r"```python\n(.*?)```", section.split("\n## ")[0], re.DOTALL)
+    [block] = [b for b in blocks if b.lstrip().startswith("# my_tasks.py")]
+    return textwrap.dedent(block)
+
+
+def run_outside(folder: Path, *command: str) -> subprocess.CompletedProcess[str]:
+    """``command`` in a fresh process started in ``folder`` (on the path, with this
+    checkout behind it), as a user's shell would run it."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(folder), str(ROOT)])}
+    return subprocess.run(
+        list(command), capture_output=True, text=True, cwd=folder, env=env, check=False
+    )
+
+
+STRAIGHT_M = {3: (0.0, 0.0, 0.6), 5: (0.0, 0.0, 1.0)}
+"""Tracking points 3 and 5 of the straight arm at rest [m]."""
+
+
+def test_a_task_from_the_readme_reaches_gym_make_and_softarm_evaluate(tmp_path: Path) -> None:
+    (tmp_path / "my_tasks.py").write_text(readme_task_module(), encoding="utf-8")
+    probe = """
+import json, gymnasium as gym
+import my_tasks
+from soft_shape_envs import task_env_id
+env = gym.make("SoftArmShape-v0", target="lean", n_elements=5)
+obs, _ = env.reset(seed=0)
+by_id = gym.make(task_env_id("lean"), n_elements=5)
+hook = gym.make("SoftArmShape-v0", target="hook", n_elements=10)
+from dataclasses import replace
+drawn = replace(hook.unwrapped.task, fit=False).target(hook.unwrapped.settings, None)
+print(json.dumps({
+    "tracked": env.unwrapped.tracked_points, "desired": obs["desired_goal"].tolist(),
+    "achieved": obs["achieved_goal"].tolist(), "id": task_env_id("lean"),
+    "id_target": by_id.unwrapped.task.name, "spec_target": env.spec.kwargs["target"],
+    "hook_points": hook.unwrapped.target.points_m.tolist(),
+    "hook_drawn": drawn.points_m.tolist(),
+}))
+"""
+    result = run_outside(tmp_path, sys.executable, "-c", probe)
+    assert result.returncode == 0, result.stderr
+    found = json.loads(result.stdout.strip().splitlines()[-1])
+    lean = [[0.15, 0.0, 0.56], [0.35, 0.0, 0.90]]
+    assert found["tracked"] == [3, 5] and found["id"] == "SoftArmShapeLean-v0"
+    assert found["id_target"] == found["spec_target"] == "lean"
+    np.testing.assert_allclose(found["desired"], np.ravel(lean), atol=1e-7)
+    np.testing.assert_allclose(
+        found["achieved"], np.ravel([STRAIGHT_M[3], STRAIGHT_M[5]]), atol=1e-7
+    )
+    # the hook is fitted by the shooting method: its steady state lies within 1 cm of
+    # the drawn J, whose tip is at x = -0.5 / (pi / 2), z = 0.5 + 0.5 / (pi / 2)
+    fitted, drawn = np.array(found["hook_points"]), np.array(found["hook_drawn"])
+    np.testing.assert_allclose(drawn[-1], [-1 / np.pi, 0.0, 0.5 + 1 / np.pi], atol=0.01)
+    assert np.linalg.norm(fitted - drawn, axis=1).mean() < 0.01
+
+    script = Path(sys.executable).with_name("softarm")
+    softarm = [str(script)] if script.exists() else [sys.executable, "-m", "agents.cli"]
+    out = tmp_path / "lean.json"
+    command = ["--plugin", "my_tasks", "evaluate", "--agent", "zero", "--target", "lean"]
+    options = ["--n-elements", "5", "--max-steps", "3", "--json", str(out)]
+    result = run_outside(tmp_path, *softarm, *command, *options)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("zero on lean: final error")
+    document = json.loads(out.read_text())
+    # the zero action keeps the arm straight: the error is the straight arm's
+    expected = np.mean(
+        [np.linalg.norm(np.subtract(STRAIGHT_M[p], q)) for p, q in zip((3, 5), lean, strict=True)]
+    )
+    assert document["task"] == "lean"
+    assert document["final_error_m"] == pytest.approx(expected, abs=1e-6)  # 25.96 cm

@@ -209,9 +209,10 @@ class CurveTask(Task):
     With ``fit=True`` (default) the target is the steady state of the constant action
     the shooting method (:func:`soft_shape_envs.shapes.fit_letter`) finds within
     ``bound_n_m_per_m`` (default: the env's ``max_torque_density``): reachable by
-    construction. It is computed once per rod and bound (about a second at 50
-    elements). With ``fit=False`` the target is the curve itself at the tracked
-    points, which the arm may not be able to reach.
+    construction. It is computed once per rod and bound and cached (a J-shaped curve:
+    0.5 s at 10 elements, 1.9 s at 50 on this suite's 2-core machine). With
+    ``fit=False`` the target is the curve itself at the tracked points, which the arm
+    may not be able to reach.
     """
 
     tangent_angle: TangentAngle

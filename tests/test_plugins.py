@@ -11,6 +11,7 @@ import sys
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -21,7 +22,17 @@ from agents.cli import main, plugin_modules
 from agents.registry import AGENTS
 from soft_shape_envs import plugins
 from soft_shape_envs.plugins import PLUGIN_GROUP, PluginError, load_plugins
-from soft_shape_envs.tasks import ENV_ID, MAX_EPISODE_STEPS, TASKS, task_env_id
+from soft_shape_envs.tasks import (
+    ENV_ID,
+    MAX_EPISODE_STEPS,
+    TASKS,
+    LetterTask,
+    PointsTask,
+    SamplerTask,
+    TipTask,
+    register_task,
+    task_env_id,
+)
 
 AGENT_PLUGIN = """
 from agents.registry import AgentSpec, register_agent
@@ -244,3 +255,102 @@ print(json.dumps({
     )
     assert document["task"] == "lean"
     assert document["final_error_m"] == pytest.approx(expected, abs=1e-6)  # 25.96 cm
+
+
+# -- task kinds registered from Python ---------------------------------------------------
+
+
+@pytest.fixture
+def fresh_tasks() -> Iterator[None]:
+    """Tasks registered in the test are removed again (the registry and Gymnasium's)."""
+    tasks_before, ids_before = dict(TASKS), set(gym.registry)
+    yield
+    TASKS.clear()
+    TASKS.update(tasks_before)
+    for env_id in set(gym.registry) - ids_before:
+        del gym.registry[env_id]
+
+
+def _two_points(context: Any, rng: np.random.Generator) -> np.ndarray:
+    """Points 2 and 5 of a random steady state (the env's generator draws the action)."""
+    from soft_shape_envs.statics import steady_tracking_points
+
+    action = rng.uniform(-0.2, 0.2, 10)
+    points = steady_tracking_points(context.rod_config, action, context.max_torque_density)
+    return points[[2, 5]]
+
+
+def test_a_sampler_task_draws_from_the_envs_generator(fresh_tasks: None) -> None:
+    register_task(
+        SamplerTask(
+            name="sampled", description="points 2 and 5", tracked_points=(2, 5), sample=_two_points
+        )
+    )
+    env = gym.make(task_env_id("sampled"), n_elements=5)
+    goals = [env.reset(seed=s)[0]["desired_goal"] for s in (3, 4, 3)]
+    assert goals[0].shape == (6,)
+    np.testing.assert_array_equal(goals[0], goals[2])  # the same seed, the same target
+    assert np.abs(goals[0] - goals[1]).max() > 1e-3
+    # the vector env draws sub-env i's target as the single env with seed s + i does
+    vector = gym.make_vec(
+        "SoftArmShape-v0",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        target="sampled",
+        n_elements=5,
+    )
+    batch, _ = vector.reset(seed=3)
+    np.testing.assert_array_equal(batch["desired_goal"], np.stack(goals[:2]))
+    assert vector.unwrapped.tracked_points == (2, 5)
+    env.close()
+    vector.close()
+
+
+def test_a_tip_task_and_a_points_task_build_fixed_targets(fresh_tasks: None) -> None:
+    register_task(TipTask(name="highTip", description="the tip up", point_m=(0.0, 0.1, 0.9)))
+    register_task(
+        PointsTask(name="mid", description="point 3", tracked_points=(3,), points_m=[[0, 0, 0.5]])
+    )
+    assert task_env_id("highTip") == "SoftArmShapeHighTip-v0"
+    tip = gym.make("SoftArmShapeHighTip-v0", n_elements=5)
+    mid = gym.make("SoftArmShape-v0", target="mid", n_elements=5)
+    np.testing.assert_allclose(tip.reset(seed=0)[0]["desired_goal"], [0.0, 0.1, 0.9], atol=1e-7)
+    obs, info = mid.reset(seed=0)
+    assert info["tracking_error_m"] == pytest.approx(0.1, abs=1e-6)  # point 3 rests at 0.6
+    tip.close()
+    mid.close()
+
+
+def test_bad_tasks_are_refused_with_the_reason(fresh_tasks: None) -> None:
+    with pytest.raises(ValueError, match="task 'C' is already registered"):
+        register_task(LetterTask(name="C", description="again"))
+    with pytest.raises(ValueError, match="task 'custom' is reserved"):
+        register_task(PointsTask(name="custom", description="", points_m=np.zeros((5, 3))))
+    with pytest.raises(ValueError, match="task name must be letters, digits or '_'"):
+        PointsTask(name="my task", description="", points_m=np.zeros((5, 3)))
+    with pytest.raises(ValueError, match=r"points_m must be \(2, 3\) finite positions"):
+        PointsTask(name="two", description="", tracked_points=(1, 5), points_m=np.zeros((5, 3)))
+    with pytest.raises(ValueError, match="tracked_points must be increasing"):
+        PointsTask(name="base", description="", tracked_points=(0,), points_m=[[0, 0, 0]])
+    with pytest.raises(TypeError, match="register_task takes a Task"):
+        register_task("W")  # type: ignore[arg-type]
+    assert "two" not in TASKS and "SoftArmShapeTwo-v0" not in gym.registry
+
+
+def test_an_installed_plugins_task_is_found_by_gym_make_without_an_import(
+    plugin_dir: Path, fresh_tasks: None
+) -> None:
+    write_module(
+        plugin_dir,
+        "plugin_tasks",
+        """
+        from soft_shape_envs import TipTask, register_task
+
+        register_task(TipTask(name="lowTip", description="low", point_m=(0.0, 0.0, 0.5)))
+        """,
+    )
+    write_entry_point(plugin_dir, "plugin_tasks_dist", "tasks", "plugin_tasks")
+    assert "lowTip" not in TASKS
+    env = gym.make("SoftArmShape-v0", target="lowTip", n_elements=5)  # loads the entry point
+    np.testing.assert_allclose(env.reset(seed=0)[0]["desired_goal"], [0.0, 0.0, 0.5], atol=1e-7)
+    env.close()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -88,3 +90,65 @@ def test_the_task_registry_is_the_one_source() -> None:
     listed = ", ".join(TASKS)
     with pytest.raises(ValueError, match=f"unknown task 'W'; tasks: {listed}$"):
         get_task("W")
+
+
+# -- the agent is told the task; it never infers it from the goal's length ---------------
+
+SCALE = 200.0  # conftest.MAX_TORQUE
+
+
+def test_the_mpc_agent_tracks_the_points_it_is_told(
+    arm_model: KoopmanModel, arm_plant: Any, observation_factory: Callable
+) -> None:
+    from agents.mpc.settings import MPCSettings
+
+    agent = KoopmanMPCAgent(arm_model, MPCSettings(max_torque_density=SCALE))
+    assert agent.tracked_points == (1, 2, 3, 4, 5)  # every shape task's, by default
+    agent.set_task((3, 5))  # a task of two points: 6 goal values, neither 3 nor 15
+    rows = [9, 10, 11, 15, 16, 17]
+    target_action = np.random.default_rng(5).uniform(-0.6, 0.6, 10)
+    target = arm_plant.y_rest + arm_plant.B1 @ (target_action * SCALE) / 0.1  # steady state
+    reference = target[rows]
+    y_prev = y = arm_plant.y_rest.copy()
+    u_prev = np.zeros(10)
+    assert np.abs(y[rows] - reference).max() > 0.02
+    for k in range(150):
+        action, _ = agent.predict(
+            observation_factory(y, u_prev / SCALE, reference), episode_start=np.array([k == 0])
+        )
+        u = action.astype(np.float64) * SCALE
+        y_prev, y, u_prev = y, arm_plant.step(y, y_prev, u, u_prev), u
+    assert np.abs(y[rows] - reference).max() < 1e-4
+    assert agent._controllers[0].problem.tracked_outputs == tuple(rows)
+
+    agent.set_task("tip")  # a task name, through the registry
+    assert agent.tracked_points == (5,)
+    with pytest.raises(ValueError, match=r"desired_goal has 6 values, but this agent tracks"):
+        agent.predict(observation_factory(y, u_prev / SCALE, reference))
+    with pytest.raises(ValueError, match="tracked_points must be increasing"):
+        agent.set_task((0, 5))  # the base never moves
+
+
+class _TaskRecorder(ConstantAgent):
+    """The zero action, recording what the evaluator tells it."""
+
+    def __init__(self) -> None:
+        super().__init__(np.zeros(10, np.float32))
+        self.told: list[tuple[int, ...]] = []
+
+    def set_task(self, tracked_points: tuple[int, ...]) -> None:
+        self.told.append(tracked_points)
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_the_evaluator_tells_the_agent_the_envs_task(name: str) -> None:
+    import gymnasium as gym
+
+    from agents.evaluation import evaluate
+
+    env = gym.make("SoftArmShape-v0", target=name, n_elements=5)
+    recorder = _TaskRecorder()
+    [record] = evaluate(recorder, env, seeds=[0], max_steps=2)
+    env.close()
+    assert recorder.told == [TASKS[name].tracked_points]
+    assert len(record.desired_m) == len(TASKS[name].tracked_points)

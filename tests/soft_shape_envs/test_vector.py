@@ -13,6 +13,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.physics import ArmSimulator, PlainPyElasticaArm
+from soft_shape_envs.tasks import TASKS
 from soft_shape_envs.vector import SoftArmShapeVectorEnv
 
 CUSTOM = np.array([[0.0, 0.05 * k, 0.2 * k] for k in range(1, 6)])
@@ -151,7 +152,7 @@ def test_vector_env_equals_single_envs_over_episodes_with_resets():
     reference.close()
 
 
-@pytest.mark.parametrize("kind", ["tip", "C", "S", "U", "random", "custom"])
+@pytest.mark.parametrize("kind", [*TASKS, "custom"])
 def test_every_target_kind_matches_single_envs(kind):
     target: Any = CUSTOM if kind == "custom" else kind
     native, reference = make_pair(2, n_elements=5, target=target, max_episode_steps=4)

@@ -95,6 +95,8 @@ class EnvSettings:
             )
         self._set("observation_noise_std", check_observation_noise_std(self.observation_noise_std))
         self._set("action_delay_steps", check_action_delay_steps(self.action_delay_steps))
+        if self.rod_config is None:
+            self._set("rod_config", RodConfig())
         if not isinstance(self.rod_config, RodConfig):
             raise ValueError(f"rod_config must be a RodConfig, got {self.rod_config!r}")
 
@@ -133,7 +135,7 @@ class EnvSettings:
             )
         changes = {name: kwargs[name] for name in own & set(kwargs)}
         rod = changes.pop("rod_config", base.rod_config)
-        rod = RodConfig() if rod is None else rod
+        rod = RodConfig() if rod is None else rod  # None: Table I
         overrides = {name: kwargs[name] for name in rod_fields & set(kwargs)}
         if overrides:
             if not isinstance(rod, RodConfig):

@@ -311,8 +311,11 @@ def register_task(task: Task) -> Task:
     if task.name in TASKS or task.name in RESERVED_NAMES:
         taken = "reserved" if task.name in RESERVED_NAMES else "already registered"
         raise ValueError(f"task {task.name!r} is {taken}")
+    env_id = task_env_id(task.name)
+    if env_id in gym.registry:  # "Tip" would take "tip"'s id
+        raise ValueError(f"task {task.name!r}: its env id {env_id!r} is already registered")
     TASKS[task.name] = task
-    register_env_id(task_env_id(task.name), {"target": task.name})
+    register_env_id(env_id, {"target": task.name})
     return task
 
 

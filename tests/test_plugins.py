@@ -324,6 +324,8 @@ def test_a_tip_task_and_a_points_task_build_fixed_targets(fresh_tasks: None) -> 
 def test_bad_tasks_are_refused_with_the_reason(fresh_tasks: None) -> None:
     with pytest.raises(ValueError, match="task 'C' is already registered"):
         register_task(LetterTask(name="C", description="again"))
+    with pytest.raises(ValueError, match="env id 'SoftArmShapeTip-v0' is already registered"):
+        register_task(TipTask(name="Tip", description="tip's id, capitalised"))
     with pytest.raises(ValueError, match="task 'custom' is reserved"):
         register_task(PointsTask(name="custom", description="", points_m=np.zeros((5, 3))))
     with pytest.raises(ValueError, match="task name must be letters, digits or '_'"):

@@ -96,7 +96,8 @@ class Task(ABC):
         description: one line for ``--help`` and the docs.
         tracked_points: tracking-point indices the task scores, increasing, in 1..5
             (0 is the fixed base): ``desired_goal`` holds their xyz, flattened.
-        benchmark: on the leaderboard by default.
+        benchmark: a benchmark task: listed by :func:`benchmark_task_names` (the
+            leaderboard's default tasks).
     """
 
     name: str

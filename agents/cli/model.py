@@ -9,7 +9,7 @@ from typing import Any
 
 from agents.koopman.lifts import LIFTS
 from agents.registry import AGENTS
-from soft_shape_envs.tasks import task_names
+from soft_shape_envs.tasks import get_task, task_names
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
@@ -126,7 +126,13 @@ def register(sub: Any) -> None:
         help="; ".join(f"{name}: {spec.description}" for name, spec in AGENTS.items()),
     )
     ev.add_argument("--model", help="the agent's model file (Koopman-MPC) or RL run folder")
-    ev.add_argument("--target", default="tip", help=f"{', '.join(task_names())} or PATH.npy")
+    ev.add_argument(
+        "--target",
+        default="tip",
+        help="a registered task ("
+        + "; ".join(f"{name}: {get_task(name).description}" for name in task_names())
+        + ") or PATH.npy of (5, 3) tracking points [m]",
+    )
     ev.add_argument("--tip-target", help="x,y,z [m]")
     ev.add_argument("--episodes", type=int, default=1)
     ev.add_argument("--seed", type=int, default=0)

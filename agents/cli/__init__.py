@@ -2,7 +2,7 @@
 
 Subcommands: demo, shapes, collect, bench (``agents.cli.env``); fit, validate,
 evaluate, reproduce (``agents.cli.model``); train, train-ppo, tune, leaderboard (``agents.cli.rl``);
-robustness (``agents.cli.robustness``).
+robustness (``agents.cli.robustness``); limit (``agents.cli.limit``).
 Each only parses its arguments, calls a library function and prints; heavy imports
 happen inside the command so ``softarm --help`` is instant.
 """
@@ -12,14 +12,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from agents.cli import env, model, rl, robustness
+from agents.cli import env, limit, model, rl, robustness
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``softarm`` parser; every subcommand's help lists the others."""
     parser = argparse.ArgumentParser(prog="softarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (env, model, rl, robustness):
+    for module in (env, model, rl, robustness, limit):
         module.register(sub)
     names = list(sub.choices)
     for name, subparser in sub.choices.items():

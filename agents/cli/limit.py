@@ -1,0 +1,65 @@
+"""``softarm limit``: the fastest admissible actuation to a task's target, by shooting."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def cmd_limit(args: argparse.Namespace) -> int:
+    """Search (or resume) the fastest reach or hold of ``--target`` and print the result."""
+    from agents.experiments.limit import LimitSettings, find_limit, steady_action, write_limit
+
+    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    if args.n_elements:
+        env_kwargs["n_elements"] = args.n_elements
+    settings = LimitSettings(
+        target=args.target,
+        objective=args.objective,
+        threshold_m=args.threshold,
+        hold_s=args.hold,
+        horizon_s=args.horizon,
+        generations=args.generations,
+        population=args.population,
+        restarts=args.restarts,
+        sigma0=args.sigma,
+        env_kwargs=env_kwargs,
+    )
+    out = Path(args.out)
+    result = find_limit(
+        settings, out, steady_action(args.target, env_kwargs), show_progress=not args.no_progress
+    )
+    json_path, figure_path = write_limit(result, out)
+    shown = "no candidate arrived" if result.best_time_s is None else f"{result.best_time_s:.2f} s"
+    print(
+        f"{settings.target} {settings.objective} (error < {100 * settings.threshold_m:g} cm): "
+        f"fastest found {shown} after {result.evaluations} rollouts "
+        f"({result.wall_clock_s:.0f} s) -> {json_path}, {figure_path}"
+    )
+    for evaluations, best in result.budget_curve:
+        print(f"  after {evaluations:6d} rollouts: {'-' if best is None else f'{best:.2f} s'}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    limit = sub.add_parser(
+        "limit",
+        help="fastest admissible actuation to a target (CMA-ES shooting through the physics)",
+    )
+    limit.add_argument("--target", default="tip", help="a registered task name")
+    limit.add_argument("--objective", choices=["reach", "hold"], default="reach")
+    limit.add_argument("--out", required=True, help="folder for restarts, limit.json, limit.png")
+    limit.add_argument("--threshold", type=float, default=0.01, help="error threshold [m]")
+    limit.add_argument("--hold", type=float, default=2.0, help="hold duration [s]")
+    limit.add_argument("--horizon", type=float, default=3.0, help="latest arrival searched [s]")
+    limit.add_argument("--generations", type=int, default=60, help="CMA-ES generations a restart")
+    limit.add_argument("--population", type=int, default=16, help="candidates a generation")
+    limit.add_argument("--restarts", type=int, default=3)
+    limit.add_argument("--sigma", type=float, default=0.3, help="initial CMA-ES step size")
+    limit.add_argument("--n-elements", type=int)
+    limit.add_argument("--env-kwargs", help="more env keywords as JSON, e.g. '{\"gravity\": true}'")
+    limit.add_argument("--no-progress", action="store_true")
+    limit.set_defaults(func=cmd_limit)

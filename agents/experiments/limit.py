@@ -1,0 +1,459 @@
+"""The physical limit of a task: how fast any admissible actuation can reach its target.
+
+A controller's time to the target means little without the fastest time the arm
+allows. This module bounds it from above by direct shooting through the real physics
+(the env's PyElastica rod, not a model):
+
+- **Admissible actuation** is the env's action space: one action in ``[-1, 1]^10`` per
+  control step (times the env's ``max_torque_density``).
+- **The search space** is a piecewise-linear time-spline of the 10 controls through
+  knots at fixed times ``knot_times_s`` (denser early, where reaching happens); after the
+  last knot the action stays at its last value. A candidate is the ``(n_knots, 10)``
+  knot values, so every candidate is admissible by construction.
+- **The optimiser** is CMA-ES (the ``cma`` package) with the box as its bounds. Every
+  generation's candidates run as one block of the native vector env
+  (``gym.make_vec(..., vectorization_mode="vector_entry_point")``), one rod each.
+- **The objectives**, on the env's ``tracking_error_m`` e(t) (mean distance of the
+  tracked points to the target [m]) and a threshold (1 cm):
+
+  - *reach*: the first time ``e(t) < threshold``;
+  - *hold*: the first time from which ``e`` stays below the threshold for ``hold_s``.
+
+  A candidate that never does scores ``horizon_s + best / threshold``, where ``best``
+  is its closest approach (the smallest e, or the smallest worst error of a window),
+  so every success ranks above every failure and failures still rank by how close
+  they came (CMA-ES uses only the ranking).
+
+Independent restarts (seeds ``0 .. restarts - 1``) each write one JSON file, so an
+interrupted search resumes at the next restart, and the best time after each fraction
+of the evaluation budget shows how the bound still moves with the budget. The result is
+an upper bound on the true minimum time: some admissible actuation achieves it (it is
+re-simulated from its knots and checked); a larger budget or a richer spline can only
+lower it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+import soft_shape_envs
+from soft_shape_envs.config import RodConfig
+from soft_shape_envs.layout import ACTION_DIM
+from soft_shape_envs.provenance import (
+    atomic_write_bytes,
+    atomic_write_text,
+    git_commit,
+    package_versions,
+)
+
+Objective = Literal["reach", "hold"]
+OBJECTIVES: tuple[Objective, ...] = ("reach", "hold")
+LIMIT_FORMAT_VERSION = 1
+DEFAULT_KNOT_TIMES_S = (0.0, 0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.3, 1.6, 2.0, 2.5)
+"""Knot times [s] of the control spline: denser early, where the arm is brought over."""
+
+
+@dataclass(frozen=True)
+class LimitSettings:
+    """One trajectory-optimisation problem.
+
+    Attributes:
+        target: the env's ``target=`` (a registered task name).
+        objective: ``"reach"`` or ``"hold"`` (module docstring).
+        threshold_m: the tracking-error threshold [m].
+        hold_s: how long ``"hold"`` must stay below the threshold [s].
+        horizon_s: latest time of arrival the search looks at [s]; a ``"hold"`` rollout
+            runs ``horizon_s + hold_s``.
+        knot_times_s: knot times of the control spline [s], increasing from 0.
+        generations: CMA-ES generations per restart.
+        population: candidates per generation (the vector env's ``num_envs``).
+        restarts: independent CMA-ES runs (seeds 0, 1, ...).
+        sigma0: initial CMA-ES step size, in action units.
+        env_kwargs: further ``gym.make_vec`` keywords (``n_elements``, ``tip_target``,
+            ``max_torque_density``, perturbations), JSON values.
+    """
+
+    target: str = "tip"
+    objective: Objective = "reach"
+    threshold_m: float = 0.01
+    hold_s: float = 2.0
+    horizon_s: float = 3.0
+    knot_times_s: tuple[float, ...] = DEFAULT_KNOT_TIMES_S
+    generations: int = 60
+    population: int = 16
+    restarts: int = 3
+    sigma0: float = 0.3
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        for name in ("threshold_m", "hold_s", "horizon_s", "sigma0"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        for name in ("generations", "population", "restarts"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.population < 4:
+            raise ValueError(f"population must be at least 4 for CMA-ES, got {self.population}")
+        knots = np.asarray(self.knot_times_s, dtype=np.float64)
+        if knots.ndim != 1 or knots.size < 1 or knots[0] != 0.0 or np.any(np.diff(knots) <= 0):
+            raise ValueError(
+                f"knot_times_s must increase strictly from 0.0, got {self.knot_times_s!r}"
+            )
+
+    def n_steps(self, period_s: float) -> int:
+        """Control steps of one rollout at a control period of ``period_s`` [s]."""
+        seconds = self.horizon_s + (self.hold_s if self.objective == "hold" else 0.0)
+        return round(seconds / period_s)
+
+
+@dataclass(frozen=True)
+class ArrivalTimes:
+    """When one error trace ``e(t)`` gets below, and stays below, a threshold.
+
+    Attributes:
+        reach_s: first time with ``e < threshold`` [s] (``None``: never).
+        hold_s: first time from which ``e < threshold`` for the hold window [s]
+            (``None``: never within the trace).
+        closest_m: smallest error of the trace [m].
+        best_window_m: smallest worst error over any hold window [m].
+    """
+
+    reach_s: float | None
+    hold_s: float | None
+    closest_m: float
+    best_window_m: float
+
+
+def arrival_times(
+    errors_m: NDArray[np.floating], period_s: float, threshold_m: float, hold_steps: int
+) -> ArrivalTimes:
+    """Arrival times of the error trace ``errors_m`` (n_steps,) [m], sampled after each
+    control step (sample ``k`` is at time ``(k + 1) * period_s``)."""
+    errors = np.asarray(errors_m, dtype=np.float64)
+    below = errors < threshold_m
+    reach = int(np.argmax(below)) if below.any() else None
+    window = max(int(hold_steps), 1)
+    if errors.size >= window:
+        worst = np.lib.stride_tricks.sliding_window_view(errors, window).max(axis=1)
+        held = worst < threshold_m
+        hold = int(np.argmax(held)) if held.any() else None
+        best_window = float(worst.min())
+    else:
+        hold, best_window = None, float("inf")
+    return ArrivalTimes(
+        reach_s=None if reach is None else (reach + 1) * period_s,
+        hold_s=None if hold is None else (hold + 1) * period_s,
+        closest_m=float(errors.min()) if errors.size else float("inf"),
+        best_window_m=best_window,
+    )
+
+
+def control_sequence(
+    knots: NDArray[np.floating], knot_times_s: Sequence[float], n_steps: int, period_s: float
+) -> NDArray[np.float64]:
+    """The actions (n_steps, 10) of the time-spline through ``knots`` (n_knots, 10):
+    step ``k`` applies the spline at ``t = k * period_s``, held after the last knot."""
+    values = np.clip(np.asarray(knots, dtype=np.float64), -1.0, 1.0)
+    times = np.arange(n_steps) * period_s
+    return np.stack(
+        [np.interp(times, knot_times_s, values[:, j]) for j in range(values.shape[1])], axis=1
+    )
+
+
+class ShootingProblem:
+    """Rolls out batches of candidate knot arrays on one block of the native vector env.
+
+    Args:
+        settings: the problem.
+    """
+
+    def __init__(self, settings: LimitSettings) -> None:
+        self.settings = settings
+        period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
+        self.period_s = period_s
+        """The env's control period [s]."""
+        self.n_steps = settings.n_steps(period_s)
+        """Control steps of one rollout."""
+        self.hold_steps = round(settings.hold_s / period_s)
+        self.n_knots = len(settings.knot_times_s)
+        self._env = gym.make_vec(
+            soft_shape_envs.ENV_ID,
+            num_envs=settings.population,
+            vectorization_mode="vector_entry_point",
+            target=settings.target,
+            max_episode_steps=self.n_steps + 1,  # no autoreset inside a rollout
+            **settings.env_kwargs,
+        )
+
+    def close(self) -> None:
+        self._env.close()
+
+    def rollout(self, candidates: NDArray[np.floating]) -> NDArray[np.float64]:
+        """Error traces (n_candidates, n_steps) [m] of ``candidates`` (n, n_knots * 10);
+        a diverged rod's error is ``inf`` from its divergence on."""
+        settings = self.settings
+        population = settings.population
+        count = len(candidates)
+        if count > population:
+            raise ValueError(f"{count} candidates for a block of {population} rods")
+        actions = np.zeros((population, self.n_steps, ACTION_DIM))
+        for i, candidate in enumerate(candidates):
+            knots = np.reshape(candidate, (self.n_knots, ACTION_DIM))
+            actions[i] = control_sequence(knots, settings.knot_times_s, self.n_steps, self.period_s)
+        self._env.reset(seed=0)
+        errors = np.empty((population, self.n_steps))
+        diverged = np.zeros(population, dtype=bool)
+        for k in range(self.n_steps):
+            _, _, terminated, _, info = self._env.step(actions[:, k].astype(np.float32))
+            diverged |= np.asarray(terminated, dtype=bool)
+            errors[:, k] = np.where(diverged, np.inf, info["tracking_error_m"])
+        return errors[:count]
+
+    def score(self, errors_m: NDArray[np.floating]) -> float:
+        """The objective of one error trace (lower is better; module docstring)."""
+        settings = self.settings
+        times = arrival_times(errors_m, self.period_s, settings.threshold_m, self.hold_steps)
+        arrival = times.reach_s if settings.objective == "reach" else times.hold_s
+        if arrival is not None and arrival <= settings.horizon_s:
+            return arrival
+        closest = times.closest_m if settings.objective == "reach" else times.best_window_m
+        return settings.horizon_s + min(closest, 1e3) / settings.threshold_m
+
+
+BOOST_S = 0.3
+"""``initial_knots`` pushes at the bound along the steady action before this time [s]."""
+
+
+def initial_knots(settings: LimitSettings, steady_action: NDArray[np.floating] | None) -> Any:
+    """CMA-ES's starting mean: for the first :data:`BOOST_S` every control point's
+    torque direction (its d1, d2 pair) of the steady action pushed to the bound, then
+    the steady action (the bending rates are heavily damped, so the steady action alone
+    creeps for seconds); zeros if the steady action is unknown."""
+    steady = np.zeros(ACTION_DIM) if steady_action is None else np.asarray(steady_action)
+    pairs = np.clip(steady, -1.0, 1.0).reshape(2, ACTION_DIM // 2)
+    peak = np.abs(pairs).max(axis=0)
+    boosted = (pairs / np.where(peak > 0, peak, 1.0)).reshape(-1)
+    rows = [boosted if t < BOOST_S else pairs.reshape(-1) for t in settings.knot_times_s]
+    return np.concatenate(rows)
+
+
+def run_restart(
+    problem: ShootingProblem, seed: int, x0: NDArray[np.floating], show_progress: bool = False
+) -> dict[str, Any]:
+    """One CMA-ES run from ``x0``; returns its best candidate, score and history."""
+    import cma
+    from tqdm.auto import tqdm
+
+    settings = problem.settings
+    options = {
+        "bounds": [-1.0, 1.0],
+        "popsize": settings.population,
+        "seed": seed + 1,  # cma treats seed 0 as "seed from the clock"
+        "maxiter": settings.generations,
+        "verbose": -9,
+        "tolfun": 0.0,
+        "tolflatfitness": settings.generations,
+    }
+    strategy = cma.CMAEvolutionStrategy(np.asarray(x0, dtype=np.float64), settings.sigma0, options)
+    best_score, best_x = float("inf"), np.asarray(x0, dtype=np.float64)
+    history: list[tuple[int, float]] = []
+    evaluations = 0
+    bar = tqdm(
+        total=settings.generations,
+        desc=f"{settings.target} {settings.objective} restart {seed + 1}/{settings.restarts}",
+        unit="gen",
+        disable=not show_progress,
+    )
+    for _ in range(settings.generations):
+        candidates = np.asarray(strategy.ask())
+        scores = [problem.score(trace) for trace in problem.rollout(candidates)]
+        strategy.tell(list(candidates), scores)
+        evaluations += len(candidates)
+        best = int(np.argmin(scores))
+        if scores[best] < best_score:
+            best_score, best_x = float(scores[best]), np.clip(candidates[best], -1.0, 1.0)
+        history.append((evaluations, best_score))
+        arrived = best_score <= settings.horizon_s
+        bar.set_postfix_str(f"best {best_score:.2f} s" if arrived else "not arrived yet")
+        bar.update()
+    bar.close()
+    return {
+        "seed": seed,
+        "best_score": best_score,
+        "best_knots": best_x.reshape(len(settings.knot_times_s), ACTION_DIM).tolist(),
+        "history": history,
+        "evaluations": evaluations,
+    }
+
+
+@dataclass(frozen=True)
+class LimitResult:
+    """The best trajectory found and how the bound moved with the budget.
+
+    Attributes:
+        settings: the problem.
+        best_time_s: best arrival time found [s] (``None``: no candidate arrived).
+        best_knots: (n_knots, 10) its spline knots.
+        errors_m: (n_steps,) its error trace, re-simulated [m].
+        evaluations: rollouts spent in all.
+        budget_curve: ``(evaluations, best time [s] or None)`` after each restart.
+        wall_clock_s: search time of the restarts run in this call and before.
+    """
+
+    settings: LimitSettings
+    best_time_s: float | None
+    best_knots: NDArray[np.float64]
+    errors_m: NDArray[np.float64]
+    evaluations: int
+    budget_curve: list[tuple[int, float | None]]
+    wall_clock_s: float
+
+
+def find_limit(
+    settings: LimitSettings,
+    out_dir: Path,
+    steady_action: NDArray[np.floating] | None = None,
+    show_progress: bool = False,
+) -> LimitResult:
+    """Run (or resume) the restarts of ``settings`` into ``out_dir`` and re-check the best.
+
+    Each restart writes ``restart_<seed>.json`` atomically; a restart whose file exists
+    with the same settings is read, not rerun. A file made with other settings raises
+    ``ValueError`` naming the folder (use another ``out_dir``).
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    problem = ShootingProblem(settings)
+    key = _settings_document(settings)
+    x0 = initial_knots(settings, steady_action)
+    restarts: list[dict[str, Any]] = []
+    try:
+        for seed in range(settings.restarts):
+            path = out_dir / f"restart_{seed}.json"
+            if path.exists():
+                document = json.loads(path.read_text())
+                if document.get("settings") != key:
+                    raise ValueError(
+                        f"{path} was made with other settings; pass another output folder"
+                    )
+                restarts.append(document)
+                continue
+            started = time.perf_counter()
+            result = run_restart(problem, seed, x0, show_progress)
+            result["settings"] = key
+            result["wall_clock_s"] = time.perf_counter() - started
+            result["format_version"] = LIMIT_FORMAT_VERSION
+            atomic_write_text(path, json.dumps(result, indent=1))
+            restarts.append(result)
+        return _best_of(problem, restarts)
+    finally:
+        problem.close()
+
+
+def _best_of(problem: ShootingProblem, restarts: list[dict[str, Any]]) -> LimitResult:
+    settings = problem.settings
+    best = min(restarts, key=lambda document: document["best_score"])
+    knots = np.asarray(best["best_knots"], dtype=np.float64)
+    # re-simulate the winner: the bound is what the physics does with these knots
+    errors = problem.rollout(knots.reshape(1, -1))[0]
+    arrival = problem.score(errors)
+    curve: list[tuple[int, float | None]] = []
+    spent, running = 0, float("inf")
+    for document in restarts:
+        spent += int(document["evaluations"])
+        running = min(running, float(document["best_score"]))
+        curve.append((spent, running if running <= settings.horizon_s else None))
+    return LimitResult(
+        settings=settings,
+        best_time_s=arrival if arrival <= settings.horizon_s else None,
+        best_knots=knots,
+        errors_m=errors,
+        evaluations=spent,
+        budget_curve=curve,
+        wall_clock_s=float(sum(document.get("wall_clock_s", 0.0) for document in restarts)),
+    )
+
+
+def _settings_document(settings: LimitSettings) -> dict[str, Any]:
+    document = asdict(settings)
+    document["knot_times_s"] = list(settings.knot_times_s)
+    return json.loads(json.dumps(document))
+
+
+def steady_action(target: str, env_kwargs: dict[str, Any]) -> NDArray[np.float64]:
+    """The constant action whose steady state is ``target``'s goal: the task's own action
+    (letters ship one) or the bounded closed-form fit (``fit_target_action``)."""
+    from agents.mpc.strain_agent import fit_target_action
+
+    env = gym.make(soft_shape_envs.ENV_ID, target=target, **env_kwargs)
+    try:
+        env.reset(seed=0)
+        base: Any = env.unwrapped
+        goal = base.target
+        if goal.action is not None:
+            return np.asarray(goal.action, dtype=np.float64)
+        action, _ = fit_target_action(base.rod_config, goal.goal, base.max_torque_density)
+        return np.asarray(action, dtype=np.float64)
+    finally:
+        env.close()
+
+
+def result_document(result: LimitResult) -> dict[str, Any]:
+    """``result`` as the JSON document ``write_limit`` saves."""
+    return {
+        "format_version": LIMIT_FORMAT_VERSION,
+        "settings": _settings_document(result.settings),
+        "best_time_s": result.best_time_s,
+        "best_knots": result.best_knots.tolist(),
+        "errors_m": result.errors_m.tolist(),
+        "evaluations": result.evaluations,
+        "budget_curve": [list(point) for point in result.budget_curve],
+        "wall_clock_s": result.wall_clock_s,
+        "commit": git_commit(),
+        "versions": package_versions(),
+    }
+
+
+def write_limit(result: LimitResult, out_dir: Path) -> tuple[Path, Path]:
+    """Write ``limit.json`` and ``limit.png`` (the best trajectory: error and controls
+    against time) into ``out_dir``; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    json_path, figure_path = out_dir / "limit.json", out_dir / "limit.png"
+    atomic_write_text(json_path, json.dumps(result_document(result), indent=1))
+    settings = result.settings
+    period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
+    n_steps = len(result.errors_m)
+    times = (np.arange(n_steps) + 1) * period_s
+    actions = control_sequence(result.best_knots, settings.knot_times_s, n_steps, period_s)
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    top.semilogy(times, np.maximum(result.errors_m, 1e-5), color="tab:blue")
+    top.axhline(settings.threshold_m, color="k", linestyle="--", linewidth=0.8)
+    if result.best_time_s is not None:
+        top.axvline(result.best_time_s, color="tab:red", linewidth=0.8)
+    top.set_ylabel("tracking error [m]")
+    shown = "none" if result.best_time_s is None else f"{result.best_time_s:.2f} s"
+    top.set_title(f"{settings.target}: fastest {settings.objective} found {shown}")
+    for j in range(ACTION_DIM):
+        style = "-" if j < ACTION_DIM // 2 else ":"
+        bottom.plot(times - period_s, actions[:, j], style, linewidth=0.9)
+    bottom.set_ylabel("action (d1 solid, d2 dotted)")
+    bottom.set_xlabel("time [s]")
+    figure.tight_layout()
+    atomic_write_bytes(figure_path, lambda handle: figure.savefig(handle, format="png", dpi=110))
+    plt.close(figure)
+    return json_path, figure_path

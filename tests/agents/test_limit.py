@@ -1,0 +1,110 @@
+"""The physical-limit search: arrival times, the control spline, and CMA-ES shooting
+through the real physics (few elements, short horizons)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.experiments.limit import (
+    LimitSettings,
+    ShootingProblem,
+    arrival_times,
+    control_sequence,
+    find_limit,
+    initial_knots,
+    write_limit,
+)
+
+pytest.importorskip("cma")
+
+SMALL = {"n_elements": 5}
+
+
+def test_arrival_times_reads_first_crossing_and_first_held_window() -> None:
+    # samples at 0.01 .. 0.08 s
+    errors = np.array([0.5, 0.2, 0.005, 0.02, 0.004, 0.003, 0.002, 0.03])
+    times = arrival_times(errors, 0.01, threshold_m=0.01, hold_steps=3)
+    assert times.reach_s == pytest.approx(0.03)
+    assert times.hold_s == pytest.approx(0.05)  # samples 4..6 stay below 1 cm
+    assert times.closest_m == pytest.approx(0.002)
+    assert times.best_window_m == pytest.approx(0.004)
+    never = arrival_times(errors + 0.1, 0.01, threshold_m=0.01, hold_steps=3)
+    assert never.reach_s is None and never.hold_s is None
+
+
+def test_control_sequence_interpolates_knots_and_holds_the_last() -> None:
+    knots = np.zeros((3, 10))
+    knots[1, 0], knots[2, 0] = 1.0, -2.0  # out of the box: clipped to -1
+    actions = control_sequence(knots, (0.0, 0.1, 0.2), n_steps=30, period_s=0.01)
+    assert actions.shape == (30, 10)
+    assert actions[5, 0] == pytest.approx(0.5)
+    assert actions[10, 0] == pytest.approx(1.0)
+    assert actions[15, 0] == pytest.approx(0.0)
+    np.testing.assert_allclose(actions[20:, 0], -1.0)
+    assert np.abs(actions).max() <= 1.0
+
+
+def test_initial_knots_push_each_control_point_to_the_bound_first() -> None:
+    settings = LimitSettings(knot_times_s=(0.0, 0.2, 0.5), population=4)
+    steady = np.array([0.5, -0.25, 0, 0, 0, 0.25, 0.5, 0, 0, 0])
+    knots = initial_knots(settings, steady).reshape(3, 10)
+    # point 0: (0.5, 0.25) -> (1, 0.5); point 1: (-0.25, 0.5) -> (-0.5, 1)
+    np.testing.assert_allclose(knots[0, [0, 5, 1, 6]], [1.0, 0.5, -0.5, 1.0])
+    np.testing.assert_allclose(knots[1], knots[0])
+    np.testing.assert_allclose(knots[2], steady)
+
+
+def test_settings_reject_bad_values_by_name() -> None:
+    with pytest.raises(ValueError, match="objective"):
+        LimitSettings(objective="fast")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="population"):
+        LimitSettings(population=2)
+    with pytest.raises(ValueError, match="knot_times_s"):
+        LimitSettings(knot_times_s=(0.1, 0.2))
+
+
+def test_shooting_finds_an_admissible_arrival_and_resumes(tmp_path: Path) -> None:
+    # a loose threshold that a few generations can meet on a 5-element arm
+    settings = LimitSettings(
+        target="tip",
+        threshold_m=0.65,
+        horizon_s=0.6,
+        knot_times_s=(0.0, 0.2, 0.4),
+        generations=3,
+        population=4,
+        restarts=2,
+        env_kwargs=SMALL,
+    )
+    result = find_limit(settings, tmp_path)
+    assert result.best_time_s is not None and 0 < result.best_time_s <= 0.6
+    assert result.evaluations == 2 * 3 * 4
+    # the bound is what the physics does with the knots: re-simulate independently
+    problem = ShootingProblem(settings)
+    try:
+        trace = problem.rollout(result.best_knots.reshape(1, -1))[0]
+    finally:
+        problem.close()
+    again = arrival_times(trace, 0.01, 0.65, hold_steps=200)
+    assert again.reach_s == pytest.approx(result.best_time_s)
+    np.testing.assert_array_equal(trace, result.errors_m)
+    times = [entry[1] for entry in result.budget_curve]
+    assert all(b <= a for a, b in zip(times, times[1:], strict=False) if a and b)
+
+    # resume: the restart files are read, not rerun
+    stamps = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("restart_*.json")}
+    resumed = find_limit(settings, tmp_path)
+    assert resumed.best_time_s == result.best_time_s
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("restart_*.json")} == stamps
+
+    json_path, figure_path = write_limit(result, tmp_path)
+    document = json.loads(json_path.read_text())
+    assert document["best_time_s"] == result.best_time_s
+    assert figure_path.stat().st_size > 10_000
+
+    other = LimitSettings(**{**settings.__dict__, "threshold_m": 0.5})
+    with pytest.raises(ValueError, match="other settings"):
+        find_limit(other, tmp_path)

@@ -20,6 +20,7 @@ SUBCOMMANDS = [
     "tune",
     "leaderboard",
     "robustness",
+    "limit",
 ]
 
 

@@ -22,9 +22,13 @@ from soft_shape_envs.tasks import get_task
 FloatArray = NDArray[np.float64]
 
 
-def tracked_outputs(tracked_points: Sequence[int]) -> tuple[int, ...]:
-    """Rows of y (the 6 tracking points' xyz, 18) that hold ``tracked_points``."""
-    return tuple(3 * point + axis for point in tracked_points for axis in range(3))
+def tracked_outputs(
+    tracked_points: Sequence[int], position_rows: Sequence[int] = tuple(range(18))
+) -> tuple[int, ...]:
+    """Rows of y that hold ``tracked_points``' xyz, for outputs whose 18 tracking-point
+    coordinates (point-major) are ``position_rows``."""
+    rows = tuple(position_rows)
+    return tuple(rows[3 * point + axis] for point in tracked_points for axis in range(3))
 
 
 TIP_OUTPUTS = tracked_outputs(TIP_TRACKED_POINTS)

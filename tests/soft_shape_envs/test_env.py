@@ -232,12 +232,16 @@ def test_documented_arguments_are_the_settings_fields_with_their_defaults():
         item = settings_fields[name]
         default = item.default_factory() if item.default is dataclasses.MISSING else item.default
         assert value == default, name
-    # the vector env takes the same settings plus its own arguments
+    # the vector env takes the same settings and keywords plus its own, documented ones
     vector = inspect.signature(SoftArmShapeVectorEnv.__init__).parameters
-    assert set(vector) == {"self", "num_envs", "settings", "render_mode", "max_episode_steps"} | {
-        "kwargs"
-    }
-    assert set(_documented_arguments(SoftArmShapeVectorEnv)) == {"num_envs", "max_episode_steps"}
+    assert {"settings", "render_mode", "kwargs"} <= set(vector)
+    assert vector["kwargs"].kind is inspect.Parameter.VAR_KEYWORD
+    vector_own = {n: p.default for n, p in vector.items() if n not in ("self", "kwargs")}
+    del vector_own["settings"], vector_own["render_mode"]
+    vector_documented = _documented_arguments(SoftArmShapeVectorEnv)
+    assert set(vector_documented) == set(vector_own) >= {"num_envs", "max_episode_steps"}
+    for name, text in vector_documented.items():
+        assert eval(text) == vector_own[name], name  # literals only  # noqa: S307
 
 
 def test_keywords_and_a_settings_object_build_the_same_env():

@@ -1,35 +1,98 @@
-"""RL hyperparameters: plain YAML values keyed by task, checked before any training.
+"""RL hyperparameters: RL Zoo files, checked against SB3's own constructors.
 
-One file per algorithm, RL Zoo style: ``<algo>.yml`` (``ppo``, ``sac``, ``td3``) with a
-``default`` entry and one entry per task, plus variants such as ``ppo_native8.yml``.
-They ship inside the package (``agents/rl/hyperparams/``, package data), so a wheel
-install finds them; :func:`resolve_hyperparams` takes a shipped name or a path.
+One file per algorithm (``ppo``, ``sac``, ``td3``, plus variants such as
+``ppo_native8``), shipped inside the package (``agents/rl/hyperparams/``). Each is a
+real RL Zoo file: ``python -m rl_zoo3.train --gym-packages soft_shape_envs --env
+SoftArmShapeC-v0 -conf <file>`` reads it as ``softarm train`` does. An entry per task
+env id (:func:`soft_shape_envs.tasks.task_env_id`), ``default`` for any other id, with
+RL Zoo's keys: ``policy``, ``n_timesteps``, ``n_envs``, ``env_kwargs``, ``normalize``,
+``policy_kwargs`` as RL Zoo's string (``"dict(net_arch=[64, 64], activation_fn=nn.Tanh)"``),
+``noise_type``/``noise_std``, ``replay_buffer_class: HerReplayBuffer`` with
+``replay_buffer_kwargs``, schedules as ``lin_<initial value>``; every other key is an
+argument of the SB3 constructor. Nothing is ``eval``'d (:mod:`agents.rl.zoo`).
 
-Needs no torch: the ``activation_fn`` names resolve to ``torch.nn`` classes only when
-:func:`ppo_kwargs` builds SB3's arguments.
+An entry resolves to two things (:class:`ResolvedHyperparams`): the run's settings
+(``n_timesteps``, ``n_envs``, ``env_kwargs``) and the *recorded hyperparameters*, the
+plain, JSON-ready form that ``run.json`` keeps and :func:`hyperparams_digest` names: SB3
+arguments plus ``policy_kwargs`` (``activation_fn`` as a name such as ``"tanh"``),
+``normalize`` (``VecNormalize`` arguments), and for SAC and TD3 ``her`` (false, true or
+``HerReplayBuffer`` arguments) and ``action_noise_std``. Overrides (``train_rl``'s
+``hyperparams``, ``softarm train --hyperparams KEY=VALUE``) may use either form and
+merge key by key into nested mappings. Files of the earlier format (keyed by task
+name, ``default`` merged into each task's entry, the recorded form's values) still load.
+
+Reading a file needs no torch; checking it imports SB3, whose constructors' signatures
+are the reference (:func:`check_hyperparams`).
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
+import inspect
 import json
-from collections.abc import Mapping
+import re
+import types
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Union, get_args, get_origin
 
 import yaml
 
+from agents.rl.zoo import Name, parse_expression
 from soft_shape_envs.provenance import json_ready
-from soft_shape_envs.tasks import TASK_NAMES
+from soft_shape_envs.tasks import TASK_NAMES, task_env_id
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-HYPERPARAMS_PATH = HYPERPARAMS_DIR / "ppo.yml"
-"""The shipped PPO hyperparameters, keyed by task (``default`` plus :data:`TASKS`)."""
 ALGORITHMS = ("ppo", "sac", "td3")
 """The SB3 algorithms the suite trains (``softarm train --algo``)."""
 OFF_POLICY = frozenset({"sac", "td3"})
 """Algorithms with a replay buffer (saved with checkpoints; HER on the goal task)."""
+POLICY = "MultiInputPolicy"
+"""The SB3 policy of every run: the env's Dict observation (see :mod:`agents.rl`)."""
+TASKS = TASK_NAMES
+"""The tasks the RL algorithms train on (the task table's names)."""
+DEFAULT_ENTRY = "default"
+"""The entry RL Zoo (and this loader) use for an env id the file does not list."""
+
+ACTIVATIONS = {
+    "tanh": "Tanh",
+    "relu": "ReLU",
+    "elu": "ELU",
+    "leaky_relu": "LeakyReLU",
+    "silu": "SiLU",
+    "gelu": "GELU",
+    "selu": "SELU",
+    "sigmoid": "Sigmoid",
+    "softplus": "Softplus",
+}
+"""Recorded ``activation_fn`` names -> ``torch.nn`` classes (``nn.Tanh`` in RL Zoo's form)."""
+_SET_BY_TRAINING = frozenset(
+    {"self", "policy", "env", "seed", "device", "verbose", "tensorboard_log"}
+    | {"_init_setup_model", "action_noise", "replay_buffer_class", "replay_buffer_kwargs"}
+)
+"""Constructor arguments that ``train_rl`` sets (the replay buffer and action noise
+through ``her`` and ``noise_type``/``noise_std``)."""
+_UNAPPLIED_ZOO_KEYS = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback")
+_UNAPPLIED_ZOO_KEYS += ("monitor_kwargs",)
+"""RL Zoo keys ``softarm train`` reads but cannot apply (only empty values pass)."""
+_AT_LEAST_ONE = frozenset(
+    {"n_steps", "batch_size", "n_epochs", "buffer_size", "policy_delay"}
+    | {"target_update_interval"}
+)
+_SCHEDULE = re.compile(r"^lin_([-+0-9.eE]+)$")
+_EXTRA_KEYS = {
+    "ppo": frozenset({"policy_kwargs", "normalize"}),
+    "sac": frozenset({"policy_kwargs", "normalize", "her", "action_noise_std"})
+    | {"action_noise_type"},
+    "td3": frozenset({"policy_kwargs", "normalize", "her", "action_noise_std"})
+    | {"action_noise_type"},
+}
+"""Recorded keys that are not constructor arguments, per algorithm."""
+NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+TD3_NOISE_STD = 0.1
+"""TD3's exploration noise when its hyperparameters name none (as before RL Zoo files)."""
 
 
 def hyperparams_path(algo: str) -> Path:
@@ -67,60 +130,111 @@ def _check_algo(algo: str) -> None:
         raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
 
 
-TASKS = TASK_NAMES
-"""The tasks the RL algorithms train on (the task table's names)."""
+# -- reading a file -----------------------------------------------------------------------
 
-_INT_KEYS_BY_ALGO = {
-    "ppo": frozenset({"n_steps", "batch_size", "n_epochs", "sde_sample_freq"}),
-    "sac": frozenset(
-        {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps"}
-    ),
-    "td3": frozenset(
-        {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps"}
-        | {"policy_delay"}
-    ),
-}
-_FLOAT_KEYS_BY_ALGO = {
-    "ppo": frozenset(
-        {
-            "learning_rate",
-            "gamma",
-            "gae_lambda",
-            "clip_range",
-            "ent_coef",
-            "vf_coef",
-            "max_grad_norm",
-            "target_kl",
+
+@dataclasses.dataclass(frozen=True)
+class ResolvedHyperparams:
+    """One task's entry of a file, with overrides: what ``train_rl`` trains with.
+
+    Attributes:
+        hyperparams: the recorded hyperparameters (``run.json``'s ``config.hyperparams``).
+        n_timesteps: the file's budget in env steps (RL Zoo's ``n_timesteps``), if any.
+        n_envs: the file's number of parallel envs, if any.
+        env_kwargs: ``gym.make`` arguments the entry sets (``random_target_split``, ...).
+    """
+
+    hyperparams: dict[str, Any]
+    n_timesteps: int | None = None
+    n_envs: int | None = None
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+def _read_document(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise FileNotFoundError(f"hyperparameter file not found: {path}")
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path}: not valid YAML ({error})") from error
+    if not isinstance(document, dict):
+        raise ValueError(f"{path}: expected a mapping of env id -> hyperparameters")
+    return document
+
+
+def _is_env_id(key: Any) -> bool:
+    return isinstance(key, str) and re.search(r"-v\d+$", key) is not None
+
+
+def _file_entries(path: Path, task: str) -> list[tuple[str, Any]]:
+    """The entries of ``path`` that make ``task``'s, in merge order, with their names.
+
+    An RL Zoo file gives one entry: the task's env id, else ``default``. A file of the
+    earlier format (keys are task names) gives ``default`` and then the task's entry.
+    """
+    document = _read_document(path)
+    env_id = task_env_id(task)
+    legacy = [key for key in document if key != DEFAULT_ENTRY and not _is_env_id(key)]
+    if legacy:
+        unknown = sorted(set(map(str, legacy)) - set(TASKS))
+        if unknown:
+            raise ValueError(
+                f"{path}: unknown task entries {unknown}; an RL Zoo file is keyed by env "
+                f"id (e.g. {env_id}) or default, the earlier format by task {TASKS}"
+            )
+        if any(_is_env_id(key) for key in document):
+            raise ValueError(f"{path}: mixes env id entries and task name entries")
+        names = (DEFAULT_ENTRY, task)
+        return [(f"{path} [{name}]", document.get(name)) for name in names]
+    for name in (env_id, DEFAULT_ENTRY):
+        if name in document:
+            return [(f"{path} [{name}]", document[name])]
+    raise ValueError(f"{path}: no entry for {env_id} and no {DEFAULT_ENTRY} entry")
+
+
+def resolve_entry(
+    task: str,
+    path: Path | str | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    algo: str = "ppo",
+) -> ResolvedHyperparams:
+    """``task``'s entry of ``path`` (default the shipped ``<algo>.yml``) updated by
+    ``overrides`` (either form; nested mappings merge, other values replace), checked.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: not a mapping of env id -> hyperparameters, no entry for the task, an
+            unknown key or a badly typed value (the message names it and its source).
+    """
+    _check_algo(algo)
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    path = Path(path) if path is not None else hyperparams_path(algo)
+    merged: dict[str, Any] = {}
+    settings: dict[str, Any] = {"env_kwargs": {}}
+    for source, entry in (*_file_entries(path, task), ("overrides", overrides)):
+        if not isinstance(entry or {}, Mapping):
+            raise ValueError(f"{source}: expected a mapping, got {entry!r}")
+        recorded, run = recorded_form(entry or {}, source)
+        check_hyperparams(recorded, source, algo)
+        merged = _merge(merged, recorded)
+        settings = {
+            **settings,
+            **run,
+            "env_kwargs": {**settings["env_kwargs"], **run.get("env_kwargs", {})},
         }
-    ),
-    "sac": frozenset({"learning_rate", "gamma", "tau", "target_entropy"}),
-    "td3": frozenset(
-        {
-            "learning_rate",
-            "gamma",
-            "tau",
-            "target_policy_noise",
-            "target_noise_clip",
-            "action_noise_std",
-        }
-    ),
-}
-_BOOL_KEYS_BY_ALGO = {
-    "ppo": frozenset({"normalize_advantage", "use_sde"}),
-    "sac": frozenset({"use_sde"}),
-    "td3": frozenset(),
-}
-_INT_KEYS = _INT_KEYS_BY_ALGO["ppo"]
-_FLOAT_KEYS = _FLOAT_KEYS_BY_ALGO["ppo"]
-_BOOL_KEYS = _BOOL_KEYS_BY_ALGO["ppo"]
-_HER_KEYS = frozenset({"n_sampled_goal", "goal_selection_strategy"})
-_GOAL_STRATEGIES = ("future", "final", "episode")
-_POLICY_KEYS = frozenset(
-    {"net_arch", "log_std_init", "activation_fn", "ortho_init", "full_std", "squash_output"}
-)
-_NORMALIZE_KEYS = frozenset({"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon"})
-_ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-"""``activation_fn`` names of the file -> ``torch.nn`` classes (imported when used)."""
+    check_hyperparams(merged, f"{path} [{task}] with overrides", algo)
+    return ResolvedHyperparams(hyperparams=merged, **settings)
+
+
+def load_hyperparams(
+    task: str,
+    path: Path | str | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    algo: str = "ppo",
+) -> dict[str, Any]:
+    """The recorded hyperparameters of ``task`` (:func:`resolve_entry`'s)."""
+    return resolve_entry(task, path, overrides, algo).hyperparams
 
 
 def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
@@ -133,172 +247,368 @@ def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]
     return merged
 
 
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+# -- RL Zoo's form -> the recorded form ---------------------------------------------------
+
+
+def recorded_form(entry: Mapping[str, Any], source: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(recorded hyperparameters, run settings)`` of an entry in RL Zoo's form (or
+    already in the recorded form: its keys pass through unchanged)."""
+    recorded = copy.deepcopy(dict(entry))
+    run: dict[str, Any] = {}
+    policy = recorded.pop("policy", POLICY)
+    if policy != POLICY:
+        raise ValueError(f"{source}: policy must be {POLICY} (the env's Dict observation)")
+    if "n_timesteps" in recorded:
+        run["n_timesteps"] = _count(recorded.pop("n_timesteps"), "n_timesteps", source)
+    if "n_envs" in recorded:
+        run["n_envs"] = _count(recorded.pop("n_envs"), "n_envs", source)
+    env_kwargs = recorded.pop("env_kwargs", None) or {}
+    if not isinstance(env_kwargs, Mapping):
+        raise ValueError(f"{source}: env_kwargs must be a mapping, got {env_kwargs!r}")
+    run["env_kwargs"] = dict(env_kwargs)
+    for key in _UNAPPLIED_ZOO_KEYS:
+        if recorded.pop(key, None):
+            raise ValueError(
+                f"{source}: softarm train does not apply RL Zoo's {key} (its vector envs "
+                "take no wrapper); train with python -m rl_zoo3.train for that"
+            )
+    if isinstance(recorded.get("policy_kwargs"), str):
+        recorded["policy_kwargs"] = _policy_kwargs(recorded["policy_kwargs"], source)
+    if "normalize" in recorded:
+        recorded["normalize"] = _normalize(recorded["normalize"], source)
+    if "replay_buffer_class" in recorded or "replay_buffer_kwargs" in recorded:
+        recorded["her"] = _her(recorded, source)
+    if "noise_type" in recorded or "noise_std" in recorded:
+        noise_type, std = recorded.pop("noise_type", "normal"), recorded.pop("noise_std", None)
+        if noise_type is not None and noise_type.strip() not in NOISE_TYPES:
+            raise ValueError(f"{source}: noise_type must be one of {NOISE_TYPES} or null")
+        recorded["action_noise_std"] = None if noise_type is None else std
+        if noise_type is not None and noise_type.strip() != "normal":
+            recorded["action_noise_type"] = noise_type.strip()
+    return recorded, run
+
+
+def _count(value: Any, key: str, source: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
+        raise ValueError(f"{source}: {key} must be a whole number, got {value!r}")
+    if value < 1:
+        raise ValueError(f"{source}: {key} must be >= 1, got {value!r}")
+    return int(value)
+
+
+def _policy_kwargs(text: str, source: str) -> dict[str, Any]:
+    value = parse_expression(text, f"{source} policy_kwargs")
+    if not isinstance(value, dict):
+        raise ValueError(f"{source}: policy_kwargs must be dict(...), got {text!r}")
+    names = {cls: name for name, cls in ACTIVATIONS.items()}
+    for key, item in value.items():
+        if isinstance(item, Name):
+            if key != "activation_fn" or item.last not in names:
+                raise ValueError(
+                    f"{source}: policy_kwargs {key}={item.dotted} is not supported: names "
+                    f"are torch.nn activations for activation_fn ({sorted(names)})"
+                )
+            value[key] = names[item.last]
+    return value
+
+
+def _normalize(value: Any, source: str) -> Any:
+    if isinstance(value, bool):  # RL Zoo: true is VecNormalize's defaults
+        return {} if value else {"norm_obs": False, "norm_reward": False}
+    if isinstance(value, str):
+        value = parse_expression(value, f"{source} normalize")
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{source}: normalize must be true, false or a mapping, got {value!r}")
+    return dict(value)
+
+
+def _her(recorded: dict[str, Any], source: str) -> Any:
+    buffer = recorded.pop("replay_buffer_class", None)
+    kwargs = recorded.pop("replay_buffer_kwargs", None) or {}
+    if isinstance(kwargs, str):
+        kwargs = parse_expression(kwargs, f"{source} replay_buffer_kwargs")
+    name = buffer.last if isinstance(buffer, Name) else buffer
+    if isinstance(name, str):
+        name = name.rsplit(".", 1)[-1]
+    if name is None and not kwargs:
+        return False
+    if name != "HerReplayBuffer":
+        raise ValueError(
+            f"{source}: replay_buffer_class must be HerReplayBuffer or null, got {buffer!r}"
+        )
+    return dict(kwargs) if kwargs else True
+
+
+# -- checking against SB3 -----------------------------------------------------------------
+
+
+def _algorithm_class(algo: str) -> Any:
+    import stable_baselines3
+
+    return getattr(stable_baselines3, algo.upper())
+
+
+def constructor_parameters(algo: str) -> dict[str, Any]:
+    """The arguments of SB3's ``<ALGO>(...)`` a file may set, with their annotations."""
+    parameters = inspect.signature(_algorithm_class(algo).__init__).parameters
+    return {k: p.annotation for k, p in parameters.items() if k not in _SET_BY_TRAINING}
+
+
+def policy_parameters(algo: str) -> dict[str, Any]:
+    """The arguments of the algorithm's ``MultiInputPolicy`` (its ``policy_kwargs``)."""
+    policy = _algorithm_class(algo).policy_aliases[POLICY]
+    skipped = {"self", "observation_space", "action_space", "lr_schedule"}
+    parameters = inspect.signature(policy.__init__).parameters
+    return {k: p.annotation for k, p in parameters.items() if k not in skipped}
 
 
 def check_hyperparams(
     hyperparams: Mapping[str, Any], source: str = "hyperparams", algo: str = "ppo"
 ) -> None:
-    """Raise ``ValueError`` naming the first unknown key or badly typed value."""
+    """Raise ``ValueError`` naming the first key that SB3's constructor (or policy,
+    ``VecNormalize``, ``HerReplayBuffer``) does not take, or a value of the wrong type."""
     _check_algo(algo)
-    int_keys, float_keys = _INT_KEYS_BY_ALGO[algo], _FLOAT_KEYS_BY_ALGO[algo]
-    bool_keys = _BOOL_KEYS_BY_ALGO[algo]
-    known = int_keys | float_keys | bool_keys | {"policy_kwargs", "normalize"}
-    if algo in OFF_POLICY:
-        known |= {"her", "ent_coef"} if algo == "sac" else {"her"}
+    parameters = constructor_parameters(algo)
+    known = set(parameters) | _EXTRA_KEYS[algo]
     for key, value in hyperparams.items():
+        if key in _SET_BY_TRAINING:
+            raise ValueError(f"{source}: {key} is set by the training run, not the file")
         if key not in known:
             raise ValueError(
-                f"{source}: unknown {algo.upper()} hyperparameter {key!r}; known: {sorted(known)}"
+                f"{source}: unknown {algo.upper()} hyperparameter {key!r} (not an argument "
+                f"of stable_baselines3.{algo.upper()}); known: {sorted(known)}"
             )
-        if key == "her":
-            _check_her(value, source)
-            continue
-        if key == "ent_coef" and algo == "sac":
-            if not (value == "auto" or _is_number(value)):
-                raise ValueError(f"{source}: ent_coef must be 'auto' or a number, got {value!r}")
-            continue
-        if key in int_keys and (not isinstance(value, int) or isinstance(value, bool)):
-            raise ValueError(f"{source}: {key} must be an integer, got {value!r}")
-        if key in int_keys and key not in ("sde_sample_freq", "learning_starts") and value < 1:
-            raise ValueError(f"{source}: {key} must be >= 1, got {value}")
-        if key in float_keys and not (_is_number(value) or (key == "target_kl" and value is None)):
-            hint = (
-                " (write 3.0e-4: YAML 1.1 reads 3e-4 as a string)" if isinstance(value, str) else ""
+        if key in parameters:
+            _check_value(key, value, parameters[key], source)
+    _check_policy_kwargs(hyperparams.get("policy_kwargs", {}), algo, source)
+    _check_mapping(hyperparams.get("normalize", {}), "normalize", _normalize_parameters(), source)
+    her = hyperparams.get("her", False)
+    if not isinstance(her, bool):
+        _check_mapping(her, "her", _her_parameters(), source)
+    std = hyperparams.get("action_noise_std")
+    if std is not None and not (_is_number(std) and std >= 0):
+        raise ValueError(f"{source}: action_noise_std must be a number >= 0, got {std!r}")
+    noise_type = hyperparams.get("action_noise_type", "normal")
+    if noise_type not in NOISE_TYPES:
+        raise ValueError(f"{source}: action_noise_type must be one of {NOISE_TYPES}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _check_value(key: str, value: Any, annotation: Any, source: str) -> None:
+    if isinstance(value, str) and _accepts_callable(annotation):
+        if _SCHEDULE.match(value) and _is_float(value[4:]):
+            return
+        if not _fits(value, annotation):
+            raise ValueError(
+                f"{source}: {key} must be a number or lin_<initial value> (write 3.0e-4: "
+                f"YAML 1.1 reads 3e-4 as a string), got {value!r}"
             )
-            raise ValueError(f"{source}: {key} must be a number, got {value!r}{hint}")
-        if key in bool_keys and not isinstance(value, bool):
-            raise ValueError(f"{source}: {key} must be true or false, got {value!r}")
-    policy = _check_keys(
-        hyperparams.get("policy_kwargs", {}), "policy_kwargs", _POLICY_KEYS, source
-    )
-    if "activation_fn" in policy and policy["activation_fn"] not in _ACTIVATIONS:
-        raise ValueError(
-            f"{source}: activation_fn must be one of {sorted(_ACTIVATIONS)}, "
-            f"got {policy['activation_fn']!r}"
+    if not _fits(value, annotation):
+        hint = " (write 3.0e-4: YAML 1.1 reads 3e-4 as a string)" if isinstance(value, str) else ""
+        raise ValueError(f"{source}: {key} must be {_describe(annotation)}, got {value!r}{hint}")
+    if key in _AT_LEAST_ONE and value < 1:
+        raise ValueError(f"{source}: {key} must be >= 1, got {value}")
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _options(annotation: Any) -> tuple[Any, ...]:
+    if get_origin(annotation) in (Union, types.UnionType):
+        return get_args(annotation)
+    return (annotation,)
+
+
+def _accepts_callable(annotation: Any) -> bool:
+    return any(get_origin(a) is Callable or a is Callable for a in _options(annotation))
+
+
+def _fits(value: Any, annotation: Any) -> bool:
+    """Whether a YAML value fits an SB3 annotation (unknown annotations accept anything)."""
+    if annotation is inspect.Parameter.empty or annotation is Any:
+        return True
+    if len(_options(annotation)) > 1:
+        return any(_fits(value, option) for option in _options(annotation))
+    origin = get_origin(annotation)
+    if annotation is type(None):
+        return value is None
+    if annotation is bool:
+        return isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if annotation is float:
+        return _is_number(value)
+    if annotation is str:
+        return isinstance(value, str)
+    if origin is tuple:
+        args = get_args(annotation)
+        return (
+            isinstance(value, list | tuple)
+            and len(value) == len(args)
+            and all(_fits(item, arg) for item, arg in zip(value, args, strict=True))
         )
-    if "net_arch" in policy:
-        _check_net_arch(policy["net_arch"], source)
-    _check_keys(hyperparams.get("normalize", {}), "normalize", _NORMALIZE_KEYS, source)
+    if origin is list or annotation is list:
+        return isinstance(value, list)
+    if origin in (dict, Mapping) or annotation is dict:
+        return isinstance(value, Mapping)
+    if origin is type or origin is Callable or annotation is Callable:
+        return False  # no class or function comes from a YAML value
+    return not isinstance(annotation, type) or isinstance(value, annotation)
 
 
-def _check_keys(value: Any, name: str, known: frozenset[str], source: str) -> Mapping[str, Any]:
-    """``value`` as a mapping whose keys are all ``known`` (``ValueError`` naming them)."""
+def _describe(annotation: Any) -> str:
+    words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+    words[type(None)] = "null"
+    parts = []
+    for option in _options(annotation):
+        if option in words:
+            parts.append(words[option])
+        elif get_origin(option) is tuple:
+            parts.append(
+                f"a list [{', '.join(getattr(a, '__name__', str(a)) for a in get_args(option))}]"
+            )
+        elif get_origin(option) is not type:
+            parts.append(getattr(option, "__name__", str(option)))
+    return " or ".join(parts)
+
+
+def _check_mapping(value: Any, name: str, parameters: Mapping[str, Any], source: str) -> None:
     if not isinstance(value, Mapping):
         raise ValueError(f"{source}: {name} must be a mapping, got {value!r}")
-    for key in value:
-        if key not in known:
-            raise ValueError(f"{source}: unknown {name} key {key!r}; known: {sorted(known)}")
-    return value
+    for key, item in value.items():
+        if key not in parameters:
+            raise ValueError(f"{source}: unknown {name} key {key!r}; known: {sorted(parameters)}")
+        if not _fits(item, parameters[key]):
+            raise ValueError(
+                f"{source}: {name} {key} must be {_describe(parameters[key])}, got {item!r}"
+            )
 
 
-def _check_her(value: Any, source: str) -> None:
-    if isinstance(value, bool):
-        return
-    if not isinstance(value, Mapping) or not set(value) <= _HER_KEYS:
-        raise ValueError(
-            f"{source}: her must be true, false or a mapping of {sorted(_HER_KEYS)}, got {value!r}"
-        )
-    strategy = value.get("goal_selection_strategy", "future")
-    if strategy not in _GOAL_STRATEGIES:
-        raise ValueError(f"{source}: goal_selection_strategy must be one of {_GOAL_STRATEGIES}")
-    goals = value.get("n_sampled_goal", 4)
-    if not isinstance(goals, int) or isinstance(goals, bool) or goals < 1:
-        raise ValueError(f"{source}: n_sampled_goal must be a positive integer, got {goals!r}")
+def _normalize_parameters() -> dict[str, Any]:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    parameters = inspect.signature(VecNormalize.__init__).parameters
+    skipped = {"self", "venv", "training", "gamma"}  # gamma: the algorithm's
+    return {k: p.annotation for k, p in parameters.items() if k not in skipped}
 
 
-def _check_net_arch(net_arch: Any, source: str) -> None:
+def _her_parameters() -> dict[str, Any]:
+    from stable_baselines3 import HerReplayBuffer
+
+    parameters = inspect.signature(HerReplayBuffer.__init__).parameters
+    return {k: parameters[k].annotation for k in ("n_sampled_goal", "goal_selection_strategy")} | {
+        "copy_info_dict": parameters["copy_info_dict"].annotation
+    }
+
+
+def _check_policy_kwargs(policy: Any, algo: str, source: str) -> None:
+    parameters = policy_parameters(algo)
+    if not isinstance(policy, Mapping):
+        raise ValueError(f"{source}: policy_kwargs must be a mapping, got {policy!r}")
+    for key, value in policy.items():
+        if key not in parameters:
+            raise ValueError(
+                f"{source}: unknown policy_kwargs key {key!r} (not an argument of "
+                f"{algo.upper()}'s {POLICY}); known: {sorted(parameters)}"
+            )
+        if key == "activation_fn":
+            if value not in ACTIVATIONS:
+                raise ValueError(
+                    f"{source}: activation_fn must be one of {sorted(ACTIVATIONS)} "
+                    f"(nn.Tanh, ... in RL Zoo's policy_kwargs string), got {value!r}"
+                )
+        elif key == "net_arch":
+            _check_net_arch(value, algo, source)
+        elif not _fits(value, parameters[key]):
+            raise ValueError(
+                f"{source}: policy_kwargs {key} must be {_describe(parameters[key])}, got {value!r}"
+            )
+
+
+def _check_net_arch(net_arch: Any, algo: str, source: str) -> None:
     def layers_ok(layers: Any) -> bool:
         return isinstance(layers, list) and all(
             isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in layers
         )
 
+    heads = {"pi", "vf"} if algo == "ppo" else {"pi", "qf"}
     if isinstance(net_arch, Mapping):
-        if set(net_arch) != {"pi", "vf"} or not all(layers_ok(v) for v in net_arch.values()):
-            raise ValueError(f"{source}: net_arch must be {{pi: [..], vf: [..]}}, got {net_arch!r}")
+        if set(net_arch) != heads or not all(layers_ok(v) for v in net_arch.values()):
+            raise ValueError(
+                f"{source}: net_arch must be a list of layer sizes or "
+                f"dict({'=[..], '.join(sorted(heads))}=[..]) for {algo.upper()}, got {net_arch!r}"
+            )
     elif not layers_ok(net_arch):
         raise ValueError(f"{source}: net_arch must be a list of layer sizes, got {net_arch!r}")
 
 
-def load_hyperparams(
-    task: str,
-    path: Path | str = HYPERPARAMS_PATH,
-    overrides: Mapping[str, Any] | None = None,
-    algo: str = "ppo",
+# -- the recorded form -> SB3's arguments -------------------------------------------------
+
+
+def algo_kwargs(
+    algo: str, hyperparams: Mapping[str, Any], goal_task: bool, n_actions: int | None = None
 ) -> dict[str, Any]:
-    """The hyperparameters of ``task``: the file's ``default`` entry updated by the task's
-    entry, then by ``overrides`` (nested mappings merge, other values replace).
+    """SB3 keyword arguments of ``algo`` from recorded ``hyperparams``: schedules
+    (``lin_<x>``), ``train_freq`` lists, ``activation_fn``, ``her`` (default: on for the
+    goal task) and the action noise (sized ``n_actions``, the env's action dimension)."""
+    _check_algo(algo)
+    skipped = ("policy_kwargs", "normalize", "her", "action_noise_std", "action_noise_type")
+    kwargs = {k: v for k, v in hyperparams.items() if k not in skipped}
+    for key, value in kwargs.items():
+        if isinstance(value, str) and _SCHEDULE.match(value):
+            from stable_baselines3.common.utils import LinearSchedule
 
-    Raises:
-        FileNotFoundError: the file does not exist.
-        ValueError: not a mapping of task -> hyperparameters, an unknown task or key, or
-            a badly typed value (the message names it).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{algo.upper()} hyperparameter file not found: {path}")
-    try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except yaml.YAMLError as error:
-        raise ValueError(f"{path}: not valid YAML ({error})") from error
-    if not isinstance(document, dict):
-        raise ValueError(f"{path}: expected a mapping of task -> hyperparameters")
-    unknown = sorted(set(document) - {"default", *TASKS})
-    if unknown:
-        raise ValueError(f"{path}: unknown task entries {unknown}; tasks: default, {TASKS}")
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-    merged: dict[str, Any] = {}
-    for source, entry in (
-        (f"{path} [default]", document.get("default")),
-        (f"{path} [{task}]", document.get(task)),
-        ("overrides", overrides),
-    ):
-        entry = entry or {}
-        if not isinstance(entry, Mapping):
-            raise ValueError(f"{source}: expected a mapping, got {entry!r}")
-        check_hyperparams(entry, source, algo)
-        merged = _merge(merged, entry)
-    return merged
+            kwargs[key] = LinearSchedule(float(value[4:]), 0.0, 1.0)  # RL Zoo's lin_<x>
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    kwargs["policy_kwargs"] = _sb3_policy_kwargs(hyperparams.get("policy_kwargs", {}))
+    if algo in OFF_POLICY:
+        her = hyperparams.get("her", goal_task)
+        if her:
+            from stable_baselines3 import HerReplayBuffer
 
-
-def ppo_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
-    """SB3 ``PPO(...)`` keyword arguments (``activation_fn`` resolved to torch.nn)."""
-    kwargs = {k: v for k, v in hyperparams.items() if k not in ("policy_kwargs", "normalize")}
-    policy = dict(hyperparams.get("policy_kwargs", {}))
-    if "activation_fn" in policy:
-        import torch
-
-        policy["activation_fn"] = getattr(torch.nn, _ACTIVATIONS[policy["activation_fn"]])
-    if isinstance(policy.get("net_arch"), Mapping):
-        policy["net_arch"] = dict(policy["net_arch"])
-    kwargs["policy_kwargs"] = policy
+            kwargs["replay_buffer_class"] = HerReplayBuffer
+            kwargs["replay_buffer_kwargs"] = dict(her) if isinstance(her, Mapping) else {}
+        default_std = TD3_NOISE_STD if algo == "td3" else None
+        std = hyperparams.get("action_noise_std", default_std)
+        if std is not None:
+            kwargs["action_noise"] = _action_noise(
+                hyperparams.get("action_noise_type", "normal"), std, n_actions
+            )
     return kwargs
 
 
-def algo_kwargs(algo: str, hyperparams: Mapping[str, Any], goal_task: bool) -> dict[str, Any]:
-    """SB3 keyword arguments of ``algo`` (``her``, ``action_noise_std`` and
-    ``activation_fn`` resolved to SB3 and torch objects)."""
-    _check_algo(algo)
-    if algo == "ppo":
-        return ppo_kwargs(hyperparams)
-    kwargs = ppo_kwargs({k: v for k, v in hyperparams.items() if k not in ("her",)})
-    policy = kwargs["policy_kwargs"]
-    if isinstance(policy.get("net_arch"), dict):
-        raise ValueError(f"{algo}: net_arch must be a list of layer sizes for SAC and TD3")
-    her = hyperparams.get("her", goal_task)
-    if her:
-        from stable_baselines3 import HerReplayBuffer
+def _sb3_policy_kwargs(policy: Mapping[str, Any]) -> dict[str, Any]:
+    resolved = copy.deepcopy(dict(policy))
+    if "activation_fn" in resolved:
+        import torch
 
-        kwargs["replay_buffer_class"] = HerReplayBuffer
-        kwargs["replay_buffer_kwargs"] = dict(her) if isinstance(her, Mapping) else {}
-    if algo == "td3":
-        std = kwargs.pop("action_noise_std", 0.1)
-        import numpy as np
-        from stable_baselines3.common.noise import NormalActionNoise
+        resolved["activation_fn"] = getattr(torch.nn, ACTIVATIONS[resolved["activation_fn"]])
+    return resolved
 
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(10), std * np.ones(10))
+
+def _action_noise(noise_type: str, std: float, n_actions: int | None) -> Any:
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    if n_actions is None:
+        raise ValueError("action noise needs n_actions, the env's action dimension")
+    noise_class = NormalActionNoise if noise_type == "normal" else OrnsteinUhlenbeckActionNoise
+    return noise_class(np.zeros(n_actions), std * np.ones(n_actions))
+
+
+def normalize_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """``VecNormalize(...)`` keyword arguments; rewards are scaled with the run's gamma."""
+    kwargs = dict(hyperparams.get("normalize", {}))
+    kwargs["gamma"] = float(hyperparams.get("gamma", 0.99))  # reward scaling discount
     return kwargs
 
 
@@ -309,8 +619,63 @@ def hyperparams_digest(hyperparams: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def normalize_kwargs(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
-    """``VecNormalize(...)`` keyword arguments; rewards are scaled with the run's gamma."""
-    kwargs = dict(hyperparams.get("normalize", {}))
-    kwargs["gamma"] = float(hyperparams.get("gamma", 0.99))  # reward scaling discount
-    return kwargs
+# -- the recorded form -> RL Zoo's form ---------------------------------------------------
+
+
+def zoo_entry(
+    hyperparams: Mapping[str, Any],
+    n_timesteps: int | None = None,
+    n_envs: int | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """An RL Zoo file's entry for recorded ``hyperparams`` (what ``best.yml`` holds):
+    ``policy_kwargs`` as RL Zoo's string, ``her`` as ``replay_buffer_class``, the action
+    noise as ``noise_type``/``noise_std``. :func:`recorded_form` inverts it."""
+    from agents.rl.zoo import expression
+
+    entry: dict[str, Any] = {"policy": POLICY}
+    entry.update({k: v for k, v in (("n_timesteps", n_timesteps), ("n_envs", n_envs)) if v})
+    for key, value in hyperparams.items():
+        if key == "policy_kwargs":
+            policy = dict(value)
+            if "activation_fn" in policy:
+                policy["activation_fn"] = Name(f"nn.{ACTIVATIONS[policy['activation_fn']]}")
+            entry[key] = expression(policy)
+        elif key == "her":
+            entry["replay_buffer_class"] = "HerReplayBuffer" if value else None
+            if isinstance(value, Mapping):
+                entry["replay_buffer_kwargs"] = dict(value)
+        elif key == "action_noise_std":
+            entry["noise_type"] = (
+                hyperparams.get("action_noise_type", "normal") if value is not None else None
+            )
+            entry["noise_std"] = value
+        elif key != "action_noise_type":
+            entry[key] = copy.deepcopy(value)
+    if env_kwargs:
+        entry["env_kwargs"] = dict(env_kwargs)
+    return entry
+
+
+_DEPRECATED = {
+    "HYPERPARAMS_PATH": ("hyperparams_path('ppo')", lambda: hyperparams_path("ppo")),
+    "ppo_kwargs": (
+        "algo_kwargs('ppo', hyperparams, goal_task)",
+        lambda: lambda hyperparams: algo_kwargs("ppo", hyperparams, goal_task=False),
+    ),
+}
+"""Former names (from when PPO was the only algorithm), kept one release."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _DEPRECATED:
+        import warnings
+
+        replacement, value = _DEPRECATED[name]
+        warnings.warn(
+            f"agents.rl.hyperparams.{name} is deprecated; use {replacement}",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return value()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -31,7 +31,6 @@ from agents.rl.envs import (
     make_env,
 )
 from agents.rl.hyperparams import (
-    HYPERPARAMS_PATH,
     OFF_POLICY,
     TASKS,
     algo_kwargs,
@@ -69,7 +68,7 @@ def train_ppo(
     seed: int,
     n_envs: int,
     out_dir: Path | str,
-    hyperparams_path: Path | str = HYPERPARAMS_PATH,
+    hyperparams_path: Path | str | None = None,
     **options: Any,
 ) -> Path:
     """:func:`train_rl` with PPO (``softarm train-ppo``)."""
@@ -267,7 +266,8 @@ def train_rl(
     previous_eval_s = point.eval_wall_clock_s if point else 0.0
     algorithm = ALGORITHM_CLASSES[algo]
     off_policy = algo in OFF_POLICY
-    sb3_kwargs = algo_kwargs(algo, resolved, goal_task=target == "random")
+    action_shape = train_env.action_space.shape or (0,)
+    sb3_kwargs = algo_kwargs(algo, resolved, target == "random", n_actions=int(action_shape[0]))
     try:
         if point is None:
             model = algorithm(

@@ -44,7 +44,7 @@ def plain(value: Any) -> Any:
 def resolved(algo: str, name: str, task: str) -> dict[str, Any]:
     hyperparams = load_hyperparams(task, resolve_hyperparams(name), None, algo)
     return {
-        "sb3": plain(algo_kwargs(algo, hyperparams, goal_task=task == "random")),
+        "sb3": plain(algo_kwargs(algo, hyperparams, task == "random", n_actions=10)),
         "normalize": plain(normalize_kwargs(hyperparams)),
         "recorded_sha256": hyperparams_digest(hyperparams),  # run.json, leaderboard rows
     }

@@ -9,7 +9,9 @@ it trains missing runs).
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections.abc import Sequence
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
@@ -28,12 +30,33 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kwargs
 
 
-def _train_options(args: argparse.Namespace, algo: str = "ppo") -> dict[str, Any]:
-    from agents.rl.hyperparams import hyperparams_path, resolve_hyperparams
+def hyperparams_arguments(items: Sequence[str] | None) -> dict[str, Any]:
+    """``--hyperparams [FILE] [KEY=VALUE ...]`` as ``train_rl`` / ``tune`` arguments: the
+    file (a path or a shipped name; None: the command's default) and RL Zoo-style
+    overrides, read as RL Zoo reads them (``KEY:VALUE`` works too)."""
+    from agents.rl.hyperparams import resolve_hyperparams
+    from agents.rl.zoo import parse_overrides
 
-    chosen = resolve_hyperparams(args.hyperparams) if args.hyperparams else hyperparams_path(algo)
+    items = list(items or [])
+    files = [i for i in items if Path(i).is_file() or not _OVERRIDE.match(i)]
+    if len(files) > 1:
+        raise ValueError(f"--hyperparams takes one file and KEY=VALUE overrides, got {files}")
+    overrides = parse_overrides([i for i in items if i not in files])
     return {
-        "hyperparams_path": chosen,
+        "hyperparams_path": resolve_hyperparams(files[0]) if files else None,
+        "hyperparams": overrides or None,
+    }
+
+
+_OVERRIDE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*[=:]")
+
+
+def _train_options(args: argparse.Namespace, algo: str = "ppo") -> dict[str, Any]:
+    """``train_rl`` options from the parsed training options (``algo``: kept for the
+    callers' signature; the default file is ``train_rl``'s own)."""
+    del algo
+    return {
+        **hyperparams_arguments(args.hyperparams),
         "progress_bar": not args.no_progress,
         "eval_freq": args.eval_freq,
         "checkpoint_freq": args.checkpoint_freq,
@@ -46,7 +69,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from agents.rl.run import read_run
     from agents.rl.training import train_rl
 
-    algo = getattr(args, "algo", "ppo")
+    algo = args.algo
     out = train_rl(
         algo,
         args.target,
@@ -77,6 +100,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from agents.cli.env import progress_printer
     from agents.experiments.tuning import TABLE_FILE, tune
 
+    chosen = hyperparams_arguments(args.hyperparams)
     result = tune(
         args.algo,
         args.target,
@@ -85,7 +109,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         timesteps=args.timesteps,
         seed=args.seed,
         n_envs=args.n_envs,
-        hyperparams_path=args.hyperparams,
+        hyperparams_path=chosen["hyperparams_path"],
+        overrides=chosen["hyperparams"],
         env_kwargs=_env_kwargs(args),
         eval_freq=args.eval_freq,
         vector=args.vector,
@@ -196,10 +221,15 @@ def _rank(
 
 
 def _add_training_options(
-    parser: argparse.ArgumentParser, n_envs: int = 1, run_files: bool = True
+    parser: argparse.ArgumentParser, n_envs: int | None = 1, run_files: bool = True
 ) -> None:
     """The options of a training run; ``run_files`` adds checkpointing and the bar."""
-    parser.add_argument("--n-envs", type=int, default=n_envs, help="parallel envs (arms)")
+    parser.add_argument(
+        "--n-envs",
+        type=int,
+        default=n_envs,
+        help="parallel envs (arms)" + ("" if n_envs else "; default: the file's n_envs, else 1"),
+    )
     parser.add_argument(
         "--vector",
         choices=list(VECTOR_MODES),
@@ -211,9 +241,12 @@ def _add_training_options(
     parser.add_argument("--max-steps", type=int, help="episode length (default 300)")
     parser.add_argument(
         "--hyperparams",
-        help="YAML keyed by task: a path or a shipped name such as ppo_native8 "
-        "(default: the shipped <algo>.yml; tune: ppo_native8 for PPO at 8 arms, and a "
-        "continued study's own searched.yml)",
+        nargs="+",
+        metavar="FILE|KEY=VALUE",
+        help="an RL Zoo hyperparameter file (a path or a shipped name such as ppo_native8; "
+        "default: the shipped <algo>.yml; tune: ppo_native8 for PPO at 8 arms, and a "
+        "continued study's own searched.yml) and/or RL Zoo-style overrides of its "
+        "task entry, e.g. learning_rate=lin_3.0e-4 'policy_kwargs=dict(net_arch=[64, 64])'",
     )
     parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
     if run_files:
@@ -221,19 +254,21 @@ def _add_training_options(
         parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def register(sub: Any) -> None:
-    """Add train, train-ppo, tune and leaderboard to the ``softarm`` parser."""
-    from agents.rl.hyperparams import ALGORITHMS
-
+def _add_train_commands(sub: Any, algorithms: Sequence[str]) -> None:
+    """``train`` and its PPO shorthand ``train-ppo``."""
     for name, help_text in (
         ("train", "train an SB3 baseline (--algo ppo, sac or td3) on one task"),
         ("train-ppo", "train the SB3 PPO baseline on one task (softarm train --algo ppo)"),
     ):
         train = sub.add_parser(name, help=help_text)
         if name == "train":
-            train.add_argument("--algo", choices=list(ALGORITHMS), default="ppo")
+            train.add_argument("--algo", choices=list(algorithms), default="ppo")
+        else:
+            train.set_defaults(algo="ppo")
         train.add_argument("--target", choices=list(TASK_NAMES), default="tip")
-        train.add_argument("--timesteps", type=int, required=True, help="env steps")
+        train.add_argument(
+            "--timesteps", type=int, help="env steps (default: the file's n_timesteps)"
+        )
         train.add_argument("--seed", type=int, default=0)
         train.add_argument("--out", required=True, help="run folder")
         train.add_argument("--overwrite", action="store_true", help="replace a model in --out")
@@ -243,8 +278,15 @@ def register(sub: Any) -> None:
             help="continue the run in --out (final model or newest checkpoint, with its "
             "replay buffer for SAC and TD3) up to --timesteps",
         )
-        _add_training_options(train)
+        _add_training_options(train, n_envs=None)
         train.set_defaults(func=cmd_train)
+
+
+def register(sub: Any) -> None:
+    """Add train, train-ppo, tune and leaderboard to the ``softarm`` parser."""
+    from agents.rl.hyperparams import ALGORITHMS
+
+    _add_train_commands(sub, ALGORITHMS)
 
     tuner = sub.add_parser(
         "tune", help="a small Optuna search over one algorithm's hyperparameters on one task"

@@ -21,9 +21,9 @@ Each trial is a real training run (:func:`agents.rl.training.train_rl`) in
   again the same way. Trials run one at a time.
 - **Outputs** (rewritten atomically after each trial): ``tuning.json`` (every trial:
   params, state, score, wall-clock), ``tuning.md`` (the table), ``tuning.png`` (every
-  trial's learning curve) and ``best.yml``, an RL Zoo style hyperparameter file (the
-  shipped ``default`` and the tuned task's entry) that ``softarm train --hyperparams
-  out/best.yml`` takes.
+  trial's learning curve) and ``best.yml``, an RL Zoo file (the tuned task's env id
+  entry) that ``softarm train --hyperparams out/best.yml`` and ``python -m
+  rl_zoo3.train -conf out/best.yml`` take.
 
 A trial's folder is a run folder (``run.json``, ``model.zip``, ``best/``, ``tb/``, ...)
 without checkpoints or replay buffer (an off-policy buffer is tens of MB, and a trial
@@ -49,14 +49,19 @@ from typing import Any
 import yaml
 
 from agents.rl.hyperparams import (
+    ResolvedHyperparams,
+    check_her_start,
     hyperparams_digest,
-    load_hyperparams,
+    merge_hyperparams,
+    resolve_entry,
     resolve_hyperparams,
+    zoo_entry,
 )
 from agents.rl.hyperparams import hyperparams_path as shipped_hyperparams_path
 from agents.rl.run import REPLAY_BUFFER_FILE, read_run
 from soft_shape_envs import MAX_EPISODE_STEPS
 from soft_shape_envs.provenance import atomic_write_text, git_commit, json_ready, write_json
+from soft_shape_envs.tasks import task_env_id
 
 STUDY_FILE = "study.db"
 TUNING_FILE = "tuning.json"
@@ -219,7 +224,7 @@ handful of trials this search runs)."""
 PRUNE_STARTUP_TRIALS = 3
 """Finished trials before the median pruner stops anyone: the baseline and two more."""
 _RESERVED_OPTIONS = frozenset(
-    {"hyperparams", "hyperparams_path", "overwrite", "resume", "on_evaluation"}
+    {"hyperparams", "hyperparams_path", "overwrite", "resume", "on_evaluation", "overrides"}
     | {"progress_bar", "checkpoint_freq"}
 )
 """``train_rl`` options the tuner sets itself."""
@@ -288,6 +293,7 @@ def tune(
     score_points: int = 3,
     pruner: Any = None,
     progress: Callable[[int, int, float], None] | None = None,
+    overrides: Mapping[str, Any] | None = None,
     **train_options: Any,
 ) -> TuningResult:
     """Run (or continue) the study in ``out_dir`` until ``n_trials`` trials have
@@ -312,6 +318,9 @@ def tune(
         score_points: learning-curve points averaged into a trial's score.
         pruner: an Optuna pruner (default: median, from half the budget on).
         progress: called with (finished trials, ``n_trials``, ETA in s) after each.
+        overrides: hyperparameters fixed over the file's entry in every trial
+            (``softarm tune --hyperparams KEY=VALUE``; part of the study's identity);
+            the sampled values override them.
         **train_options: passed to :func:`agents.rl.training.train_rl` (``vector``,
             ``eval_freq``, ``env_kwargs``, ``n_eval_episodes``, ...).
 
@@ -325,7 +334,57 @@ def tune(
             options; the message lists both).
     """
     optuna = _import_optuna()
-    from agents.rl.training import check_her_start, check_training_arguments, train_rl
+    options = _checked_options(
+        algo, target, timesteps, n_envs, n_trials, score_points, train_options
+    )
+    out = Path(out_dir)
+    source, entry = _searched_entry(out, algo, target, n_envs, hyperparams_path, overrides)
+    shipped, env_kwargs = entry.hyperparams, {**entry.env_kwargs, **options["env_kwargs"]}
+    check_her_start(algo, target, shipped, n_envs, env_kwargs)  # the baseline's
+    identity = _identity(algo, target, timesteps, seed, n_envs, score_points, shipped, options)
+    study = _open_study(optuna, out, identity, pruner)
+    copy = _keep_searched_copy(study, out, source)
+    report_info = {**identity, "searched_around": study.user_attrs.get("searched_around")}
+    episode_steps = int(env_kwargs.get("max_episode_steps", MAX_EPISODE_STEPS))
+    space = search_space(algo, target, n_envs, episode_steps)
+    _queue_baseline(study, baseline_params(algo, shipped, target, space))
+    trial = _Trial(
+        algo, target, timesteps, seed, n_envs, out, score_points, space, dict(overrides or {}),
+        train_options,
+    )  # fmt: skip
+
+    def write_reports() -> TuningResult:
+        return _write_reports(study, out, algo, target, copy, report_info, overrides)
+
+    try:
+        return _run_trials(optuna, study, trial.objective, n_trials, write_reports, progress)
+    finally:
+        (out / LOCK_FILE).unlink(missing_ok=True)
+
+
+def _keep_searched_copy(study: Any, out: Path, source: Path) -> Path:
+    """``out/searched.yml``: the study keeps the file it searches around, so that later
+    edits of the shipped file (the tuned entry, say) do not change its trials."""
+    copy = out / SEARCHED_FILE
+    if not copy.is_file():
+        atomic_write_text(copy, source.read_text(encoding="utf-8"))
+        study.set_user_attr("searched_around", source.name)
+    return copy
+
+
+def _checked_options(
+    algo: str,
+    target: str,
+    timesteps: int,
+    n_envs: int,
+    n_trials: int,
+    score_points: int,
+    train_options: Mapping[str, Any],
+) -> dict[str, Any]:
+    """``train_rl``'s options of every trial (its defaults filled in), checked before
+    the study records them as its identity: a typo must not leave a folder that the
+    corrected call is refused."""
+    from agents.rl.training import check_training_arguments, train_rl
 
     if not isinstance(n_trials, int) or isinstance(n_trials, bool) or n_trials < 1:
         raise ValueError(f"n_trials must be a positive integer, got {n_trials!r}")
@@ -334,8 +393,6 @@ def tune(
     reserved = sorted(_RESERVED_OPTIONS & set(train_options))
     if reserved:
         raise ValueError(f"tune sets {reserved} itself; leave them out of the training options")
-    # every trial's arguments are checked before the study records them as its identity:
-    # a typo must not leave a folder that the corrected call is refused
     options = {**_training_defaults(train_rl), **train_options}
     unknown = sorted(set(options) - set(inspect.signature(train_rl).parameters))
     if unknown:
@@ -344,7 +401,20 @@ def tune(
     check_training_arguments(
         algo, target, timesteps, n_envs, options["vector"], options["eval_freq"]
     )
-    out = Path(out_dir)
+    options["env_kwargs"] = dict(options.get("env_kwargs") or {})  # None is no kwargs
+    return options
+
+
+def _searched_entry(
+    out: Path,
+    algo: str,
+    target: str,
+    n_envs: int,
+    hyperparams_path: Path | str | None,
+    overrides: Mapping[str, Any] | None,
+) -> tuple[Path, ResolvedHyperparams]:
+    """The file searched around (a continued study's own copy by default) and its
+    resolved task entry with ``overrides``: the baseline trial's hyperparameters."""
     copy = out / SEARCHED_FILE
     if hyperparams_path is None and copy.is_file():
         source = copy  # a continued study searches around its own copy of the file
@@ -354,7 +424,7 @@ def tune(
             hyperparams_path = "ppo_native8" if native8 else shipped_hyperparams_path(algo)
         source = resolve_hyperparams(hyperparams_path)
     try:
-        shipped = load_hyperparams(target, source, None, algo)
+        entry = resolve_entry(target, source, overrides, algo)
     except ValueError as error:
         if source != copy:
             raise
@@ -363,66 +433,86 @@ def tune(
             f"not fit {algo} on {target} ({error}); another algorithm or task needs another "
             "folder"
         ) from error
-    options["env_kwargs"] = dict(options.get("env_kwargs") or {})  # None is no kwargs
-    check_her_start(algo, target, shipped, n_envs, options["env_kwargs"])  # the baseline's
-    identity = _identity(algo, target, timesteps, seed, n_envs, score_points, shipped, options)
-    study = _open_study(optuna, out, identity, pruner)
-    if not copy.is_file():  # the study keeps the file it searches around: later edits
-        # of the shipped file (the tuned entry, say) do not change its trials
-        atomic_write_text(copy, source.read_text(encoding="utf-8"))
-        study.set_user_attr("searched_around", source.name)
-    path = copy
-    report_info = {**identity, "searched_around": study.user_attrs.get("searched_around")}
-    episode_steps = int(options["env_kwargs"].get("max_episode_steps", MAX_EPISODE_STEPS))
-    space = search_space(algo, target, n_envs, episode_steps)
+    return source, entry
+
+
+def _queue_baseline(study: Any, baseline: dict[str, Any]) -> None:
+    """Queue the baseline trial in a new study, or again in one whose baseline was
+    interrupted."""
     queued = ("COMPLETE", "PRUNED", "WAITING", "RUNNING")
     if not any(
         t.user_attrs.get("baseline") and t.state.name in queued
         for t in study.get_trials(deepcopy=False)
-    ):  # a new study, or one whose baseline was interrupted: (re)queue the baseline
-        baseline = baseline_params(algo, shipped, target, space)
+    ):
         study.enqueue_trial(
             baseline, user_attrs={"baseline": True, "searched_keys": sorted(baseline)}
         )
 
-    def objective(trial: Any) -> float:
+
+@dataclasses.dataclass(frozen=True)
+class _Trial:
+    """One trial's training run: the objective Optuna minimises."""
+
+    algo: str
+    target: str
+    timesteps: int
+    seed: int
+    n_envs: int
+    out: Path
+    score_points: int
+    space: Mapping[str, Distribution]
+    overrides: dict[str, Any]
+    train_options: Mapping[str, Any]
+
+    def objective(self, trial: Any) -> float:
+        """Train with the trial's values, report each evaluation (pruning), score it."""
+        import optuna
+
+        from agents.rl.training import train_rl
+
         # the baseline searches only the keys whose shipped value lies in the space: the
         # others keep the file's value rather than a sampled one
-        keys = trial.user_attrs.get("searched_keys", sorted(space))
-        params = {key: space[key].suggest(trial, key) for key in keys}
-        run_dir = out / "trials" / f"trial_{trial.number}"
+        keys = trial.user_attrs.get("searched_keys", sorted(self.space))
+        params = {key: self.space[key].suggest(trial, key) for key in keys}
+        run_dir = self.out / "trials" / f"trial_{trial.number}"
         start = time.perf_counter()
 
         def report(curve: list[dict[str, Any]]) -> None:
-            trial.report(score_of(curve, score_points), int(curve[-1]["env_steps"]))
+            trial.report(score_of(curve, self.score_points), int(curve[-1]["env_steps"]))
             if trial.should_prune():
                 trial.set_user_attr("wall_clock_s", time.perf_counter() - start)
                 trial.set_user_attr("env_steps", int(curve[-1]["env_steps"]))
                 raise optuna.TrialPruned()
 
         train_rl(
-            algo,
-            target,
-            timesteps,
-            seed,
-            n_envs,
-            run_dir,
-            hyperparams_path=path,
-            hyperparams=hyperparams_of(algo, params),
+            self.algo, self.target, self.timesteps, self.seed, self.n_envs, run_dir,
+            hyperparams_path=self.out / SEARCHED_FILE,
+            hyperparams=merge_hyperparams(self.overrides, hyperparams_of(self.algo, params)),
             on_evaluation=report,
             progress_bar=False,
-            checkpoint_freq=10 * timesteps,  # none: a trial is never resumed
-            **train_options,
-        )
+            checkpoint_freq=10 * self.timesteps,  # none: a trial is never resumed
+            **self.train_options,
+        )  # fmt: skip
         (run_dir / REPLAY_BUFFER_FILE).unlink(missing_ok=True)
         run = read_run(run_dir)
         trial.set_user_attr("wall_clock_s", time.perf_counter() - start)
         trial.set_user_attr("env_steps", int(run["budget"]["env_steps"]))
-        score = score_of(run["learning_curve"], score_points)
+        score = score_of(run["learning_curve"], self.score_points)
         if not math.isfinite(score):
             raise ValueError(f"{run_dir}: the learning curve gives no finite score ({score})")
         return score
 
+
+def _run_trials(
+    optuna: Any,
+    study: Any,
+    objective: Callable[[Any], float],
+    n_trials: int,
+    write_reports: Callable[[], TuningResult],
+    progress: Callable[[int, int, float], None] | None,
+) -> TuningResult:
+    """One trial at a time until ``n_trials`` have finished, the reports rewritten after
+    each; a trial stopped by Ctrl-C is queued again."""
     finished_states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
 
     def finished() -> list[Any]:
@@ -431,25 +521,22 @@ def tune(
     start = time.perf_counter()
     done_before = len(finished())
     result = None
-    try:
-        while len(finished()) < n_trials:
-            failed = {t.number for t in study.get_trials(deepcopy=False) if _failed(t)}
-            try:
-                study.optimize(objective, n_trials=1, catch=())
-            except KeyboardInterrupt:  # Optuna marks the trial failed: queue it again
-                stopped = study.get_trials(deepcopy=False)
-                _retry(study, [t for t in stopped if _failed(t) and t.number not in failed])
-                raise
-            result = _write_reports(study, out, algo, target, path, report_info)
-            done = len(finished())
-            if progress is not None:
-                ran = max(done - done_before, 1)
-                elapsed = time.perf_counter() - start
-                progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
-        # a study already at n_trials runs nothing: its reports are rewritten all the same
-        return result or _write_reports(study, out, algo, target, path, report_info)
-    finally:
-        (out / LOCK_FILE).unlink(missing_ok=True)
+    while len(finished()) < n_trials:
+        failed = {t.number for t in study.get_trials(deepcopy=False) if _failed(t)}
+        try:
+            study.optimize(objective, n_trials=1, catch=())
+        except KeyboardInterrupt:  # Optuna marks the trial failed: queue it again
+            stopped = study.get_trials(deepcopy=False)
+            _retry(study, [t for t in stopped if _failed(t) and t.number not in failed])
+            raise
+        result = write_reports()
+        done = len(finished())
+        if progress is not None:
+            ran = max(done - done_before, 1)
+            elapsed = time.perf_counter() - start
+            progress(done, n_trials, elapsed / ran * max(n_trials - done, 0))
+    # a study already at n_trials runs nothing: its reports are rewritten all the same
+    return result or write_reports()
 
 
 def _open_study(optuna: Any, out: Path, identity: Mapping[str, Any], pruner: Any) -> Any:
@@ -572,6 +659,7 @@ def _write_reports(
     target: str,
     path: Path,
     identity: Mapping[str, Any],
+    fixed: Mapping[str, Any] | None = None,
 ) -> TuningResult:
     trials = [_trial_record(t, algo) for t in study.get_trials(deepcopy=False)]
     complete = [t for t in trials if t["state"] == "complete" and t["score_m"] is not None]
@@ -586,9 +674,8 @@ def _write_reports(
     best_path = None
     if best is not None:
         best_path = out / BEST_FILE
-        document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        entry = load_hyperparams(target, path, best["hyperparams"], algo)
-        default = document.get("default") or {}
+        overrides = merge_hyperparams(dict(fixed or {}), best["hyperparams"])
+        entry = resolve_entry(target, path, overrides, algo)
         header = (
             f"# {algo.upper()} hyperparameters tuned on task {target} by `softarm tune` "
             f"(Optuna, {sum(t['state'] in ('complete', 'pruned') for t in trials)} finished "
@@ -596,9 +683,16 @@ def _write_reports(
             f"{identity['seed']}, {identity['n_envs']} arms).\n# Best: trial {best['number']}, "
             f"{100 * best['score_m']:.2f} cm (mean final error of the last "
             f"{identity['score_points']} evaluations). Searched around "
-            f"{identity['searched_around']}.\n"
+            f"{identity['searched_around']}. An RL Zoo file (softarm train --hyperparams "
+            "best.yml; python -m rl_zoo3.train -conf best.yml).\n"
         )
-        body = yaml.safe_dump({"default": default, target: entry}, sort_keys=False)
+        zoo = zoo_entry(
+            entry.hyperparams,
+            entry.n_timesteps or int(identity["timesteps"]),
+            int(identity["n_envs"]),
+            entry.env_kwargs,
+        )
+        body = yaml.safe_dump({task_env_id(target): zoo}, sort_keys=False)
         atomic_write_text(best_path, header + body)
     return TuningResult(out=out, trials=trials, best=best, best_hyperparams_path=best_path)
 

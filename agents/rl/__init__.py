@@ -1,10 +1,13 @@
 """Stable-Baselines3 baselines (PPO, SAC, TD3): :func:`train_rl` and :class:`RLAgent`.
 
-Modules by seam: ``hyperparams`` (the YAML file, no torch), ``run`` (the run folder,
-no torch), ``envs`` (SB3 vector envs), ``agent`` (``RLAgent``), ``callbacks`` and
-``training`` (``train_rl``; ``train_ppo`` is its PPO shorthand); the Optuna search
-over them is :mod:`agents.experiments.tuning`. The names below are imported on first use, so
-``import agents.rl.run`` stays free of torch.
+Modules by seam: ``hyperparams`` (the RL Zoo files, read without torch, checked
+against SB3), ``zoo`` (RL Zoo's value syntax, read without eval), ``run`` (the run
+folder, no torch), ``envs`` (SB3 vector envs), ``agent`` (``RLAgent``), ``callbacks``
+and ``training`` (``train_rl`` in phases: ``plan_run``, ``RLExperiment``); the Optuna
+search over them is :mod:`agents.experiments.tuning`. The names below are imported on
+first use, so ``import agents.rl.run`` stays free of torch. Former PPO-only names
+(``PPOAgent``, ``PPOModelError``, ``train_ppo``, ``HYPERPARAMS_PATH``) still work for
+one release and warn (``DeprecationWarning``).
 
 Policy: SB3's ``MultiInputPolicy`` on the env's Dict observation. Its
 ``CombinedExtractor`` flattens and concatenates the three Box keys, so the network
@@ -39,8 +42,12 @@ from typing import Any
 _EXPORTS = {
     "HYPERPARAMS_PATH": "hyperparams",
     "TASKS": "hyperparams",
+    "ALGORITHMS": "hyperparams",
+    "ResolvedHyperparams": "hyperparams",
     "check_hyperparams": "hyperparams",
+    "hyperparams_path": "hyperparams",
     "load_hyperparams": "hyperparams",
+    "resolve_entry": "hyperparams",
     "MODEL_FILE": "run",
     "RUN_FILE": "run",
     "RUN_FORMAT": "run",
@@ -57,12 +64,18 @@ _EXPORTS = {
     "_vec_env": "envs",
     "RLAgent": "agent",
     "PPOAgent": "agent",
+    "save_normalizer": "agent",
+    "RLExperiment": "training",
+    "RunPlan": "training",
+    "TrainingConfig": "training",
+    "plan_run": "training",
     "train_ppo": "training",
     "train_rl": "training",
 }
 """Public name -> the submodule that defines it."""
 
-__all__ = sorted(name for name in _EXPORTS if not name.startswith("_"))
+_DEPRECATED = frozenset({"HYPERPARAMS_PATH", "PPOAgent", "PPOModelError", "train_ppo"})
+__all__ = sorted(name for name in _EXPORTS if not name.startswith("_") and name not in _DEPRECATED)
 
 
 def __getattr__(name: str) -> Any:

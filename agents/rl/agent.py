@@ -1,5 +1,6 @@
 """``RLAgent``: a trained SB3 policy (PPO, SAC or TD3) with its normalisation, as a
-Predictor. ``PPOAgent`` is its former name, kept as an alias.
+Predictor (``PPOAgent``, its former name, is a deprecated alias), and
+:func:`save_normalizer`, the one writer of ``VecNormalize`` statistics.
 
 Security: SB3 model zips hold pickled Python objects and ``vecnormalize.pkl`` is a
 pickle; loading either can run arbitrary code. Load only files you trust.
@@ -18,11 +19,17 @@ import numpy as np
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.rl.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, RLRunError, read_run
+from agents.rl.run import MODEL_FILE, RUN_FILE, VECNORMALIZE_FILE, RLRunError, read_run, run_algo
 from soft_shape_envs.provenance import atomic_write_bytes
 
 ALGORITHM_CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
 """``run.json``'s ``config.algo`` -> the SB3 class of the run's model."""
+
+
+def save_normalizer(path: Path, normalizer: VecNormalize) -> None:
+    """Write ``VecNormalize`` statistics to ``path`` atomically (a pickle, as SB3's
+    ``VecNormalize.save`` writes and ``VecNormalize.load`` reads)."""
+    atomic_write_bytes(path, lambda handle: pickle.dump(normalizer, handle))
 
 
 def _detached(normalizer: VecNormalize) -> VecNormalize:
@@ -102,7 +109,7 @@ class RLAgent:
                     f"{VECNORMALIZE_FILE} (written by `softarm train`)"
                 )
         run_info = read_run(directory) if (directory / RUN_FILE).is_file() else {}
-        algo = (run_info.get("config") or {}).get("algo", "ppo")
+        algo = run_algo(run_info)
         algorithm = ALGORITHM_CLASSES.get(algo)
         if algorithm is None:
             raise RLRunError(f"{directory / RUN_FILE}: unknown algorithm {algo!r}")
@@ -145,10 +152,7 @@ class RLAgent:
         directory.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(directory / MODEL_FILE, lambda handle: self.model.save(handle))
         if self.obs_normalizer is not None:
-            normalizer = self.obs_normalizer
-            atomic_write_bytes(
-                directory / VECNORMALIZE_FILE, lambda handle: pickle.dump(normalizer, handle)
-            )
+            save_normalizer(directory / VECNORMALIZE_FILE, self.obs_normalizer)
 
     # -------------------------------------------------------------------- predict
 
@@ -208,5 +212,12 @@ class RLAgent:
         return np.asarray(action, dtype=np.float32), state
 
 
-PPOAgent = RLAgent
-"""The former name of :class:`RLAgent` (from when PPO was the only algorithm)."""
+def __getattr__(name: str) -> Any:
+    if name == "PPOAgent":  # the former name (PPO was the only algorithm), kept one release
+        import warnings
+
+        warnings.warn(
+            "agents.rl.agent.PPOAgent is deprecated; use RLAgent", DeprecationWarning, stacklevel=2
+        )
+        return RLAgent
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -3,7 +3,6 @@ checkpoints."""
 
 from __future__ import annotations
 
-import pickle
 import time
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.rl.agent import RLAgent
+from agents.rl.agent import RLAgent, save_normalizer
 from agents.rl.run import CheckpointFiles
 from soft_shape_envs.provenance import atomic_write_bytes
 
@@ -146,7 +145,7 @@ class RunCheckpoint(BaseCallback):
             atomic_write_bytes(files.replay_buffer, self.model.save_replay_buffer)  # type: ignore[attr-defined]
         normalizer = self.model.get_vec_normalize_env()
         if normalizer is not None:
-            atomic_write_bytes(files.normalizer, lambda handle: pickle.dump(normalizer, handle))
+            save_normalizer(files.normalizer, normalizer)
         atomic_write_bytes(files.model, self.model.save)
         for older in CheckpointFiles.replay_buffers(self._directory, self._algo):
             if older != files.replay_buffer:

@@ -41,8 +41,9 @@ from typing import Any, Union, get_args, get_origin
 import yaml
 
 from agents.rl.zoo import Name, parse_expression
+from soft_shape_envs import MAX_EPISODE_STEPS
 from soft_shape_envs.provenance import json_ready
-from soft_shape_envs.tasks import TASK_NAMES, task_env_id
+from soft_shape_envs.tasks import GOAL_TASK, TASK_NAMES, task_env_id
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -74,8 +75,8 @@ _SET_BY_TRAINING = frozenset(
 )
 """Constructor arguments that ``train_rl`` sets (the replay buffer and action noise
 through ``her`` and ``noise_type``/``noise_std``)."""
-_UNAPPLIED_ZOO_KEYS = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback")
-_UNAPPLIED_ZOO_KEYS += ("monitor_kwargs",)
+_UNAPPLIED_ZOO_KEYS: tuple[str, ...] = ("env_wrapper", "vec_env_wrapper", "frame_stack")
+_UNAPPLIED_ZOO_KEYS += ("callback", "monitor_kwargs")
 """RL Zoo keys ``softarm train`` reads but cannot apply (only empty values pass)."""
 _AT_LEAST_ONE = frozenset(
     {"n_steps", "batch_size", "n_epochs", "buffer_size", "policy_delay"}
@@ -217,7 +218,7 @@ def resolve_entry(
             raise ValueError(f"{source}: expected a mapping, got {entry!r}")
         recorded, run = recorded_form(entry or {}, source)
         check_hyperparams(recorded, source, algo)
-        merged = _merge(merged, recorded)
+        merged = merge_hyperparams(merged, recorded)
         settings = {
             **settings,
             **run,
@@ -237,14 +238,38 @@ def load_hyperparams(
     return resolve_entry(task, path, overrides, algo).hyperparams
 
 
-def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+def merge_hyperparams(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``update``: nested mappings merge key by key, other values
+    replace (copies: neither argument changes)."""
     merged = dict(base)
     for key, value in update.items():
         if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = _merge(merged[key], value)
+            merged[key] = merge_hyperparams(merged[key], value)
         else:
             merged[key] = copy.deepcopy(value)
     return merged
+
+
+def check_her_start(
+    algo: str,
+    target: str,
+    hyperparams: Mapping[str, Any],
+    n_envs: int,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> None:
+    """``ValueError`` if HER relabels (an off-policy algorithm on the goal task, unless
+    ``her`` is false) and ``learning_starts`` does not exceed one episode of every arm:
+    HER samples finished episodes only."""
+    if algo not in OFF_POLICY or not hyperparams.get("her", target == GOAL_TASK):
+        return
+    episode = int((env_kwargs or {}).get("max_episode_steps", MAX_EPISODE_STEPS))
+    starts = int(hyperparams.get("learning_starts", 100))  # SB3's default
+    if starts <= n_envs * episode:
+        raise ValueError(
+            f"learning_starts {starts} must exceed n_envs x episode length = {n_envs} x "
+            f"{episode} with HER (it samples only finished episodes); raise learning_starts "
+            "in the hyperparameters"
+        )
 
 
 # -- RL Zoo's form -> the recorded form ---------------------------------------------------

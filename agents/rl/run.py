@@ -62,8 +62,27 @@ class RLRunError(ValueError):
     """An RL run folder is missing, incomplete, corrupt or of another format."""
 
 
-PPOModelError = RLRunError
-"""The former name of :class:`RLRunError`."""
+LEGACY_ALGO = "ppo"
+"""The algorithm of a record without ``config.algo``: records written before SAC and
+TD3 (format ``softarm-ppo-run``) are PPO runs."""
+
+
+def run_algo(info: Mapping[str, Any]) -> str:
+    """The algorithm a ``run.json`` document names (:data:`LEGACY_ALGO` if none)."""
+    return str((info.get("config") or {}).get("algo", LEGACY_ALGO))
+
+
+def __getattr__(name: str) -> Any:
+    if name == "PPOModelError":  # the former name, kept one release
+        import warnings
+
+        warnings.warn(
+            "agents.rl.run.PPOModelError is deprecated; use RLRunError",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return RLRunError
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def read_run(directory: Path | str) -> dict[str, Any]:

@@ -1,5 +1,8 @@
 """``train_rl``: one SB3 run (PPO, SAC or TD3) on one task, written to a run folder
-(resumable); ``train_ppo`` is ``train_rl("ppo", ...)``.
+(resumable), in phases after RL Zoo's ``ExperimentManager``: :func:`plan_run` (the
+configuration, a :class:`TrainingConfig` resolved and checked into a :class:`RunPlan`),
+then :class:`RLExperiment`'s envs, model, learning, saving and final evaluation.
+``train_ppo`` is the deprecated former name of ``train_rl("ppo", ...)``.
 
 Off-policy runs (SAC, TD3) keep their replay buffer beside the newest checkpoint and,
 once complete, beside the final model only, so ``resume`` continues from the same
@@ -13,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -32,10 +36,12 @@ from agents.rl.envs import (
 )
 from agents.rl.hyperparams import (
     OFF_POLICY,
+    POLICY,
     TASKS,
     algo_kwargs,
-    load_hyperparams,
+    check_her_start,
     normalize_kwargs,
+    resolve_entry,
 )
 from agents.rl.hyperparams import hyperparams_path as hyperparams_path_of
 from agents.rl.run import (
@@ -51,8 +57,9 @@ from agents.rl.run import (
     RLRunError,
     VectorMode,
     read_run,
+    run_algo,
 )
-from soft_shape_envs import ENV_ID, MAX_EPISODE_STEPS
+from soft_shape_envs import ENV_ID
 from soft_shape_envs.provenance import (
     atomic_write_bytes,
     git_commit,
@@ -60,19 +67,7 @@ from soft_shape_envs.provenance import (
     package_versions,
     write_json,
 )
-
-
-def train_ppo(
-    target: str,
-    timesteps: int,
-    seed: int,
-    n_envs: int,
-    out_dir: Path | str,
-    hyperparams_path: Path | str | None = None,
-    **options: Any,
-) -> Path:
-    """:func:`train_rl` with PPO (``softarm train-ppo``)."""
-    return train_rl("ppo", target, timesteps, seed, n_envs, out_dir, hyperparams_path, **options)
+from soft_shape_envs.tasks import GOAL_TASK
 
 
 def check_training_arguments(
@@ -100,34 +95,294 @@ def check_training_arguments(
             raise ValueError(f"{name} must be a positive integer of env steps, got {value!r}")
 
 
-def check_her_start(
-    algo: str,
-    target: str,
-    hyperparams: Mapping[str, Any],
-    n_envs: int,
-    env_kwargs: Mapping[str, Any] | None = None,
-) -> None:
-    """``ValueError`` if HER relabels (an off-policy algorithm on the goal task, unless
-    ``her`` is false) and ``learning_starts`` does not exceed one episode of every arm:
-    HER samples finished episodes only."""
-    if algo == "ppo" or not hyperparams.get("her", target == "random"):
-        return
-    episode = int((env_kwargs or {}).get("max_episode_steps", MAX_EPISODE_STEPS))
-    starts = int(hyperparams.get("learning_starts", 100))  # SB3's default
-    if starts <= n_envs * episode:
+@dataclasses.dataclass(frozen=True)
+class TrainingConfig:
+    """The arguments of one run (:func:`train_rl` documents each field).
+
+    ``timesteps`` and ``n_envs`` may be None: the hyperparameter file's ``n_timesteps``
+    and ``n_envs`` (RL Zoo's keys), else an error and 1 env.
+    """
+
+    algo: str
+    target: str
+    timesteps: int | None
+    seed: int
+    n_envs: int | None
+    out_dir: Path
+    hyperparams_path: Path | str | None = None
+    hyperparams: Mapping[str, Any] | None = None
+    env_kwargs: Mapping[str, Any] | None = None
+    progress_bar: bool = True
+    eval_freq: int = 10_000
+    checkpoint_freq: int = 50_000
+    n_eval_episodes: int | None = None
+    overwrite: bool = False
+    torch_threads: int | None = 1
+    verbose: int = 0
+    vector: VectorMode = "native"
+    resume: bool = False
+    on_evaluation: Callable[[list[dict[str, Any]]], None] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """A :class:`TrainingConfig` resolved against its hyperparameter file and checked:
+    everything the run records in ``run.json``'s ``config``."""
+
+    config: TrainingConfig
+    timesteps: int
+    n_envs: int
+    hyperparams: dict[str, Any]
+    hyperparams_path: Path
+    env_kwargs: dict[str, Any]
+    n_eval_episodes: int
+
+    @property
+    def off_policy(self) -> bool:
+        return self.config.algo in OFF_POLICY
+
+    def record(self) -> dict[str, Any]:
+        """``run.json``'s ``config``."""
+        config, vector = self.config, self.config.vector
+        single = vector == "subproc" and self.n_envs == 1
+        return {
+            "algo": config.algo,
+            "env_id": ENV_ID,
+            "target": config.target,
+            "env_kwargs": self.env_kwargs,
+            "policy": POLICY,
+            "n_envs": self.n_envs,
+            "vector": vector,
+            "vec_env": "DummyVecEnv" if single else VEC_ENV_NAMES[vector],
+            "hyperparams": self.hyperparams,
+            "hyperparams_path": str(self.hyperparams_path),
+            "eval_freq": config.eval_freq,
+            "n_eval_episodes": self.n_eval_episodes,
+            "checkpoint_freq": config.checkpoint_freq,
+            "torch_threads": config.torch_threads,
+        }
+
+
+def plan_run(config: TrainingConfig) -> RunPlan:
+    """The configuration phase: read the hyperparameters, fill the file's defaults in
+    and check everything before a file is written (``ValueError`` naming what is bad)."""
+    if config.algo not in ALGORITHM_CLASSES:
+        raise ValueError(f"algo must be one of {tuple(ALGORITHM_CLASSES)}, got {config.algo!r}")
+    path = Path(config.hyperparams_path or hyperparams_path_of(config.algo))
+    entry = resolve_entry(config.target, path, config.hyperparams, config.algo)
+    timesteps = config.timesteps if config.timesteps is not None else entry.n_timesteps
+    if timesteps is None:
+        raise ValueError(f"{path}: no n_timesteps for {config.target}; pass timesteps")
+    n_envs = config.n_envs if config.n_envs is not None else (entry.n_envs or 1)
+    check_training_arguments(
+        config.algo, config.target, timesteps, n_envs, config.vector, config.eval_freq,
+        config.checkpoint_freq,
+    )  # fmt: skip
+    if config.resume and config.overwrite:
+        raise ValueError("resume and overwrite exclude each other: resume continues the run")
+    out = Path(config.out_dir)
+    if (out / MODEL_FILE).exists() and not (config.overwrite or config.resume):
         raise ValueError(
-            f"learning_starts {starts} must exceed n_envs x episode length = {n_envs} x "
-            f"{episode} with HER (it samples only finished episodes); raise learning_starts "
-            "in the hyperparameters"
+            f"{out} already holds a trained model; pass overwrite=True (--overwrite) to "
+            f"replace it or resume=True (--resume) to train it further"
         )
+    env_kwargs = {**entry.env_kwargs, **dict(config.env_kwargs or {})}
+    if config.target == GOAL_TASK:  # the goal task never trains on the held-out targets
+        env_kwargs.setdefault("random_target_split", "train")
+    check_her_start(config.algo, config.target, entry.hyperparams, n_envs, env_kwargs)
+    episodes = config.n_eval_episodes
+    if episodes is None:
+        episodes = 5 if config.target == GOAL_TASK else 1
+    return RunPlan(config, timesteps, n_envs, entry.hyperparams, path, env_kwargs, episodes)
+
+
+class RLExperiment:
+    """One run of :func:`train_rl`, phase by phase (after RL Zoo's ``ExperimentManager``):
+    :meth:`start` (the run record, or the state a resumed run continues from),
+    :meth:`make_envs`, :meth:`make_model`, :meth:`learn`, :meth:`save` and
+    :meth:`finish` (the final evaluation through the project's evaluator)."""
+
+    def __init__(self, plan: RunPlan) -> None:
+        self.plan = plan
+        self.config = plan.config
+        self.out = Path(plan.config.out_dir)
+        self.point: _ResumePoint | None = None
+        self.document: dict[str, Any] = {}
+        self.evaluation: TrackingEvalCallback | None = None
+        self.start_steps = 0
+        self.wall_clock_s = 0.0
+
+    def run(self) -> Path:
+        """All phases; the envs are closed whatever happens."""
+        self.start()
+        train_env, eval_env = self.make_envs()
+        try:
+            model = self.make_model(train_env)
+            self.learn(model, eval_env)
+            self.save(model, train_env)
+        finally:
+            train_env.close()
+            eval_env.close()
+        self.finish(model)
+        return self.out
+
+    def start(self) -> None:
+        """Seed everything, clear a replaced run's files and open the run record."""
+        config, out = self.config, self.out
+        if config.overwrite:  # the replaced run's final files must not stand beside the new record
+            for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):
+                (out / name).unlink(missing_ok=True)
+        if config.torch_threads is not None:
+            torch.set_num_threads(config.torch_threads)
+        out.mkdir(parents=True, exist_ok=True)
+        set_random_seed(config.seed)
+        record = self.plan.record()
+        if config.resume:
+            self.point = _resume_point(out, record, config.seed, self.plan.timesteps, config.algo)
+            self.document = _resumed_document(out, self.point, record, self.plan.timesteps)
+            return
+        self.document = {
+            "format": RUN_FORMAT,
+            "format_version": RUN_FORMAT_VERSION,
+            "status": "running",
+            "seed": config.seed,
+            "config": record,
+            "budget": {"timesteps": self.plan.timesteps},
+            "commit": git_commit(),
+            "versions": package_versions(),
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "learning_curve": [],
+        }
+
+    def make_envs(self) -> tuple[VecNormalize, VecNormalize]:
+        """The normalised training envs (a resumed run's statistics) and evaluation env."""
+        plan, config = self.plan, self.config
+        normalize = normalize_kwargs(plan.hyperparams)
+        venv = _vec_env(config.target, plan.env_kwargs, plan.n_envs, config.seed, config.vector)
+        if self.point is None:
+            train_env = VecNormalize(venv, **normalize)
+        else:
+            train_env = VecNormalize.load(str(self.point.normalizer_path), venv)
+            train_env.training = True
+        eval_env = VecNormalize(
+            _vec_env(config.target, plan.env_kwargs, 1, config.seed + EVAL_SEED_OFFSET),
+            **{**normalize, "norm_reward": False},
+            training=False,
+        )
+        return train_env, eval_env
+
+    def make_model(self, train_env: VecNormalize) -> Any:
+        """A new SB3 model, or the resumed one with its replay buffer."""
+        config, point = self.config, self.point
+        algorithm = ALGORITHM_CLASSES[config.algo]
+        common = {
+            "device": "cpu",
+            "tensorboard_log": str(self.out / "tb"),
+            "verbose": config.verbose,
+        }
+        if point is not None:
+            model = algorithm.load(point.model_path, env=train_env, **common)
+            if self.plan.off_policy:
+                assert point.replay_buffer_path is not None
+                model.load_replay_buffer(point.replay_buffer_path)
+            self.start_steps = int(model.num_timesteps)
+            return model
+        shape = train_env.action_space.shape or (0,)
+        sb3_kwargs = algo_kwargs(
+            config.algo, self.plan.hyperparams, config.target == GOAL_TASK, int(shape[0])
+        )
+        model = algorithm(POLICY, train_env, seed=config.seed, **common, **sb3_kwargs)
+        # a new run is on record (its algo) before its first evaluation; a resumed one
+        # keeps its record, whose status still offers its final model to --resume
+        self.document["wall_clock_s"] = 0.0
+        write_json(self.out / RUN_FILE, self.document, sort_keys=True)
+        return model
+
+    def learn(self, model: Any, eval_env: VecNormalize) -> None:
+        """``model.learn`` up to the budget, with evaluations, checkpoints and the bar."""
+        config, plan, point = self.config, self.plan, self.point
+        previous_s = point.wall_clock_s if point else 0.0
+        start = time.perf_counter()
+
+        def write_progress() -> None:
+            assert self.evaluation is not None
+            self.document["learning_curve"] = list(self.evaluation.curve)
+            self.document["wall_clock_s"] = previous_s + time.perf_counter() - start
+            write_json(self.out / RUN_FILE, self.document, sort_keys=True)
+            if config.on_evaluation is not None:
+                config.on_evaluation(list(self.evaluation.curve))
+
+        self.evaluation = TrackingEvalCallback(
+            eval_env,
+            eval_freq=max(config.eval_freq // plan.n_envs, 1),
+            n_eval_episodes=plan.n_eval_episodes,
+            log_path=self.out,
+            best_dir=self.out / "best",
+            on_evaluation=write_progress,
+        )
+        if point is not None:
+            self.evaluation.restore(self.out, point.curve)
+        callbacks: list[BaseCallback] = [
+            self.evaluation,
+            RunCheckpoint(
+                save_freq=max(config.checkpoint_freq // plan.n_envs, 1),
+                directory=self.out / CHECKPOINT_DIR,
+                algo=config.algo,
+                replay_buffer=plan.off_policy,
+            ),
+        ]
+        if config.progress_bar:
+            callbacks.append(
+                ProgressBar(f"{config.algo.upper()} {config.target} seed {config.seed}")
+            )
+        model.learn(
+            total_timesteps=plan.timesteps - self.start_steps,
+            callback=CallbackList(callbacks),
+            reset_num_timesteps=point is None,
+        )
+        self.wall_clock_s = time.perf_counter() - start
+
+    def save(self, model: Any, train_env: VecNormalize) -> None:
+        """The final model, its statistics and (off-policy) its replay buffer."""
+        RLAgent(model, train_env).save(self.out)
+        if self.plan.off_policy:
+            atomic_write_bytes(self.out / REPLAY_BUFFER_FILE, model.save_replay_buffer)
+
+    def finish(self, model: Any) -> None:
+        """Evaluate the saved model and complete the run record."""
+        config, point, evaluation = self.config, self.point, self.evaluation
+        assert evaluation is not None
+        final = _final_evaluation(
+            self.out, config.target, self.plan.env_kwargs, config.seed, self.plan.n_eval_episodes
+        )
+        # An EvalCallback evaluation at the last env step runs before the last rollout's
+        # update; the final point is the saved model, evaluated by the project's evaluator.
+        steps = int(model.num_timesteps)
+        curve = [p for p in evaluation.curve if p["env_steps"] != steps]
+        curve.append({"env_steps": steps, **final["curve_point"], "final": True})
+        train_s = self.wall_clock_s - evaluation.eval_time_s
+        trained_steps = steps - self.start_steps
+        self.document.update(
+            status="complete",
+            wall_clock_s=(point.wall_clock_s if point else 0.0) + self.wall_clock_s,
+            eval_wall_clock_s=(point.eval_wall_clock_s if point else 0.0) + evaluation.eval_time_s,
+            env_steps_per_s=trained_steps / train_s if train_s > 0 else None,
+            learning_curve=curve,
+            final_evaluation=final["summary"],
+        )
+        self.document["budget"]["env_steps"] = steps
+        write_json(self.out / RUN_FILE, self.document, sort_keys=True)
+        # complete: resume starts from the final model and its buffer, not a checkpoint's
+        for buffer in CheckpointFiles.replay_buffers(self.out / CHECKPOINT_DIR, config.algo):
+            buffer.unlink()
 
 
 def train_rl(
     algo: str,
     target: str,
-    timesteps: int,
+    timesteps: int | None,
     seed: int,
-    n_envs: int,
+    n_envs: int | None,
     out_dir: Path | str,
     hyperparams_path: Path | str | None = None,
     hyperparams: Mapping[str, Any] | None = None,
@@ -144,7 +399,8 @@ def train_rl(
     on_evaluation: Callable[[list[dict[str, Any]]], None] | None = None,
 ) -> Path:
     """Train an SB3 algorithm on one task and write a run folder (see the package
-    docstring; ``algo`` is ``"ppo"``, ``"sac"`` or ``"td3"``).
+    docstring; ``algo`` is ``"ppo"``, ``"sac"`` or ``"td3"``): :class:`RLExperiment`
+    of :func:`plan_run` of these arguments as a :class:`TrainingConfig`.
 
     Reproducible from ``seed``: ``set_random_seed(seed)`` seeds Python, numpy and torch;
     training env ``i`` resets with ``seed + i`` and the evaluation env with
@@ -155,19 +411,21 @@ def train_rl(
         algo: the SB3 algorithm (:data:`agents.rl.hyperparams.ALGORITHMS`).
         target: the task, ``"tip"``, ``"C"``, ``"S"``, ``"U"`` or ``"random"``.
         timesteps: training budget in env steps (rounded up to whole rollouts of
-            ``n_steps * n_envs``).
+            ``n_steps * n_envs``); None: the file's ``n_timesteps``.
         seed: the run's seed.
-        n_envs: parallel envs (arms).
+        n_envs: parallel envs (arms); None: the file's ``n_envs``, else 1.
         out_dir: the run folder (created).
-        hyperparams: overrides merged over the task's entry of ``hyperparams_path``.
-        env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
+        hyperparams_path: the RL Zoo file of hyperparameters keyed by task env id
+            (default the shipped ``agents/rl/hyperparams/<algo>.yml``).
+        hyperparams: overrides merged over the task's entry (RL Zoo's keys or the
+            recorded form, :mod:`agents.rl.hyperparams`).
+        env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``,
+            over the entry's ``env_kwargs``.
         progress_bar: a tqdm bar over env steps on stderr.
         eval_freq: env steps between deterministic evaluations (the learning curve).
         checkpoint_freq: env steps between checkpoints.
         n_eval_episodes: episodes per evaluation; default 1 for fixed targets (env and
             policy are deterministic, more would repeat it) and 5 for ``"random"``.
-        hyperparams_path: the YAML file of hyperparameters keyed by task (default the
-            shipped ``agents/rl/hyperparams/<algo>.yml``).
         overwrite: replace a model already in ``out_dir`` (otherwise ``ValueError``).
         torch_threads: ``torch.set_num_threads`` for this process (None: leave it).
         verbose: SB3 verbosity.
@@ -191,174 +449,25 @@ def train_rl(
     Returns:
         ``out_dir``.
     """
-    check_training_arguments(algo, target, timesteps, n_envs, vector, eval_freq, checkpoint_freq)
-    if hyperparams_path is None:
-        hyperparams_path = hyperparams_path_of(algo)
-    out = Path(out_dir)
-    if resume and overwrite:
-        raise ValueError("resume and overwrite exclude each other: resume continues the run")
-    if (out / MODEL_FILE).exists() and not (overwrite or resume):
-        raise ValueError(
-            f"{out} already holds a trained model; pass overwrite=True (--overwrite) to "
-            f"replace it or resume=True (--resume) to train it further"
-        )
-    resolved = load_hyperparams(target, hyperparams_path, hyperparams, algo)
-    check_her_start(algo, target, resolved, n_envs, env_kwargs)
-    if overwrite:  # the replaced run's final files must not stand beside the new record
-        for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):
-            (out / name).unlink(missing_ok=True)
-    env_kwargs = dict(env_kwargs or {})
-    if target == "random":  # the goal task never trains on the 20 held-out targets
-        env_kwargs.setdefault("random_target_split", "train")
-    if n_eval_episodes is None:
-        n_eval_episodes = 5 if target == "random" else 1
-    if torch_threads is not None:
-        torch.set_num_threads(torch_threads)
-    out.mkdir(parents=True, exist_ok=True)
-    set_random_seed(seed)
+    arguments = dict(locals())
+    arguments["out_dir"] = Path(out_dir)
+    return RLExperiment(plan_run(TrainingConfig(**arguments))).run()
 
-    config = {
-        "algo": algo,
-        "env_id": ENV_ID,
-        "target": target,
-        "env_kwargs": env_kwargs,
-        "policy": "MultiInputPolicy",
-        "n_envs": n_envs,
-        "vector": vector,
-        "vec_env": VEC_ENV_NAMES[vector] if vector != "subproc" or n_envs > 1 else "DummyVecEnv",
-        "hyperparams": resolved,
-        "hyperparams_path": str(hyperparams_path),
-        "eval_freq": eval_freq,
-        "n_eval_episodes": n_eval_episodes,
-        "checkpoint_freq": checkpoint_freq,
-        "torch_threads": torch_threads,
-    }
-    document: dict[str, Any] = {
-        "format": RUN_FORMAT,
-        "format_version": RUN_FORMAT_VERSION,
-        "status": "running",
-        "seed": seed,
-        "config": config,
-        "budget": {"timesteps": timesteps},
-        "commit": git_commit(),
-        "versions": package_versions(),
-        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "learning_curve": [],
-    }
-    point = _resume_point(out, config, seed, timesteps, algo) if resume else None
-    if point is not None:
-        document = _resumed_document(out, point, config, timesteps)
 
-    normalize = normalize_kwargs(resolved)
-    venv = _vec_env(target, env_kwargs, n_envs, seed, vector)
-    if point is None:
-        train_env = VecNormalize(venv, **normalize)
-    else:
-        train_env = VecNormalize.load(str(point.normalizer_path), venv)
-        train_env.training = True
-    eval_env = VecNormalize(
-        _vec_env(target, env_kwargs, 1, seed + EVAL_SEED_OFFSET),
-        **{**normalize, "norm_reward": False},
-        training=False,
+def train_ppo(
+    target: str,
+    timesteps: int | None,
+    seed: int,
+    n_envs: int | None,
+    out_dir: Path | str,
+    hyperparams_path: Path | str | None = None,
+    **options: Any,
+) -> Path:
+    """Deprecated: ``train_rl("ppo", ...)`` (the former name, kept one release)."""
+    warnings.warn(
+        'train_ppo is deprecated; use train_rl("ppo", ...)', DeprecationWarning, stacklevel=2
     )
-    start = time.perf_counter()
-    previous_wall_clock_s = point.wall_clock_s if point else 0.0
-    previous_eval_s = point.eval_wall_clock_s if point else 0.0
-    algorithm = ALGORITHM_CLASSES[algo]
-    off_policy = algo in OFF_POLICY
-    action_shape = train_env.action_space.shape or (0,)
-    sb3_kwargs = algo_kwargs(algo, resolved, target == "random", n_actions=int(action_shape[0]))
-    try:
-        if point is None:
-            model = algorithm(
-                "MultiInputPolicy",
-                train_env,
-                seed=seed,
-                tensorboard_log=str(out / "tb"),
-                verbose=verbose,
-                device="cpu",
-                **sb3_kwargs,
-            )
-        else:
-            model = algorithm.load(
-                point.model_path,
-                env=train_env,
-                device="cpu",
-                tensorboard_log=str(out / "tb"),
-                verbose=verbose,
-            )
-            if off_policy:
-                assert point.replay_buffer_path is not None
-                model.load_replay_buffer(point.replay_buffer_path)
-        start_steps = int(model.num_timesteps)
-        if point is None:
-            # a new run is on record (its algo) before its first evaluation; a resumed
-            # one keeps its record, whose status still offers its final model to --resume
-            document["wall_clock_s"] = 0.0
-            write_json(out / RUN_FILE, document, sort_keys=True)
-
-        def write_progress() -> None:
-            document["learning_curve"] = list(evaluation.curve)
-            document["wall_clock_s"] = previous_wall_clock_s + time.perf_counter() - start
-            write_json(out / RUN_FILE, document, sort_keys=True)
-            if on_evaluation is not None:
-                on_evaluation(list(evaluation.curve))
-
-        evaluation = TrackingEvalCallback(
-            eval_env,
-            eval_freq=max(eval_freq // n_envs, 1),
-            n_eval_episodes=n_eval_episodes,
-            log_path=out,
-            best_dir=out / "best",
-            on_evaluation=write_progress,
-        )
-        if point is not None:
-            evaluation.restore(out, point.curve)
-        callbacks: list[BaseCallback] = [
-            evaluation,
-            RunCheckpoint(
-                save_freq=max(checkpoint_freq // n_envs, 1),
-                directory=out / CHECKPOINT_DIR,
-                algo=algo,
-                replay_buffer=off_policy,
-            ),
-        ]
-        if progress_bar:
-            callbacks.append(ProgressBar(f"{algo.upper()} {target} seed {seed}"))
-        model.learn(
-            total_timesteps=timesteps - start_steps,
-            callback=CallbackList(callbacks),
-            reset_num_timesteps=point is None,
-        )
-        wall_clock_s = time.perf_counter() - start
-        RLAgent(model, train_env).save(out)
-        if off_policy:
-            atomic_write_bytes(out / REPLAY_BUFFER_FILE, model.save_replay_buffer)
-    finally:
-        train_env.close()
-        eval_env.close()
-
-    final = _final_evaluation(out, target, env_kwargs, seed, n_eval_episodes)
-    # An EvalCallback evaluation at the last env step runs before the last rollout's
-    # update; the final point is the saved model, evaluated by the project's evaluator.
-    curve = [p for p in evaluation.curve if p["env_steps"] != model.num_timesteps]
-    curve.append({"env_steps": int(model.num_timesteps), **final["curve_point"], "final": True})
-    train_s = wall_clock_s - evaluation.eval_time_s
-    trained_steps = model.num_timesteps - start_steps
-    document.update(
-        status="complete",
-        wall_clock_s=previous_wall_clock_s + wall_clock_s,
-        eval_wall_clock_s=previous_eval_s + evaluation.eval_time_s,
-        env_steps_per_s=trained_steps / train_s if train_s > 0 else None,
-        learning_curve=curve,
-        final_evaluation=final["summary"],
-    )
-    document["budget"]["env_steps"] = int(model.num_timesteps)
-    write_json(out / RUN_FILE, document, sort_keys=True)
-    # complete: resume starts from the final model and its buffer, not a checkpoint's
-    for buffer in CheckpointFiles.replay_buffers(out / CHECKPOINT_DIR, algo):
-        buffer.unlink()
-    return out
+    return train_rl("ppo", target, timesteps, seed, n_envs, out_dir, hyperparams_path, **options)
 
 
 _RESUME_KEYS = (
@@ -398,7 +507,7 @@ def _resume_point(
 ) -> _ResumePoint:
     """Find what :func:`train_rl` resumes from, checking that the call matches the run."""
     previous = read_run(out)
-    previous["config"].setdefault("algo", "ppo")  # runs from before SAC and TD3
+    previous["config"]["algo"] = run_algo(previous)  # records from before SAC and TD3
     if previous.get("seed") != seed:
         raise ValueError(f"{out}: the run was trained with seed {previous.get('seed')}, not {seed}")
     for key in _RESUME_KEYS:

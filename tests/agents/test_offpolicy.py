@@ -129,8 +129,8 @@ def test_sac_uses_her_on_the_goal_task_and_td3_trains_on_a_fixed_target(tmp_path
     run = json.loads((plain / "run.json").read_text())
     assert run["config"]["hyperparams"]["action_noise_std"] == 0.1
     assert np.isfinite(run["final_evaluation"]["final_error_m"])
-    with pytest.raises(ValueError, match="unknown SAC hyperparameter 'n_steps'"):
-        train_rl("sac", "C", 48, 1, 1, tmp_path / "bad", hyperparams={"n_steps": 8}, **OPTIONS)
+    with pytest.raises(ValueError, match="unknown SAC hyperparameter 'n_epochs'"):
+        train_rl("sac", "C", 48, 1, 1, tmp_path / "bad", hyperparams={"n_epochs": 8}, **OPTIONS)
 
 
 def test_a_sac_run_without_evaluations_during_training_still_loads_as_sac(tmp_path: Path) -> None:

@@ -88,7 +88,8 @@ def parse_override(item: str) -> tuple[str, Any]:
 
     The value is read as RL Zoo reads it (a Python expression, here without ``eval``);
     a value that is no expression is kept as a string, so ``learning_rate=lin_3e-4`` and
-    ``ent_coef=auto`` need no quotes.
+    ``ent_coef=auto`` need no quotes, and so is one that names a class
+    (``policy_kwargs=dict(activation_fn=nn.ReLU)``), as an RL Zoo file writes it.
 
     Raises:
         ValueError: no ``=`` or ``:`` after a key.
@@ -104,7 +105,18 @@ def parse_override(item: str) -> tuple[str, Any]:
         value = parse_expression(text, f"--hyperparams {key}")
     except ValueError:
         value = text
-    return key, value.dotted if isinstance(value, Name) else value
+    # a value naming a class (nn.ReLU, HerReplayBuffer) stays text, as in an RL Zoo file
+    return key, text if _names_a_class(value) else value
+
+
+def _names_a_class(value: Any) -> bool:
+    if isinstance(value, Name):
+        return True
+    if isinstance(value, Mapping):
+        return any(_names_a_class(item) for item in value.values())
+    if isinstance(value, list | tuple):
+        return any(_names_a_class(item) for item in value)
+    return False
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:

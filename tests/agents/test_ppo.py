@@ -13,15 +13,15 @@ import torch
 
 from agents.cli import main
 from agents.rl import (
-    HYPERPARAMS_PATH,
     MODEL_FILE,
     RUN_FILE,
     VECNORMALIZE_FILE,
     RLAgent,
     RLRunError,
+    hyperparams_path,
     load_hyperparams,
     make_env,
-    train_ppo,
+    train_rl,
 )
 
 torch.set_num_threads(1)
@@ -38,7 +38,8 @@ def write_tiny_hyperparams(path: Path) -> Path:
 def train_tiny(
     out: Path, seed: int = 0, target: str = "C", timesteps: int = 64, **options: Any
 ) -> Path:
-    return train_ppo(
+    return train_rl(
+        "ppo",
         target,
         timesteps,
         seed,
@@ -107,6 +108,34 @@ def test_train_ppo_cli_with_two_envs_writes_model_vecnormalize_and_run_json(
     # the final point of the curve is the project's evaluator on the saved model
     assert curve[-1]["final"] is True
     assert curve[-1]["final_error_m"] == run["final_evaluation"]["final_error_m"]
+
+
+def test_train_cli_takes_its_budget_and_envs_from_the_file_and_overrides(
+    tmp_path: Path,
+) -> None:
+    """RL Zoo's keys set the run (n_timesteps, n_envs); --hyperparams KEY=VALUE overrides
+    the file's entry, values read as RL Zoo reads them (a schedule, a policy string)."""
+    path = tmp_path / "zoo.yml"
+    entry = {"policy": "MultiInputPolicy", "n_timesteps": 64, "n_envs": 2, **TINY}
+    path.write_text(json.dumps({"SoftArmShapeC-v0": entry}))
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "ppo", "--target", "C", "--out", str(out), "--no-progress"]
+    argv += ["--n-elements", "5", "--max-steps", "16", "--eval-freq", "32"]
+    argv += ["--hyperparams", str(path), "learning_rate=lin_1.0e-3"]
+    argv += ["policy_kwargs=dict(activation_fn=nn.ReLU)"]
+    assert main(argv) == 0
+    run = json.loads((out / RUN_FILE).read_text())
+    assert run["budget"] == {"timesteps": 64, "env_steps": 64}
+    assert run["config"]["n_envs"] == 2
+    assert run["config"]["hyperparams"]["learning_rate"] == "lin_1.0e-3"
+    assert run["config"]["hyperparams"]["policy_kwargs"] == {
+        "net_arch": [16],
+        "activation_fn": "relu",
+    }
+    model = RLAgent.load(out).model
+    assert model.lr_schedule(1.0) == pytest.approx(1e-3)
+    assert model.lr_schedule(0.5) == pytest.approx(5e-4)
+    assert model.policy_kwargs["activation_fn"] is torch.nn.ReLU
 
 
 def test_training_is_reproducible_from_its_seed(run_dir: Path, tmp_path: Path) -> None:
@@ -200,7 +229,7 @@ def test_shipped_hyperparams_are_the_measured_defaults() -> None:
 
 
 def test_overrides_merge_into_nested_hyperparams() -> None:
-    params = load_hyperparams("C", HYPERPARAMS_PATH, {"policy_kwargs": {"net_arch": [16]}})
+    params = load_hyperparams("C", hyperparams_path("ppo"), {"policy_kwargs": {"net_arch": [16]}})
     assert params["policy_kwargs"] == {
         "net_arch": [16],
         "log_std_init": -1.0,
@@ -302,10 +331,8 @@ def test_missing_or_corrupt_model_folder_raises_a_clear_error(
 
 def test_run_folders_written_before_sac_and_td3_still_load(run_dir: Path, tmp_path: Path) -> None:
     """A record of the former format (``softarm-ppo-run``, no ``config.algo``) is a
-    PPO run; the former class names still work."""
+    PPO run."""
     import shutil
-
-    from agents.rl import PPOAgent, PPOModelError
 
     old = tmp_path / "old"
     shutil.copytree(run_dir, old)
@@ -313,11 +340,11 @@ def test_run_folders_written_before_sac_and_td3_still_load(run_dir: Path, tmp_pa
     record["format"] = "softarm-ppo-run"
     del record["config"]["algo"]
     (old / RUN_FILE).write_text(json.dumps(record))
-    agent = PPOAgent.load(old)
+    agent = RLAgent.load(old)
     assert type(agent.model).__name__ == "PPO" and isinstance(agent, RLAgent)
     record["format"] = "softarm-other-run"
     (old / RUN_FILE).write_text(json.dumps(record))
-    with pytest.raises(PPOModelError, match="not a softarm-rl-run record"):
+    with pytest.raises(RLRunError, match="not a softarm-rl-run record"):
         RLAgent.load(old)
 
 
@@ -339,7 +366,8 @@ def test_softarm_evaluate_runs_a_trained_ppo_run(run_dir: Path, tmp_path: Path) 
 
 def test_ppo_reduces_the_tracking_error_on_a_tiny_tip_task(tmp_path: Path) -> None:
     tip_target = (0.3, 0.0, 0.9)  # 0.32 m from the tip at rest
-    out = train_ppo(
+    out = train_rl(
+        "ppo",
         "tip",
         6144,
         0,

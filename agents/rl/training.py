@@ -38,6 +38,7 @@ from agents.rl.hyperparams import (
     OFF_POLICY,
     POLICY,
     TASKS,
+    ResolvedHyperparams,
     algo_kwargs,
     check_her_start,
     normalize_kwargs,
@@ -173,7 +174,7 @@ def plan_run(config: TrainingConfig) -> RunPlan:
     timesteps = config.timesteps if config.timesteps is not None else entry.n_timesteps
     if timesteps is None:
         raise ValueError(f"{path}: no n_timesteps for {config.target}; pass timesteps")
-    n_envs = config.n_envs if config.n_envs is not None else (entry.n_envs or 1)
+    n_envs = config.n_envs if config.n_envs is not None else _default_n_envs(config, entry)
     check_training_arguments(
         config.algo, config.target, timesteps, n_envs, config.vector, config.eval_freq,
         config.checkpoint_freq,
@@ -194,6 +195,16 @@ def plan_run(config: TrainingConfig) -> RunPlan:
     if episodes is None:
         episodes = 5 if config.target == GOAL_TASK else 1
     return RunPlan(config, timesteps, n_envs, entry.hyperparams, path, env_kwargs, episodes)
+
+
+def _default_n_envs(config: TrainingConfig, entry: ResolvedHyperparams) -> int:
+    """A resumed run's own number of envs, else the file's ``n_envs``, else 1."""
+    record = Path(config.out_dir) / RUN_FILE
+    if config.resume and record.is_file():
+        recorded = (read_run(record.parent).get("config") or {}).get("n_envs")
+        if isinstance(recorded, int):
+            return recorded
+    return entry.n_envs or 1
 
 
 class RLExperiment:

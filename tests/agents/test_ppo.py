@@ -136,6 +136,11 @@ def test_train_cli_takes_its_budget_and_envs_from_the_file_and_overrides(
     assert model.lr_schedule(1.0) == pytest.approx(1e-3)
     assert model.lr_schedule(0.5) == pytest.approx(5e-4)
     assert model.policy_kwargs["activation_fn"] is torch.nn.ReLU
+    # --resume keeps the run's own envs even if the file now says otherwise
+    path.write_text(json.dumps({"SoftArmShapeC-v0": {**entry, "n_envs": 1}}))
+    assert main([*argv, "--resume", "--timesteps", "128"]) == 0
+    run = json.loads((out / RUN_FILE).read_text())
+    assert run["config"]["n_envs"] == 2 and run["budget"]["env_steps"] == 128
 
 
 def test_training_is_reproducible_from_its_seed(run_dir: Path, tmp_path: Path) -> None:

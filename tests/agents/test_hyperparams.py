@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-import rl_zoo3
 import yaml
 
 from agents.rl.hyperparams import (
@@ -26,6 +28,7 @@ from agents.rl.hyperparams import (
     zoo_entry,
 )
 from agents.rl.zoo import expression, parse_override
+from soft_shape_envs.tasks import task_env_id
 
 RESOLVED_FILE = Path(__file__).parent / "data" / "resolved_hyperparams.json"
 """The SB3 and VecNormalize arguments every shipped file resolved to at 27fbab2 (before
@@ -83,7 +86,9 @@ if __name__ == "__main__":  # regenerate (only when a changed default is the poi
 
 # -- RL Zoo's own files and syntax ---------------------------------------------------------
 
-ZOO_FILES = Path(rl_zoo3.__file__).parent / "hyperparams"
+ZOO_SPEC = importlib.util.find_spec("rl_zoo3")  # found, not imported (see rl_zoo_evaluates)
+assert ZOO_SPEC is not None and ZOO_SPEC.origin is not None, "rl_zoo3 is in [dev]"
+ZOO_FILES = Path(ZOO_SPEC.origin).parent / "hyperparams"
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
@@ -186,43 +191,65 @@ def test_an_entry_gives_the_run_its_budget_envs_and_env_kwargs() -> None:
     assert entry.hyperparams["her"] == {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
 
 
-@pytest.mark.parametrize("name", [n for names in SHIPPED.values() for n in names])
-def test_zoo_entries_round_trip_through_the_recorded_form(name: str) -> None:
-    algo = name.split("_")[0]
-    for task in TASKS:
-        entry = resolve_entry(task, resolve_hyperparams(name), None, algo)
-        zoo = zoo_entry(entry.hyperparams, entry.n_timesteps, entry.n_envs, entry.env_kwargs)
-        assert rl_zoo3_reads(zoo)
-        recorded, run = recorded_form(zoo, name)
-        assert recorded == entry.hyperparams
-        assert run == {
-            "n_timesteps": entry.n_timesteps,
-            "n_envs": entry.n_envs,
-            "env_kwargs": entry.env_kwargs,
-        }
+RL_ZOO_EVAL = """
+import json, sys
+from rl_zoo3 import exp_manager  # RL Zoo's namespace: nn, th, HerReplayBuffer, ...
+
+def plain(value):
+    if isinstance(value, dict):
+        return {key: plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(item) for item in value]
+    if isinstance(value, type):
+        return value.__module__ + "." + value.__qualname__
+    return value
+
+texts = json.load(sys.stdin)
+print(json.dumps([plain(eval(text, vars(exp_manager))) for text in texts]))
+"""
 
 
-def rl_zoo3_reads(entry: dict[str, Any]) -> bool:
-    """RL Zoo's own reading of the strings of an entry (its ``eval`` in its namespace)."""
-    from rl_zoo3 import exp_manager
+def rl_zoo_evaluates(texts: list[str]) -> list[Any]:
+    """RL Zoo's own reading of its string values (its ``eval`` in its module's namespace),
+    in a subprocess: importing rl_zoo3 patches Gymnasium's ``TimeLimit`` process-wide."""
+    done = subprocess.run(
+        [sys.executable, "-c", RL_ZOO_EVAL],
+        input=json.dumps(texts),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    return list(json.loads(done.stdout))
 
-    namespace = vars(exp_manager)
-    for key in ("policy_kwargs", "replay_buffer_class"):
-        if isinstance(entry.get(key), str):
-            eval(entry[key], namespace)  # noqa: S307 - RL Zoo's way, on our own file
-    return entry["policy"] == "MultiInputPolicy" and isinstance(entry["n_timesteps"], int)
 
-
-def test_rl_zoo_policy_kwargs_strings_resolve_to_the_classes_rl_zoo_resolves() -> None:
-    from rl_zoo3 import exp_manager
-
-    for name in ("ppo", "sac", "td3"):
-        document = yaml.safe_load(hyperparams_path(name).read_text(encoding="utf-8"))
-        for env_id, entry in document.items():
-            theirs = eval(entry["policy_kwargs"], vars(exp_manager))  # noqa: S307
-            recorded, _ = recorded_form(entry, env_id)
-            ours = algo_kwargs(name, recorded, goal_task=False, n_actions=10)["policy_kwargs"]
-            assert ours == theirs, (name, env_id)
+def test_zoo_entries_round_trip_and_read_as_rl_zoo_reads_them() -> None:
+    """Every shipped entry, and the entry ``best.yml`` would write for it, holds strings
+    that RL Zoo's ``eval`` turns into the SB3 arguments softarm resolves."""
+    texts, expected = [], []
+    for algo, names in SHIPPED.items():
+        for name in names:
+            document = yaml.safe_load(resolve_hyperparams(name).read_text(encoding="utf-8"))
+            for task in TASKS:
+                entry = resolve_entry(task, resolve_hyperparams(name), None, algo)
+                zoo = zoo_entry(
+                    entry.hyperparams, entry.n_timesteps, entry.n_envs, entry.env_kwargs
+                )
+                recorded, run = recorded_form(zoo, name)
+                assert recorded == entry.hyperparams
+                assert run == {
+                    "n_timesteps": entry.n_timesteps,
+                    "n_envs": entry.n_envs,
+                    "env_kwargs": entry.env_kwargs,
+                }
+                ours = algo_kwargs(algo, recorded, task == "random", n_actions=10)
+                for source in (document[task_env_id(task)], zoo):
+                    texts.append(source["policy_kwargs"])
+                    expected.append(plain(ours["policy_kwargs"]))
+                    if "replay_buffer_class" in source:
+                        texts.append(source["replay_buffer_class"])
+                        expected.append(plain(ours["replay_buffer_class"]))
+    assert rl_zoo_evaluates(texts) == expected
 
 
 @pytest.mark.parametrize(

@@ -70,25 +70,28 @@ ACTIVATIONS = {
 }
 """Recorded ``activation_fn`` names -> ``torch.nn`` classes (``nn.Tanh`` in RL Zoo's form)."""
 _SET_BY_TRAINING = frozenset(
-    {"self", "policy", "env", "seed", "device", "verbose", "tensorboard_log"}
-    | {"_init_setup_model", "action_noise", "replay_buffer_class", "replay_buffer_kwargs"}
+    ["self", "policy", "env", "seed", "device", "verbose", "tensorboard_log"]
+    + ["_init_setup_model", "action_noise", "replay_buffer_class", "replay_buffer_kwargs"]
 )
 """Constructor arguments that ``train_rl`` sets (the replay buffer and action noise
 through ``her`` and ``noise_type``/``noise_std``)."""
-_UNAPPLIED_ZOO_KEYS: tuple[str, ...] = ("env_wrapper", "vec_env_wrapper", "frame_stack")
-_UNAPPLIED_ZOO_KEYS += ("callback", "monitor_kwargs")
+_UNAPPLIED_ZOO_KEYS = (
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "callback",
+    "monitor_kwargs",
+)
 """RL Zoo keys ``softarm train`` reads but cannot apply (only empty values pass)."""
 _AT_LEAST_ONE = frozenset(
-    {"n_steps", "batch_size", "n_epochs", "buffer_size", "policy_delay"}
-    | {"target_update_interval"}
+    ["n_steps", "batch_size", "n_epochs", "buffer_size", "policy_delay", "target_update_interval"]
 )
 _SCHEDULE = re.compile(r"^lin_([-+0-9.eE]+)$")
+_OFF_POLICY_EXTRA_KEYS = frozenset(["her", "action_noise_std", "action_noise_type"])
 _EXTRA_KEYS = {
-    "ppo": frozenset({"policy_kwargs", "normalize"}),
-    "sac": frozenset({"policy_kwargs", "normalize", "her", "action_noise_std"})
-    | {"action_noise_type"},
-    "td3": frozenset({"policy_kwargs", "normalize", "her", "action_noise_std"})
-    | {"action_noise_type"},
+    "ppo": frozenset(["policy_kwargs", "normalize"]),
+    "sac": frozenset(["policy_kwargs", "normalize"]) | _OFF_POLICY_EXTRA_KEYS,
+    "td3": frozenset(["policy_kwargs", "normalize"]) | _OFF_POLICY_EXTRA_KEYS,
 }
 """Recorded keys that are not constructor arguments, per algorithm."""
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
@@ -529,9 +532,8 @@ def _her_parameters() -> dict[str, Any]:
     from stable_baselines3 import HerReplayBuffer
 
     parameters = inspect.signature(HerReplayBuffer.__init__).parameters
-    return {k: parameters[k].annotation for k in ("n_sampled_goal", "goal_selection_strategy")} | {
-        "copy_info_dict": parameters["copy_info_dict"].annotation
-    }
+    keys = ("n_sampled_goal", "goal_selection_strategy", "copy_info_dict")
+    return {key: parameters[key].annotation for key in keys}
 
 
 def _check_policy_kwargs(policy: Any, algo: str, source: str) -> None:

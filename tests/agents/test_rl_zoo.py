@@ -62,14 +62,12 @@ def rl_zoo_train(
 def same(theirs: Any, ours: Any) -> bool:
     """Equal SB3 arguments; RL Zoo turns a constant learning rate or clip range into a
     ``ConstantSchedule``, so schedules compare by their values over training."""
-    schedule = [callable(v) and not isinstance(v, type) for v in (theirs, ours)]
-    if any(schedule):
-        return all(
-            (f(progress) if callable(f) else f) == (g(progress) if callable(g) else g)
-            for f, g in ((theirs, ours),)
-            for progress in (1.0, 0.5, 0.0)
-        )
-    return bool(theirs == ours)
+
+    def at(value: Any, progress: float) -> Any:
+        is_schedule = callable(value) and not isinstance(value, type)
+        return value(progress) if is_schedule else value
+
+    return all(at(theirs, p) == at(ours, p) for p in (1.0, 0.5, 0.0))
 
 
 @pytest.mark.parametrize(("name", "algo", "task", "overrides", "steps"), CASES)

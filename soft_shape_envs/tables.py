@@ -8,7 +8,8 @@ benchmarks) goes through :func:`markdown_table`, so they share one layout::
     | C | 0.53 |
 
 Cells are written as given (``str(cell)``; format numbers before; an empty cell is one
-space), one row a line, with no padding: the files stay diff-friendly, and a changed number changes one line.
+space), one row a line, with no padding: the files stay diff-friendly, and a changed
+number changes one line.
 """
 
 from __future__ import annotations

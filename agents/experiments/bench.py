@@ -13,6 +13,7 @@ import numpy as np
 
 from agents.koopman.bench import time_koopman_steps
 from agents.koopman.edmd import KoopmanModel
+from soft_shape_envs.tables import markdown_table
 
 TABLE_II_STEPS = (1, 10, 100, 1_000, 10_000, 100_000)
 EQUAL_TIME_STEPS = (1, 10, 100, 1_000)
@@ -92,40 +93,39 @@ def format_koopman_table(document: dict[str, Any]) -> str:
     """The three Markdown tables of :func:`bench_koopman`'s document."""
     fmt = format_duration
     rows = document["rows"]
-    lines = [
-        "Table II (paper: N physics substeps of dt = 1e-4 s vs N Koopman steps of Ts = 0.01 s)",
-        "| steps | physics median (spread) | Koopman median (spread) | ratio |",
-        "|---:|---:|---:|---:|",
-    ]
-    for row in (r for r in rows if r["table"] == "II"):
-        lines.append(
-            f"| {row['steps']} | {fmt(row['physics_s'])} ({fmt(row['physics_spread_s'])}) | "
-            f"{fmt(row['koopman_s'])} ({fmt(row['koopman_spread_s'])}) "
-            f"| {row['physics_s'] / row['koopman_s']:.0f}x |"
-        )
-    lines += [
-        "",
-        "Equal simulated time (N Koopman steps = 100 N physics substeps)",
-        "| simulated time | physics median (spread) | Koopman median (spread) | ratio |",
-        "|---:|---:|---:|---:|",
-    ]
     period_s = document["control_period_s"]
-    for row in (r for r in rows if r["table"] == "equal_time"):
-        lines.append(
-            f"| {row['steps'] * period_s:g} s | {fmt(row['physics_s'])} "
-            f"({fmt(row['physics_spread_s'])}) | "
-            f"{fmt(row['koopman_s'])} ({fmt(row['koopman_spread_s'])}) | "
-            f"{row['physics_s'] / row['koopman_s']:.0f}x |"
-        )
-    lines += [
-        "",
-        "Batched Koopman rollouts (100 steps = 1 s each)",
-        "| initial states | median (spread) | per state-step |",
-        "|---:|---:|---:|",
+
+    def timed(row: dict[str, Any], first: str) -> list[str]:
+        return [
+            first,
+            f"{fmt(row['physics_s'])} ({fmt(row['physics_spread_s'])})",
+            f"{fmt(row['koopman_s'])} ({fmt(row['koopman_spread_s'])})",
+            f"{row['physics_s'] / row['koopman_s']:.0f}x",
+        ]
+
+    timing = ("physics median (spread)", "Koopman median (spread)", "ratio")
+    table_ii = [timed(r, str(r["steps"])) for r in rows if r["table"] == "II"]
+    equal = [timed(r, f"{r['steps'] * period_s:g} s") for r in rows if r["table"] == "equal_time"]
+    batched = [
+        [
+            r["batch"],
+            f"{fmt(r['koopman_s'])} ({fmt(r['koopman_spread_s'])})",
+            fmt(r["koopman_s"] / r["batch"] / 100),
+        ]
+        for r in rows
+        if r["table"] == "batched"
     ]
-    for row in (r for r in rows if r["table"] == "batched"):
-        lines.append(
-            f"| {row['batch']} | {fmt(row['koopman_s'])} ({fmt(row['koopman_spread_s'])}) | "
-            f"{fmt(row['koopman_s'] / row['batch'] / 100)} |"
-        )
-    return "\n".join(lines)
+    return "\n".join(
+        [
+            "Table II (paper: N physics substeps of dt = 1e-4 s vs N Koopman steps of Ts = 0.01 s)",
+            markdown_table(("steps", *timing), table_ii, ["right"] * 4),
+            "",
+            "Equal simulated time (N Koopman steps = 100 N physics substeps)",
+            markdown_table(("simulated time", *timing), equal, ["right"] * 4),
+            "",
+            "Batched Koopman rollouts (100 steps = 1 s each)",
+            markdown_table(
+                ("initial states", "median (spread)", "per state-step"), batched, ["right"] * 3
+            ),
+        ]
+    )

@@ -30,6 +30,7 @@ from soft_shape_envs import ENV_ID
 from soft_shape_envs.collect import CollectionProtocol
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.provenance import atomic_write_text, git_commit, write_json
+from soft_shape_envs.tables import Align, markdown_table
 from soft_shape_envs.tasks import LETTERS, get_task
 
 Log = Callable[[str], None]
@@ -319,7 +320,6 @@ def plot_figures(rows: list[dict[str, Any]], out_dir: Path, suffix: str = "") ->
 
 def write_report(document: dict[str, Any], path: Path) -> None:
     """``reproduce.md``: the paper's figures beside ours (generated, never hand-edited)."""
-    val = document["validation"]
     lines = [
         "# Reproduction of Singh, Sun & Zhao (ACC 2023)",
         "",
@@ -329,38 +329,8 @@ def write_report(document: dict[str, Any], path: Path) -> None:
         f"{document['protocol']['amplitude_n_m_per_m']:g} N*m/m, 20 s each); default rod "
         "(50 elements, AnalyticalLinearDamper 10); Koopman-MPC with Nh = 25.",
         "",
-        "| figure | paper | ours: paper's lift | ours: strain lift "
-        "| paper's lift, adaptive | strain lift, adaptive |",
-        "|---|---|---|---|---|---|",
-        f"| validation min mean RMSE (Eq. 11) | 6.78e-4 m | {val['min_mean_rmse_m']:.2e} m | | | |",
-        f"| validation max mean RMSE (Eq. 11) | 35e-4 m | {val['max_mean_rmse_m']:.2e} m | | | |",
-        f"| RMSE at the 25-step horizon | - | {val['horizon_rmse_m']:.2e} m | | | |",
+        _comparison_table(document),
     ]
-    columns = ("strain_tasks", "adaptive_tasks", "strain_adaptive_tasks")
-    others = [{row["task"]: row for row in document.get(key, [])} for key in columns]
-    for row in document["tasks"]:
-        paper = {
-            "tip [0.1, 0.2, 0.3]": "reached within 0.5 s",
-            "C": "< 5 cm",
-            "S": "< 5 cm",
-            "U": "< 5 cm",
-        }.get(row["task"], "-")
-        cells = [_cell(other[row["task"]]) if row["task"] in other else "" for other in others]
-        lines.append(
-            f"| {row['task']} (tip of the target {row['distance_from_rest_m'] * 100:.0f} cm "
-            f"from rest): error at 0.5 s / final / time to 1 cm | {paper} | {_cell(row)} | "
-            + " | ".join(cells)
-            + " |"
-        )
-    solve_cells = []
-    for key in ("tasks", *columns):
-        rows = document.get(key, [])
-        solve = [row["solve_ms_median"] for row in rows] or [float("nan")]
-        p95 = [row["solve_ms_p95"] for row in rows] or [float("nan")]
-        solve_cells.append(f"{max(solve):.2f} ms / {max(p95):.2f} ms")
-    lines.append(
-        "| MPC solve per step (median / p95, worst task) | - | " + " | ".join(solve_cells) + " |"
-    )
     hold = document.get("tip_hold", [])
     if hold:
         steps = len(hold[0]["errors_m"]) - 1
@@ -372,18 +342,8 @@ def write_report(document: dict[str, Any], path: Path) -> None:
             f"{steps}` (`fig_tip_hold.png`); control time is one `predict` call (lift, "
             "model update, re-condensing, QP).",
             "",
-            "| agent | model | final error | time to 1 cm | largest error after it | "
-            "control per step (median / p95) |",
-            "|---|---|---:|---:|---:|---:|",
+            _hold_table(hold),
         ]
-        for row in hold:
-            t1, after = row["time_to_1cm_s"], row["max_error_after_1cm_m"]
-            lines.append(
-                f"| {row['agent']} | {row['model']} | {row['final_error_m'] * 100:.3f} cm | "
-                f"{'never' if t1 is None else f'{t1:.2f} s'} | "
-                f"{'-' if after is None else f'{after * 100:.2f} cm'} | "
-                f"{row['control_ms_median']:.2f} / {row['control_ms_p95']:.2f} ms |"
-            )
     if document.get("bench"):
         lines += ["", "## Speed (Table II)", "", document["bench"]]
     lines += [
@@ -392,6 +352,69 @@ def write_report(document: dict[str, Any], path: Path) -> None:
         " (`_strain` for the strain lift), `fig_tip_hold.png`.",
     ]
     atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _comparison_table(document: dict[str, Any]) -> str:
+    """The paper's numbers beside ours: validation, each task with both lifts fixed and
+    adaptive, and the worst MPC solve time of each column."""
+    val = document["validation"]
+    rows: list[list[str]] = [
+        ["validation min mean RMSE (Eq. 11)", "6.78e-4 m", f"{val['min_mean_rmse_m']:.2e} m"],
+        ["validation max mean RMSE (Eq. 11)", "35e-4 m", f"{val['max_mean_rmse_m']:.2e} m"],
+        ["RMSE at the 25-step horizon", "-", f"{val['horizon_rmse_m']:.2e} m"],
+    ]
+    rows = [[*row, "", "", ""] for row in rows]
+    columns = ("strain_tasks", "adaptive_tasks", "strain_adaptive_tasks")
+    others = [{row["task"]: row for row in document.get(key, [])} for key in columns]
+    for row in document["tasks"]:
+        paper = PAPER_RESULTS.get(row["task"], "-")
+        rows.append(
+            [
+                f"{row['task']} (tip of the target {row['distance_from_rest_m'] * 100:.0f} cm "
+                "from rest): error at 0.5 s / final / time to 1 cm",
+                paper,
+                _cell(row),
+                *(_cell(other[row["task"]]) if row["task"] in other else "" for other in others),
+            ]
+        )
+    solve_cells = []
+    for key in ("tasks", *columns):
+        tasks = document.get(key, [])
+        solve = [row["solve_ms_median"] for row in tasks] or [float("nan")]
+        p95 = [row["solve_ms_p95"] for row in tasks] or [float("nan")]
+        solve_cells.append(f"{max(solve):.2f} ms / {max(p95):.2f} ms")
+    rows.append(["MPC solve per step (median / p95, worst task)", "-", *solve_cells])
+    headers = ("figure", "paper", "ours: paper's lift", "ours: strain lift")
+    return markdown_table([*headers, "paper's lift, adaptive", "strain lift, adaptive"], rows)
+
+
+PAPER_RESULTS = {
+    "tip [0.1, 0.2, 0.3]": "reached within 0.5 s",
+    "C": "< 5 cm",
+    "S": "< 5 cm",
+    "U": "< 5 cm",
+}
+"""The paper's result for each task (its Figs. 3-5), beside ours in ``reproduce.md``."""
+
+
+def _hold_table(hold: Sequence[dict[str, Any]]) -> str:
+    """Every Koopman agent holding the paper's tip target."""
+    rows = []
+    for row in hold:
+        t1, after = row["time_to_1cm_s"], row["max_error_after_1cm_m"]
+        rows.append(
+            [
+                row["agent"],
+                row["model"],
+                f"{row['final_error_m'] * 100:.3f} cm",
+                "never" if t1 is None else f"{t1:.2f} s",
+                "-" if after is None else f"{after * 100:.2f} cm",
+                f"{row['control_ms_median']:.2f} / {row['control_ms_p95']:.2f} ms",
+            ]
+        )
+    headers = ("agent", "model", "final error", "time to 1 cm", "largest error after it")
+    align: list[Align] = ["left", "left", "right", "right", "right", "right"]
+    return markdown_table([*headers, "control per step (median / p95)"], rows, align)
 
 
 def _cell(row: dict[str, Any]) -> str:

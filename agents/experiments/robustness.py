@@ -33,6 +33,7 @@ import numpy as np
 
 from agents.experiments.report import format_csv
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
+from soft_shape_envs.tables import markdown_table
 from soft_shape_envs.tasks import training_task
 
 ROBUSTNESS_FORMAT = "softarm-robustness"
@@ -493,31 +494,37 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         if (row["agent"], row["run"]) not in agents:
             agents.append((row["agent"], row["run"]))
     for agent, run in agents:
+        mine = [r for r in rows if r["agent"] == agent and r["run"] == run]
+        table = [
+            [group, *(_grid_cell(mine, group, name) for name in perturbations)]
+            for group in _groups(document)
+        ]
         lines += [
             f"## {agent}" + ("" if run == "-" else f" ({run})"),
             "",
-            "| task | " + " | ".join(perturbations) + " |",
-            "|---|" + "---:|" * len(perturbations),
+            markdown_table(
+                ["task", *perturbations], table, ["left"] + ["right"] * len(perturbations)
+            ),
         ]
-        mine = [r for r in rows if r["agent"] == agent and r["run"] == run]
-        for group in _groups(document):
-            cells = []
-            for name in perturbations:
-                found = [r for r in mine if r["group"] == group and r["perturbation"] == name]
-                if not found:
-                    cells.append("-")
-                    continue
-                [row] = found
-                text = f"{row['final_error_m'] * 100:.2f}"
-                if group.startswith("held-out"):
-                    text += f" ({row['worst_final_error_m'] * 100:.1f})"
-                if row["diverged"]:
-                    text += " !"
-                cells.append(text)
-            lines.append(f"| {group} | " + " | ".join(cells) + " |")
         lines += _run_lines(document.get("runs", []), agent, run)
         lines.append("")
     return "\n".join(lines)
+
+
+def _grid_cell(rows: Sequence[Mapping[str, Any]], group: str, perturbation: str) -> str:
+    """One cell of a section's table: the mean final error [cm] of a task group under a
+    perturbation (held-out: the worst in brackets), ``!`` after a divergence, ``-``
+    where the agent has no run of the group's tasks."""
+    found = [r for r in rows if r["group"] == group and r["perturbation"] == perturbation]
+    if not found:
+        return "-"
+    [row] = found
+    text = f"{row['final_error_m'] * 100:.2f}"
+    if group.startswith("held-out"):
+        text += f" ({row['worst_final_error_m'] * 100:.1f})"
+    if row["diverged"]:
+        text += " !"
+    return text
 
 
 def _run_lines(runs: Sequence[Mapping[str, Any]], agent: str, run: str) -> list[str]:

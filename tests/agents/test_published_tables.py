@@ -46,3 +46,10 @@ def test_the_committed_reproduction_report_regenerates_from_its_json(tmp_path: P
     document = _load(RESULTS / "reproduce.json")
     reproduce.write_report(document, tmp_path / "reproduce.md")
     assert (tmp_path / "reproduce.md").read_text() == (RESULTS / "reproduce.md").read_text()
+
+
+def test_the_committed_table_ii_regenerates_from_its_timings() -> None:
+    from agents.experiments.bench import format_koopman_table
+
+    table = format_koopman_table(_load(RESULTS / "bench_koopman.json"))
+    assert table + "\n" == _load(RESULTS / "reproduce.json")["bench"]

@@ -1,9 +1,20 @@
 """The agent registry: every agent the suite can evaluate, by name.
 
-``softarm evaluate --agent NAME``, the leaderboard (its rows, their order and colours)
-and anything else that builds agents by name ask this table. A name that is not
-registered raises ``ValueError`` listing the registered ones. Adding an agent is one
-:func:`register_agent` call with a factory.
+``softarm evaluate --agent NAME``, ``softarm leaderboard`` and ``softarm robustness``
+(``--agent NAME[=SOURCE]``: which agents, their rows, order and colours) and anything
+else that builds agents by name ask this table. A name that is not registered raises
+``ValueError`` listing the registered ones. Adding an agent is one
+:func:`register_agent` call with a factory, from any module (a plugin).
+
+Every agent declares what it is built from (:attr:`AgentSpec.needs`):
+
+- ``"nothing"``: a fixed baseline (``zero``, ``random``); one run per task.
+- ``"model file"``: one file (a fitted Koopman model); ``SOURCE`` is that file.
+- ``"run folder"``: a trained run (an SB3 run folder); ``SOURCE`` is one run folder, a
+  folder of seeds ``seed_<n>/``, the agent's folder ``<task>/seed_<n>/`` or a root of
+  several agents ``<name>/<task>/seed_<n>/``. :func:`find_runs` is the one function
+  that resolves it, for the leaderboard and the robustness grid alike; a run is
+  finished when it holds the agent's :attr:`AgentSpec.run_file`.
 
 Factories import their agent's package when called: looking a name up never imports
 torch (RL baselines) or a QP solver (Koopman-MPC).
@@ -11,7 +22,7 @@ torch (RL baselines) or a QP solver (Koopman-MPC).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -19,8 +30,11 @@ from typing import Literal
 import numpy as np
 
 from agents.base import Predictor
+from soft_shape_envs.tasks import training_task
 
-SourceKind = Literal["model file", "run folder"]
+AgentNeeds = Literal["nothing", "model file", "run folder"]
+AGENT_NEEDS: tuple[str, ...] = ("nothing", "model file", "run folder")
+"""What an agent is built from: nothing (a fixed baseline), a model file, a run folder."""
 
 
 @dataclass(frozen=True)
@@ -28,7 +42,7 @@ class AgentContext:
     """What a factory may use to build its agent.
 
     Attributes:
-        source: the model file or run folder (agents that need one).
+        source: the model file or run folder (agents that need one; None otherwise).
         max_torque_density: the env's action scale [N*m/m].
         seed: seed of a stochastic baseline.
     """
@@ -46,17 +60,38 @@ class AgentSpec:
         name: the registry key (``--agent``, leaderboard rows).
         description: one line for ``--help``.
         factory: builds the predictor from an :class:`AgentContext`.
-        source: what the agent is loaded from (``None``: nothing, a fixed baseline).
+        needs: what the agent is built from (:data:`AGENT_NEEDS`): ``"nothing"``, a
+            ``"model file"`` or a ``"run folder"`` (``None`` is read as ``"nothing"``).
         colour: its colour in the leaderboard's figures (a matplotlib colour).
         extra: the install extra its factory needs (``None``: the base install).
+        run_file: for a run-folder agent, the file a finished run folder holds (a run
+            without it is still training and is not ranked).
+        variant_of: for an agent whose source picks a more specific registered agent
+            (``koopman-mpc`` on a strain-lift model is ``koopman-mpc-strain``), the name
+            of that agent given the source; None: the agent is itself.
     """
 
     name: str
     description: str
     factory: Callable[[AgentContext], Predictor]
-    source: SourceKind | None
+    needs: AgentNeeds
     colour: str
     extra: str | None = None
+    run_file: str = "run.json"
+    variant_of: Callable[[Path], str] | None = None
+
+    def __post_init__(self) -> None:
+        if self.needs is None:
+            object.__setattr__(self, "needs", "nothing")
+        if self.needs not in AGENT_NEEDS:
+            raise ValueError(
+                f"agent {self.name!r}: needs must be one of {AGENT_NEEDS}, got {self.needs!r}"
+            )
+
+    @property
+    def source(self) -> str | None:
+        """What the agent is loaded from, None for nothing (the former field)."""
+        return None if self.needs == "nothing" else self.needs
 
 
 AGENTS: dict[str, AgentSpec] = {}
@@ -91,14 +126,139 @@ def make_agent(
         ValueError: ``name`` is not registered, or it needs a ``source`` and got none.
     """
     spec = get_agent_spec(name)
-    if spec.source is not None and source is None:
-        raise ValueError(f"agent {name!r} needs a {spec.source} (--model)")
+    if spec.needs != "nothing" and source is None:
+        raise ValueError(f"agent {name!r} needs a {spec.needs} (--model)")
     context = AgentContext(
         source=None if source is None else Path(source),
         max_torque_density=float(max_torque_density),
         seed=seed,
     )
     return spec.factory(context)
+
+
+@dataclass(frozen=True)
+class AgentChoice:
+    """An agent chosen for a leaderboard or a robustness grid: ``--agent NAME[=SOURCE]``.
+
+    Attributes:
+        name: a registered agent.
+        source: its model file or run folder(s) (see the module docstring); None for an
+            agent that needs nothing.
+    """
+
+    name: str
+    source: Path | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> AgentChoice:
+        """``NAME`` or ``NAME=SOURCE`` (``ValueError`` for an unregistered name)."""
+        name, sep, source = text.partition("=")
+        get_agent_spec(name.strip())
+        if sep and not source.strip():
+            raise ValueError(f"--agent {text!r}: SOURCE after '=' is empty")
+        return cls(name.strip(), Path(source.strip()) if sep else None)
+
+    def resolved(self) -> AgentChoice:
+        """The same choice under the name of the variant its source picks
+        (:attr:`AgentSpec.variant_of`)."""
+        spec = get_agent_spec(self.name)
+        if spec.variant_of is None or self.source is None:
+            return self
+        return AgentChoice(spec.variant_of(self.source), self.source)
+
+    def check(self) -> AgentSpec:
+        """The agent's spec, once its source fits what it needs.
+
+        Raises:
+            ValueError: a model-file or run-folder agent without a source, or a source
+                for an agent that needs nothing.
+            FileNotFoundError: the source does not exist.
+        """
+        spec = get_agent_spec(self.name)
+        if spec.needs == "nothing":
+            if self.source is not None:
+                raise ValueError(f"agent {self.name!r} needs nothing, got {self.source}")
+            return spec
+        if self.source is None:
+            raise ValueError(f"agent {self.name!r} needs a {spec.needs}: --agent {self.name}=PATH")
+        if not self.source.exists():
+            raise FileNotFoundError(f"agent {self.name!r}: no such {spec.needs} {self.source}")
+        return spec
+
+
+def default_choices(
+    models: Sequence[Path | str] = (),
+    rl_root: Path | str | None = None,
+    adaptive: bool = True,
+) -> list[AgentChoice]:
+    """The agents ranked when none is chosen: each model file's Koopman-MPC (and its
+    adaptive variant), every registered run-folder agent with its runs under
+    ``rl_root`` (``<rl_root>/<name>/<task>/seed_<n>/``), and every registered agent
+    that needs nothing, in registry order within each group."""
+    choices: list[AgentChoice] = []
+    for model in models:
+        choices.append(AgentChoice("koopman-mpc", Path(model)))
+        if adaptive:
+            choices.append(AgentChoice("koopman-mpc-adaptive", Path(model)))
+    if rl_root is not None:
+        choices += [
+            AgentChoice(spec.name, Path(rl_root))
+            for spec in AGENTS.values()
+            if spec.needs == "run folder"
+        ]
+    return choices + [AgentChoice(s.name) for s in AGENTS.values() if s.needs == "nothing"]
+
+
+def run_seed(folder: Path | str) -> int | None:
+    """The training seed of a run folder named ``seed_<n>`` (None for another name)."""
+    suffix = Path(folder).name.removeprefix("seed_")
+    return int(suffix) if Path(folder).name.startswith("seed_") and suffix.isdigit() else None
+
+
+def runs_root(source: Path | str, name: str) -> Path:
+    """The folder of agent ``name``'s runs: ``source/name`` when ``source`` is a root of
+    several agents' runs, else ``source`` itself."""
+    source = Path(source)
+    return source / name if (source / name).is_dir() else source
+
+
+def find_runs(
+    source: Path | str, name: str, task: str, seeds: Sequence[int] | None = None
+) -> list[Path]:
+    """The finished run folders of the run-folder agent ``name`` on ``task``, by seed.
+
+    The convention is ``<root>/<name>/<task>/seed_<n>/``, a held-out task's runs being
+    its training task's (:func:`soft_shape_envs.tasks.training_task`). ``source`` may be
+    the root, the agent's folder (``<task>/seed_<n>/``), a folder of one task's seeds
+    (``seed_<n>/``) or one run folder. A run is finished when it holds the agent's
+    :attr:`AgentSpec.run_file`.
+
+    Args:
+        source: where the runs are (see above).
+        name: a registered run-folder agent.
+        task: the task whose runs are wanted.
+        seeds: keep these training seeds only (None: every seed).
+
+    Returns:
+        The run folders, sorted by seed ([] where the task has none).
+    """
+    spec = get_agent_spec(name)
+    if spec.needs != "run folder":
+        raise ValueError(f"agent {name!r} needs a {spec.needs}, not run folders")
+    base = runs_root(source, name)
+    if (base / spec.run_file).is_file():  # one run folder
+        found = [base]
+    else:
+        seeds_folder = base if any(base.glob("seed_*")) else base / training_task(task)
+        found = [d for d in seeds_folder.glob("seed_*") if (d / spec.run_file).is_file()]
+    if seeds is not None:
+        found = [d for d in found if run_seed(d) in seeds]
+
+    def order(path: Path) -> tuple[int, str]:
+        seed = run_seed(path)
+        return (seed, "") if seed is not None else (1 << 30, path.name)
+
+    return sorted(found, key=order)
 
 
 def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentContext], Predictor]:
@@ -116,6 +276,20 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
         return agent
 
     return build
+
+
+RL_RUN_FILE = "model.zip"
+"""The file of a finished SB3 run folder (``agents.rl.run.MODEL_FILE``, written last)."""
+
+
+def _koopman_variant(adaptive: bool) -> Callable[[Path], str]:
+    def name(source: Path) -> str:
+        from agents.koopman.edmd import KoopmanModel
+        from agents.koopman.lifts import lift_of
+
+        return lift_of(KoopmanModel.load(source)).registry_name(adaptive)
+
+    return name
 
 
 def _rl_run(context: AgentContext) -> Predictor:
@@ -146,6 +320,7 @@ register_agent(
         "model file",
         "tab:blue",
         "mpc",
+        variant_of=_koopman_variant(adaptive=False),
     )
 )
 register_agent(
@@ -166,6 +341,7 @@ register_agent(
         "model file",
         "tab:cyan",
         "mpc",
+        variant_of=_koopman_variant(adaptive=True),
     )
 )
 register_agent(
@@ -186,6 +362,7 @@ register_agent(
         "run folder",
         "tab:orange",
         "rl",
+        run_file=RL_RUN_FILE,
     )
 )
 register_agent(
@@ -196,6 +373,7 @@ register_agent(
         "run folder",
         "tab:purple",
         "rl",
+        run_file=RL_RUN_FILE,
     )
 )
 register_agent(
@@ -206,7 +384,12 @@ register_agent(
         "run folder",
         "tab:brown",
         "rl",
+        run_file=RL_RUN_FILE,
     )
 )
-register_agent(AgentSpec("zero", "zero action: the arm stays straight", _zero, None, "tab:gray"))
-register_agent(AgentSpec("random", "uniform random actions (seeded)", _random, None, "tab:red"))
+register_agent(
+    AgentSpec("zero", "zero action: the arm stays straight", _zero, "nothing", "tab:gray")
+)
+register_agent(
+    AgentSpec("random", "uniform random actions (seeded)", _random, "nothing", "tab:red")
+)

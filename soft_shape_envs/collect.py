@@ -18,10 +18,7 @@ written to its own file atomically: an interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import json
-import os
-import time
-from collections.abc import Callable
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -37,6 +34,7 @@ from soft_shape_envs.dataset import (
     atomic_write_text,
     save_trajectory,
 )
+from soft_shape_envs.executors import ProgressCallback, run_jobs
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.provenance import package_versions
 
@@ -278,7 +276,7 @@ def collect(
     seed: int = 0,
     max_torque_density: float = 1000.0,
     executor: Executor | None = None,
-    progress: Callable[[int, int, float], None] | None = None,
+    progress: bool | ProgressCallback = False,
     arms_per_worker: int = 1,
 ) -> dict[str, Any]:
     """Collect (or resume collecting) a dataset into ``out_dir``.
@@ -291,7 +289,9 @@ def collect(
         max_torque_density: the env's action scale [N*m/m], recorded with the data.
         executor: where trajectories run; default a process pool on every core. Any
             ``concurrent.futures.Executor`` works (a cluster engine can plug in here).
-        progress: called as ``progress(done, total, eta_s)`` after each finished job.
+        progress: True shows a progress bar with the ETA; a callable is called as
+            ``progress(done, total, eta_s)`` after each finished job
+            (:func:`soft_shape_envs.executors.run_jobs`).
         arms_per_worker: trajectories simulated together in one native vector env
             (one PyElastica memory block) per job; 1 simulates each alone. The files
             are bit-identical either way.
@@ -344,19 +344,5 @@ def collect(
         )
         for i in range(0, len(missing), arms_per_worker)
     ]
-    total = len(jobs)
-    own_executor = executor is None
-    if executor is None:
-        executor = ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(total, 1)))
-    start = time.perf_counter()
-    try:
-        futures = [executor.submit(_job, job) for job in jobs]
-        for done, future in enumerate(as_completed(futures), start=1):
-            future.result()
-            if progress is not None:
-                elapsed = time.perf_counter() - start
-                progress(done, total, elapsed / done * (total - done))
-    finally:
-        if own_executor:
-            executor.shutdown(cancel_futures=True)
+    run_jobs(_job, [(job,) for job in jobs], executor, progress=progress, label="collect")
     return manifest

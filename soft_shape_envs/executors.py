@@ -1,10 +1,12 @@
-"""Where independent jobs run: a local process pool (the default) or Ray.
+"""Where independent jobs run: a local process pool (the default), Ray, or in turn here;
+and :func:`run_jobs`, the one job runner of every grid.
 
 Every grid of the suite (``softarm collect``, ``softarm robustness``, the leaderboard's
-training and evaluation) submits module-level functions to a
-``concurrent.futures.Executor`` and writes each job's result to its own file
-atomically, so the same grid gives the same files on either executor and an
-interrupted grid resumes on either.
+training and evaluation, ``softarm reproduce``'s data) hands a module-level function and
+its jobs to :func:`run_jobs`, which submits them to a ``concurrent.futures.Executor``,
+shows progress and ETA (tqdm) and skips the jobs whose result files are complete; each
+job writes its result to its own file atomically, so the same grid gives the same files
+on any executor and an interrupted grid resumes on any.
 
 :class:`RayExecutor` runs each submitted call as a Ray task (``num_cpus=1``) and hands
 back the task's ``concurrent.futures.Future``; on an existing cluster pass its address
@@ -16,8 +18,10 @@ demand and stopped at ``shutdown``. Ray is an optional extra:
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from typing import Any, Literal
 
 ExecutorKind = Literal["process", "ray"]
@@ -96,3 +100,113 @@ def make_executor(
     if ray_address is not None:
         raise ValueError("ray_address needs executor 'ray'")
     return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+
+
+class InlineExecutor(Executor):
+    """A ``concurrent.futures.Executor`` that runs each job at ``submit``, in this
+    process (no pickling, no worker): "here, in turn"."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        future: Future[Any] = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as error:  # handed to the caller by result(), as a pool does
+            future.set_exception(error)
+        return future
+
+
+ProgressCallback = Callable[[int, int, float], None]
+"""``progress(done, total, eta_s)``: jobs finished (resumed ones included), all jobs,
+and the estimated time left [s] from this call's own jobs."""
+
+
+def run_jobs(
+    fn: Callable[..., Any],
+    jobs: Sequence[Sequence[Any]],
+    executor: Executor | None = None,
+    *,
+    finished: Callable[[Sequence[Any]], bool] | None = None,
+    progress: bool | ProgressCallback = False,
+    label: str = "jobs",
+) -> list[Any]:
+    """Run ``fn(*job)`` for every job of a grid that is not finished yet: the suite's one
+    job runner (``softarm collect``, ``robustness``, ``leaderboard``, ``reproduce``).
+
+    Jobs are independent and each writes its own result file atomically, so a grid
+    interrupted at any point resumes by skipping the jobs whose files are complete
+    (``finished``). The first failing job raises here; the jobs not yet started are
+    cancelled.
+
+    Args:
+        fn: a module-level function (process pools and Ray pickle it by name).
+        jobs: the positional arguments of each call.
+        executor: where the calls run (a process pool, :class:`RayExecutor`,
+            :class:`InlineExecutor`); default a process pool of at most one worker per
+            core and per pending job, shut down on return.
+        finished: ``finished(job)`` is True when the job's files are complete (it is
+            skipped; its result is None).
+        progress: True draws a tqdm bar with the ETA on stderr; a callable is called as
+            ``progress(done, total, eta_s)`` after each job (for a log); False is silent.
+        label: the bar's description.
+
+    Returns:
+        ``fn``'s results in the order of ``jobs`` (None for a skipped job).
+    """
+    results: list[Any] = [None] * len(jobs)
+    pending = [i for i, job in enumerate(jobs) if finished is None or not finished(job)]
+    if not pending:
+        return results
+    own = executor is None
+    pool = executor or ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, len(pending)))
+    bar = _progress_bar(progress, label, len(jobs), len(jobs) - len(pending))
+    start = time.perf_counter()
+    futures: list[Future[Any]] = []
+    try:
+        for ran, (index, result) in enumerate(_completed(pool, fn, jobs, pending, futures), 1):
+            results[index] = result
+            if bar is not None:
+                bar.update(1)
+            elif callable(progress):
+                eta_s = (time.perf_counter() - start) / ran * (len(pending) - ran)
+                progress(len(jobs) - len(pending) + ran, len(jobs), eta_s)
+    finally:
+        for future in futures:
+            future.cancel()
+        if bar is not None:
+            bar.close()
+        if own:
+            pool.shutdown(cancel_futures=True)
+    return results
+
+
+def _completed(
+    pool: Executor,
+    fn: Callable[..., Any],
+    jobs: Sequence[Sequence[Any]],
+    pending: Sequence[int],
+    futures: list[Future[Any]],
+) -> Iterator[tuple[int, Any]]:
+    """``(index, result)`` of each pending job as it finishes; the submitted futures are
+    appended to ``futures`` (for cancelling). An :class:`InlineExecutor` runs the jobs
+    one by one as they are asked for, so progress is reported after each."""
+    if isinstance(pool, InlineExecutor):
+        for i in pending:
+            yield i, fn(*jobs[i])
+        return
+    index = {}
+    for i in pending:
+        future = pool.submit(fn, *jobs[i])
+        futures.append(future)
+        index[future] = i
+    for future in as_completed(futures):
+        yield index[future], future.result()
+
+
+def _progress_bar(progress: bool | ProgressCallback, label: str, total: int, done: int) -> Any:
+    """A tqdm bar over ``total`` jobs of which ``done`` finished before (None unless
+    ``progress`` is True)."""
+    if progress is not True:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, desc=label, unit="job", file=sys.stderr)

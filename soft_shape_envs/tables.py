@@ -25,7 +25,7 @@ ALIGN_RULES: dict[str, str] = {"left": "---", "right": "---:", "center": ":---:"
 def markdown_table(
     headers: Sequence[str],
     rows: Sequence[Sequence[object]],
-    align: Sequence[Align] | None = None,
+    align: Sequence[Align | str] | None = None,
 ) -> str:
     """A Markdown table of ``rows`` under ``headers``, without a trailing newline.
 

@@ -14,6 +14,7 @@ from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
+from agents.cli.choices import add_agent_options
 from agents.cli.env import add_executor_options
 from agents.rl.run import VECTOR_MODES
 from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, TASK_NAMES
@@ -111,35 +112,22 @@ def parse_tasks(text: str) -> list[str]:
     return tasks
 
 
-def parse_algos(text: str) -> list[str]:
-    """``--algos``: a comma-separated subset of the RL algorithms, in that order."""
-    from agents.rl.hyperparams import ALGORITHMS as RL_ALGORITHMS
-
-    algos = [a for a in text.split(",") if a]
-    bad = sorted(set(algos) - set(RL_ALGORITHMS))
-    if bad or not algos:
-        raise ValueError(
-            f"--algos must be a comma-separated subset of {RL_ALGORITHMS}, got {text!r}"
-        )
-    return algos
-
-
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    """Train missing RL runs if asked, rank every agent and print the rows."""
+    """Train missing RL runs if asked, rank the chosen agents and print the rows."""
+    from agents.cli.choices import agent_choices
     from agents.experiments.leaderboard import train_missing_runs
     from soft_shape_envs.executors import make_executor
 
     tasks = parse_tasks(args.tasks)
-    algos = parse_algos(args.algos)
-    if args.timesteps and args.algo not in algos:
-        raise ValueError(f"--algo {args.algo} trains runs that --algos {args.algos} leaves out")
-    root = Path(args.rl_root)
+    choices = agent_choices(args)
+    if args.timesteps and args.algo not in {choice.name for choice in choices}:
+        raise ValueError(f"--algo {args.algo} trains runs that the chosen agents leave out")
     env_kwargs = _env_kwargs(args)
     executor = make_executor(args.executor, ray_address=args.ray_address)
     try:
         if args.timesteps:
             train_missing_runs(
-                root,
+                Path(args.rl_root),
                 tasks,
                 args.rl_seeds,
                 args.timesteps,
@@ -150,7 +138,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
                 algo=args.algo,
                 **_train_options(args, args.algo),
             )
-        return _rank(args, tasks, algos, root, env_kwargs, executor)
+        return _rank(args, tasks, choices, env_kwargs, executor)
     finally:
         executor.shutdown(cancel_futures=True)
 
@@ -158,32 +146,30 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 def _rank(
     args: argparse.Namespace,
     tasks: list[str],
-    algos: list[str],
-    root: Path,
+    choices: list[Any],
     env_kwargs: dict[str, Any],
     executor: Executor,
 ) -> int:
-    from agents.experiments.leaderboard import run_leaderboard
-    from agents.rl.run import rl_run_dirs
+    from agents.experiments.leaderboard import plan_board, run_leaderboard
 
-    rl_dirs = rl_run_dirs(root, algos, tasks)
-    for algo, by_task in rl_dirs.items():
-        missing = [task for task, dirs in by_task.items() if not dirs]
-        if missing:
+    plan = plan_board(choices, tasks, args.run_seeds)
+    for choice in choices:
+        missing = [task for task in tasks if all(n != choice.name for n, _ in plan[task])]
+        if missing and choice.source is not None and Path(choice.source).is_dir():
             print(
-                f"note: no {algo} runs under {root / algo} for {', '.join(missing)} "
-                f"(--algo {algo} --timesteps N trains them)",
+                f"note: no {choice.name} runs under {choice.source} for {', '.join(missing)} "
+                f"(--algo {choice.name} --timesteps N trains them)",
                 file=sys.stderr,
             )
     document = run_leaderboard(
         Path(args.out),
-        [Path(m) for m in args.koopman_model] if args.koopman_model else None,
-        rl_dirs,
+        choices,
         tasks=tasks,
         seeds=[args.seed + i for i in range(args.episodes)],
         env_kwargs=env_kwargs,
-        adaptive=not args.no_adaptive,
         executor=executor,
+        run_seeds=args.run_seeds,
+        progress=True,
     )
     for row in document["rows"]:
         print(
@@ -262,19 +248,7 @@ def register(sub: Any) -> None:
 
     board = sub.add_parser("leaderboard", help="rank every registered agent on the tasks")
     board.add_argument("--out", default="results/leaderboard")
-    board.add_argument(
-        "--koopman-model",
-        nargs="+",
-        help="fitted Koopman model(s) (.npz), one row per lift; omit: no MPC rows",
-    )
-    board.add_argument(
-        "--rl-root", default="runs", help="holds <algo>/<task>/seed_<s>/ RL run folders"
-    )
-    board.add_argument(
-        "--algos",
-        default="ppo,sac,td3",
-        help="comma-separated RL agents to rank (those with runs get rows)",
-    )
+    add_agent_options(board, rl_root="runs")
     board.add_argument(
         "--tasks",
         default=",".join(LEADERBOARD_TASKS),
@@ -293,10 +267,5 @@ def register(sub: Any) -> None:
     )
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
     add_executor_options(board)
-    board.add_argument(
-        "--no-adaptive",
-        action="store_true",
-        help="skip the adaptive Koopman-MPC rows (one per model file by default)",
-    )
     _add_training_options(board)
     board.set_defaults(func=cmd_leaderboard)

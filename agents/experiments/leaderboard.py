@@ -51,11 +51,12 @@ from agents.experiments.statistics import (
     koopman_training_samples,
     learning_curve_plateau,
 )
-from agents.koopman.lifts import LIFTS, lift_of
-from agents.registry import make_agent
+from agents.koopman.lifts import lift_of
+from agents.registry import AgentChoice, find_runs, get_agent_spec, make_agent
 from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
 from agents.rl.run import read_run, run_configuration
 from soft_shape_envs import ENV_ID
+from soft_shape_envs.executors import InlineExecutor, run_jobs
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, training_task
 
@@ -83,15 +84,46 @@ RL_ALGORITHMS = ALGORITHMS
 algorithms ``softarm train`` trains."""
 
 
+Entry = tuple[str, str | None]
+"""One evaluation of a task: a registered agent's name and its model file or run folder
+(None for an agent that needs nothing)."""
+
+
+def plan_board(
+    agents: Sequence[AgentChoice],
+    tasks: Sequence[str],
+    run_seeds: Sequence[int] | None = None,
+) -> dict[str, list[Entry]]:
+    """What the leaderboard evaluates on each task: every chosen agent once, a run-folder
+    agent once per finished run of the task (:func:`agents.registry.find_runs`).
+
+    Raises:
+        ValueError: an unregistered agent, or a source that does not fit its needs.
+        FileNotFoundError: a source that does not exist.
+    """
+    plan: dict[str, list[Entry]] = {task: [] for task in tasks}
+    for choice in agents:
+        spec = choice.check()
+        choice = choice.resolved()
+        for task in tasks:
+            if spec.needs == "run folder":
+                assert choice.source is not None
+                runs = find_runs(choice.source, choice.name, task, run_seeds)
+                plan[task] += [(choice.name, str(run)) for run in runs]
+            else:
+                source = None if choice.source is None else str(choice.source)
+                plan[task].append((choice.name, source))
+    return plan
+
+
 def _evaluate_task(
     task: str,
-    koopman_models: Sequence[Path],
-    rl_dirs: Mapping[str, Sequence[Path]],
+    entries: Sequence[Entry],
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
     random_seed: int,
-    adaptive: bool = True,
 ) -> list[AgentRun]:
+    """Every entry of one task on one env (a job of the leaderboard's grid)."""
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)
@@ -103,60 +135,68 @@ def _evaluate_task(
         seeds = list(range(N_HELDOUT_TARGETS))  # one episode per held-out target
     else:
         env = gym.make(ENV_ID, target=task, **env_kwargs)
-    max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
-    runs: list[AgentRun] = []
     try:
-        for koopman_model in koopman_models:
-            for variant in (
-                ("koopman-mpc", "koopman-mpc-adaptive") if adaptive else ("koopman-mpc",)
-            ):
-                koopman = make_agent(variant, koopman_model, max_torque)
-                metadata = koopman.model.metadata  # type: ignore[attr-defined]
-                runs.append(
-                    AgentRun(
-                        agent=koopman_agent_name(metadata, adaptive=variant != "koopman-mpc"),
-                        task=task,
-                        run=Path(koopman_model).name,
-                        records=evaluate(koopman, env, seeds),
-                        source=str(koopman_model),
-                        training_samples=koopman_training_samples(metadata),
-                        training_samples_kind="identification samples",
-                        training_wall_clock_s=_koopman_wall_clock(metadata),
-                    )
-                )
-        for algo, directories in rl_dirs.items():
-            for directory in directories:
-                runs.append(_evaluate_rl_run(algo, task, directory, env, seeds, env_kwargs))
-        for name in ("zero", "random"):
-            predictor = make_agent(name, None, max_torque, seed=random_seed)
-            runs.append(
-                AgentRun(
-                    agent=name,
-                    task=task,
-                    run=name,
-                    records=evaluate(predictor, env, seeds),
-                    training_samples=0,
-                    training_samples_kind="none",
-                    training_wall_clock_s=0.0,
-                )
-            )
+        return [
+            _evaluate_entry(name, source, task, env, seeds, env_kwargs, random_seed)
+            for name, source in entries
+        ]
     finally:
         env.close()
-    return runs
+
+
+def _evaluate_entry(
+    name: str,
+    source: str | None,
+    task: str,
+    env: Any,
+    seeds: Sequence[int],
+    env_kwargs: Mapping[str, Any],
+    random_seed: int,
+) -> AgentRun:
+    """One agent on one task, with what its row reports of its training: an RL run's
+    ``run.json``, a Koopman model's identification data, nothing for a fixed baseline,
+    "not recorded" for any other agent."""
+    max_torque = float(env.unwrapped.max_torque_density)
+    agent = make_agent(name, source, max_torque, seed=random_seed)
+    if source is None:
+        return AgentRun(
+            agent=name,
+            task=task,
+            run=name,
+            records=evaluate(agent, env, seeds),
+            training_samples=0,
+            training_samples_kind="none",
+            training_wall_clock_s=0.0,
+        )
+    if getattr(agent, "run_info", None) is not None:
+        return _evaluate_rl_run(name, task, Path(source), agent, env, seeds, env_kwargs)
+    metadata = getattr(getattr(agent, "model", None), "metadata", None)
+    run = AgentRun(
+        agent=name,
+        task=task,
+        run=Path(source).name,
+        records=evaluate(agent, env, seeds),
+        source=source,
+        training_samples_kind="not recorded",
+    )
+    if isinstance(metadata, Mapping):  # a Koopman model file
+        run.training_samples = koopman_training_samples(metadata)
+        run.training_samples_kind = "identification samples"
+        run.training_wall_clock_s = _koopman_wall_clock(metadata)
+    return run
 
 
 def _evaluate_rl_run(
     algo: str,
     task: str,
     directory: Path,
+    agent: Any,
     env: Any,
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
 ) -> AgentRun:
     """One RL run folder on ``task``, checked against the task and arm it trained on."""
-    max_torque = float(env.unwrapped.max_torque_density)
-    agent = make_agent(algo, directory, max_torque)
-    info = agent.run_info  # type: ignore[attr-defined]
+    info = agent.run_info
     config = info.get("config") or {}
     trained_on = config.get("target")
     expected = training_task(task)
@@ -273,7 +313,6 @@ def train_missing_runs(
         The run folders trained by this call.
     """
     from agents.rl.run import MODEL_FILE
-    from agents.rl.training import train_rl
 
     root = Path(rl_root) / algo
     # the held-out task is evaluated with the runs trained on the goal task
@@ -285,19 +324,20 @@ def train_missing_runs(
         if not (root / task / f"seed_{seed}" / MODEL_FILE).is_file()
     ]
     _check_planned_configuration(root, missing, algo, n_envs, timesteps, train_options)
-    futures = []
-    for task, seed, directory in missing:
-        if log is not None:
+    if log is not None:
+        for task, seed, directory in missing:
             log(f"training {algo} {task} seed {seed} -> {directory}")
-        arguments = (algo, task, timesteps, seed, n_envs, directory)
-        options = {"env_kwargs": dict(env_kwargs or {}), **train_options}
-        if executor is None:
-            train_rl(*arguments, **options)
-        else:
-            futures.append(executor.submit(train_rl, *arguments, **options))
-    for future in futures:
-        future.result()
+    options = {"env_kwargs": dict(env_kwargs or {}), **train_options}
+    jobs = [((algo, t, timesteps, seed, n_envs, d), options) for t, seed, d in missing]
+    run_jobs(_train_job, jobs, executor or InlineExecutor(), label=f"training {algo}")
     return [directory for _, _, directory in missing]
+
+
+def _train_job(arguments: tuple[Any, ...], options: Mapping[str, Any]) -> Path:
+    """One RL run of :func:`train_missing_runs` (a job: module-level, picklable)."""
+    from agents.rl.training import train_rl
+
+    return train_rl(*arguments, **options)
 
 
 def _check_planned_configuration(
@@ -331,26 +371,27 @@ def _check_planned_configuration(
 
 def run_leaderboard(
     out_dir: Path | str,
-    koopman_model: Path | str | Sequence[Path | str] | None,
-    rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]],
+    agents: Sequence[AgentChoice],
     tasks: Sequence[str] = LEADERBOARD_TASKS,
     seeds: Sequence[int] = (0,),
     env_kwargs: Mapping[str, Any] | None = None,
     random_seed: int = 0,
     n_bootstrap: int = 2000,
     plots: bool = True,
-    adaptive: bool = True,
     executor: Executor | None = None,
+    run_seeds: Sequence[int] | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Evaluate every agent on every task and write the leaderboard files.
+    """Evaluate every chosen agent on every task and write the leaderboard files.
 
     Args:
         out_dir: folder for ``leaderboard.{md,csv,json}`` and the figures.
-        koopman_model: fitted Koopman model file(s) (``None``: no Koopman-MPC rows); a
-            strain-lift model gets its own ``koopman-mpc-strain`` rows.
-        rl_dirs: algorithm (:data:`RL_ALGORITHMS`) -> task -> its run folders (one per
-            training seed; see :func:`agents.rl.run.run_dirs`). A task without runs of
-            an algorithm has no row of it.
+        agents: the registered agents to rank with their sources
+            (:func:`agents.registry.default_choices`: Koopman-MPC on model files, the RL
+            runs under a root, zero and random); a Koopman model gets the rows of its
+            lift's agent (``koopman-mpc-strain`` for a strain-lift model), a run-folder
+            agent one run per finished ``seed_<n>`` of each task
+            (:func:`agents.registry.find_runs`; a task without runs has no row of it).
         tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"``, :data:`HELDOUT_TASK` (the
             20 held-out targets, one episode each; its RL runs are the ``"random"``
             ones) or ``"random"``.
@@ -359,50 +400,26 @@ def run_leaderboard(
         random_seed: seed of the random-action baseline.
         n_bootstrap: bootstrap resamples of the 95 % CIs.
         plots: write the figures.
-        adaptive: also evaluate each Koopman model's adaptive variant
-            (``koopman-mpc-adaptive`` / ``koopman-mpc-strain-adaptive`` rows).
         executor: where the per-task evaluations run (None: here, in turn); the
             document is the same either way but for wall-clock fields.
+        run_seeds: the training seeds of run-folder agents to rank (None: all).
+        progress: a progress bar over the tasks on stderr.
 
     Returns:
         The ``leaderboard.json`` document.
     """
-    out = Path(out_dir)
     env_kwargs = dict(env_kwargs or {})
     if not seeds:
         raise ValueError("seeds must name at least one evaluation episode")
-    bad_algos = sorted(set(rl_dirs) - set(RL_ALGORITHMS))
-    if bad_algos:
-        raise ValueError(f"rl_dirs has algorithms {bad_algos}; known: {list(RL_ALGORITHMS)}")
-    unknown = sorted({task for dirs in rl_dirs.values() for task in dirs if task not in tasks})
-    if unknown:
-        raise ValueError(f"rl_dirs has tasks {unknown} that are not in tasks {list(tasks)}")
-    if koopman_model is None:
-        models: list[Path] = []
-    elif isinstance(koopman_model, (str, Path)):
-        models = [Path(koopman_model)]
-    else:
-        models = [Path(m) for m in koopman_model]
+    plan = plan_board(agents, tasks, run_seeds)
+    rl_dirs = _run_folders(plan)
     check_rl_runs(rl_dirs)
     start = time.perf_counter()
-    runs: list[AgentRun] = []
-    jobs = [
-        (
-            task,
-            models,
-            {algo: [Path(d) for d in dirs.get(task, [])] for algo, dirs in rl_dirs.items()},
-            seeds,
-            env_kwargs,
-        )
-        for task in tasks
-    ]
-    if executor is None:
-        for job in jobs:
-            runs += _evaluate_task(*job, random_seed, adaptive)
-    else:  # one job per task; the results are gathered in task order
-        futures = [executor.submit(_evaluate_task, *job, random_seed, adaptive) for job in jobs]
-        for future in futures:
-            runs += future.result()
+    jobs = [(task, plan[task], seeds, env_kwargs, random_seed) for task in tasks]
+    per_task = run_jobs(
+        _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="tasks"
+    )
+    runs = [run for task_runs in per_task for run in task_runs]
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:
@@ -410,14 +427,52 @@ def run_leaderboard(
             group = [r for r in runs if r.task == task and r.agent == agent]
             if group:
                 rows.append(aggregate(group, n_bootstrap))
+    document = _document(plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap)
+    document["evaluation_wall_clock_s"] = time.perf_counter() - start
+    write_leaderboard(Path(out_dir), document, runs, plots)
+    return document
+
+
+def _run_folders(plan: Mapping[str, Sequence[Entry]]) -> dict[str, dict[str, list[Path]]]:
+    """``{agent: {task: run folders}}`` of the run-folder agents with at least one run."""
+    names = [
+        name
+        for name in dict.fromkeys(n for entries in plan.values() for n, _ in entries)
+        if get_agent_spec(name).needs == "run folder"
+    ]
+    return {
+        name: {
+            task: [Path(str(s)) for n, s in entries if n == name] for task, entries in plan.items()
+        }
+        for name in names
+    }
+
+
+def _document(
+    plan: Mapping[str, Sequence[Entry]],
+    rl_dirs: Mapping[str, Mapping[str, Sequence[Path]]],
+    rows: list[dict[str, Any]],
+    runs: Sequence[AgentRun],
+    seeds: Sequence[int],
+    env_kwargs: Mapping[str, Any],
+    random_seed: int,
+    n_bootstrap: int,
+) -> dict[str, Any]:
+    """The ``leaderboard.json`` document of evaluated runs and their rows."""
+    tasks = list(plan)
 
     def sample_counts(agent: str) -> list[int]:
         counts = {r.training_samples for r in runs if r.agent == agent}
         return sorted(c for c in counts if c is not None)
 
-    koopman_agents = {lift.registry_name(a) for lift in LIFTS.values() for a in (False, True)}
-    koopman_samples = sorted({c for agent in koopman_agents for c in sample_counts(agent)})
-    document: dict[str, Any] = {
+    models = dict.fromkeys(
+        source
+        for entries in plan.values()
+        for name, source in entries
+        if source is not None and get_agent_spec(name).needs == "model file"
+    )
+    koopman = {r.agent for r in runs if r.training_samples_kind == "identification samples"}
+    return {
         "format": LEADERBOARD_FORMAT,
         "format_version": LEADERBOARD_FORMAT_VERSION,
         "generated_by": GENERATED_HEADER,
@@ -426,10 +481,11 @@ def run_leaderboard(
         "versions": package_versions(),
         "config": {
             "env_id": ENV_ID,
-            "env_kwargs": env_kwargs,
-            "tasks": list(tasks),
+            "env_kwargs": dict(env_kwargs),
+            "tasks": tasks,
             "seeds": list(seeds),
-            "koopman_model": ", ".join(str(m) for m in models) or None,
+            "agents": registry_order(name for entries in plan.values() for name, _ in entries),
+            "koopman_model": ", ".join(models) or None,
             "rl_dirs": {
                 algo: {task: [str(d) for d in dirs] for task, dirs in by_task.items()}
                 for algo, by_task in rl_dirs.items()
@@ -440,36 +496,41 @@ def run_leaderboard(
         "budget": {
             "rl_env_steps_per_run": {algo: sample_counts(algo) for algo in rl_dirs},
             "rl_runs_per_task": {
-                algo: {
-                    task: sum(1 for r in runs if r.task == task and r.agent == algo)
-                    for task in tasks
-                }
-                for algo in rl_dirs
+                algo: {task: len(by_task[task]) for task in tasks}
+                for algo, by_task in rl_dirs.items()
             },
-            "koopman_identification_samples": koopman_samples,
+            "koopman_identification_samples": sorted(
+                {c for agent in koopman for c in sample_counts(agent)}
+            ),
         },
         "row_fields": list(ROW_FIELDS),
         "rows": rows,
         "equal_samples": equal_sample_comparison(runs),
         "plateau": learning_curve_plateau(runs),
         "runs": [run.to_dict() for run in runs],
-        "evaluation_wall_clock_s": time.perf_counter() - start,
     }
+
+
+def write_leaderboard(
+    out: Path, document: Mapping[str, Any], runs: Sequence[AgentRun], plots: bool = True
+) -> None:
+    """Write ``leaderboard.{json,csv,md}`` and (``plots``) the figures into ``out``."""
+    rows = document["rows"]
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "leaderboard.json", document, sort_keys=True)
     atomic_write_text(out / "leaderboard.csv", format_csv(rows))
     atomic_write_text(out / "leaderboard.md", format_markdown(document))
-    if plots:
-        plot_final_errors(rows, runs, out / "final_error.png")
-        plot_learning_curves(runs, out / "learning_curves.png")
-        learners = list(dict.fromkeys(run.agent for run in runs if run.learning_curve))
-        for stale in out.glob("learning_curves_*.png"):  # an algorithm no longer ranked
-            if stale.stem.removeprefix("learning_curves_") not in learners:
-                stale.unlink()
-        for algo in learners:
-            plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
-        plot_final_shapes(runs, out / "final_shapes.png")
-    return document
+    if not plots:
+        return
+    plot_final_errors(rows, runs, out / "final_error.png")
+    plot_learning_curves(runs, out / "learning_curves.png")
+    learners = list(dict.fromkeys(run.agent for run in runs if run.learning_curve))
+    for stale in out.glob("learning_curves_*.png"):  # an agent no longer ranked
+        if stale.stem.removeprefix("learning_curves_") not in learners:
+            stale.unlink()
+    for algo in learners:
+        plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
+    plot_final_shapes(runs, out / "final_shapes.png")
 
 
 __all__ = [

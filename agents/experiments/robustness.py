@@ -21,10 +21,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import time
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from agents.experiments.report import format_csv
+from soft_shape_envs.executors import ProgressCallback, run_jobs
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
 from soft_shape_envs.tables import markdown_table
 from soft_shape_envs.tasks import training_task
@@ -64,19 +64,19 @@ PERTURBATIONS: dict[str, dict[str, Any]] = {
 }
 """The perturbation grid: name -> env arguments (E = Young's modulus, 1e7 Pa nominal)."""
 
-Progress = Callable[[int, int, float], None]
-
 
 @dataclass(frozen=True)
 class AgentEntry:
-    """One agent of the grid: a registry name and what it is loaded from.
+    """One agent of the grid: a registry name, what it is loaded from, and its seed.
 
     Attributes:
         name: the agent registry name (``koopman-mpc-strain``, ``ppo``, ``zero``, ...).
-        source: its model file; for an RL agent (``seed`` given) the root of its runs,
-            ``<source>/<task>/seed_<seed>/`` per training task (the held-out targets
-            use the goal-conditioned ``random`` run).
-        seed: the RL training seed; None for an agent with one source for every task.
+        source: its model file; for a run-folder agent where its runs are (one run
+            folder, or a folder that :func:`agents.registry.find_runs` searches for
+            ``<task>/seed_<seed>/`` per training task: the held-out targets use the
+            goal-conditioned ``random`` run).
+        seed: the training seed of a run-folder agent's runs; None for one run folder
+            and for the other agents.
     """
 
     name: str
@@ -84,37 +84,77 @@ class AgentEntry:
     seed: int | None = None
 
     @property
+    def needs(self) -> str:
+        """What the registered agent needs (``"nothing"``, ``"model file"``, ``"run folder"``)."""
+        from agents.registry import get_agent_spec
+
+        return get_agent_spec(self.name).needs
+
+    @property
     def run(self) -> str:
-        """The cell folder of this agent's source (``-`` for fixed baselines)."""
+        """The cell folder of this agent's source (``-`` for fixed baselines):
+        ``<agent folder>-seed_<n>`` for seeded runs."""
+        from agents.registry import runs_root
+
         if self.source is None:
             return "-"
-        name = Path(self.source).name
-        return name if self.seed is None else f"{name}-seed_{self.seed}"
+        if self.seed is None:
+            return Path(self.source).name
+        return f"{runs_root(self.source, self.name).name}-seed_{self.seed}"
 
     def source_for(self, task: str) -> str | None:
-        """What the agent is loaded from on ``task``."""
-        if self.source is None or self.seed is None:
+        """What the agent is loaded from on ``task`` (None: no finished run of it)."""
+        if self.source is None or self.needs != "run folder" or self.seed is None:
             return self.source
-        return str(Path(self.source) / training_task(task) / f"seed_{self.seed}")
+        from agents.registry import find_runs
+
+        runs = find_runs(self.source, self.name, task, [self.seed])
+        return str(runs[0]) if runs else None
 
     def covers(self, task: str) -> bool:
-        """False for an RL agent whose run for ``task`` holds no final model yet.
+        """False for a run-folder agent without a finished run of ``task``.
 
         Raises:
-            ValueError: the run was trained with another algorithm than ``name``.
+            ValueError: an RL run trained with another algorithm than ``name``.
         """
-        if self.seed is None:
+        if self.needs != "run folder":
             return True
-        from agents.rl.run import MODEL_FILE, RUN_FILE, read_run
+        from agents.rl.run import RUN_FILE, read_run
 
         source = self.source_for(task)
-        if source is None or not (Path(source) / MODEL_FILE).is_file():
+        if source is None:
             return False
         if (Path(source) / RUN_FILE).is_file():
             trained = (read_run(Path(source)).get("config") or {}).get("algo", "ppo")
             if trained != self.name:
                 raise ValueError(f"{source}: a {trained} run, listed as {self.name}")
         return True
+
+
+def grid_entries(
+    choices: Sequence[Any], tasks: Sequence[str], run_seeds: Sequence[int] | None = None
+) -> list[AgentEntry]:
+    """The grid's agents from chosen ones (:class:`agents.registry.AgentChoice`): a
+    Koopman model under its lift's agent name, a run-folder agent once per training
+    seed that has a finished run of any task (:func:`agents.registry.find_runs`, the
+    leaderboard's convention), any other agent once."""
+    from agents.registry import find_runs, run_seed
+
+    entries: list[AgentEntry] = []
+    for choice in choices:
+        spec = choice.check()
+        choice = choice.resolved()
+        source = None if choice.source is None else str(choice.source)
+        if spec.needs != "run folder":
+            entries.append(AgentEntry(choice.name, source))
+            continue
+        assert source is not None  # checked: a run-folder agent has a source
+        runs = [run for task in tasks for run in find_runs(source, choice.name, task, run_seeds)]
+        seeds = sorted({run_seed(run) for run in runs} - {None})  # type: ignore[type-var]
+        if any(run_seed(run) is None for run in runs):  # SOURCE is one run folder
+            entries.append(AgentEntry(choice.name, source))
+        entries += [AgentEntry(choice.name, source, seed) for seed in seeds]
+    return entries
 
 
 def grid_tasks(n_heldout: int | None = None) -> dict[str, Any]:
@@ -157,14 +197,14 @@ def _is_current(path: Path, settings: Mapping[str, Any]) -> bool:
 
 
 def _run_fingerprint(agent: AgentEntry, task: str) -> dict[str, Any]:
-    """What identifies an RL agent's run on ``task`` in its cells: the sha256 of its
-    final model, so that a run retrained in the same folder is evaluated again; {} for
-    an agent that is not an RL run."""
-    if agent.seed is None:
+    """What identifies a run-folder agent's run on ``task`` in its cells: the sha256 of
+    the file that finishes it (an RL run's final model), so that a run retrained in the
+    same folder is evaluated again; {} for an agent that is not a run."""
+    if agent.needs != "run folder":
         return {}
-    from agents.rl.run import MODEL_FILE
+    from agents.registry import get_agent_spec
 
-    model = Path(str(agent.source_for(task))) / MODEL_FILE
+    model = Path(str(agent.source_for(task))) / get_agent_spec(agent.name).run_file
     return {"model_sha256": hashlib.sha256(model.read_bytes()).hexdigest()}
 
 
@@ -178,7 +218,7 @@ def _rl_runs(covered: Mapping[AgentEntry, Sequence[str]]) -> list[dict[str, Any]
 
     runs: list[dict[str, Any]] = []
     for agent, tasks in covered.items():
-        if agent.seed is None:
+        if agent.needs != "run folder":
             continue
         for task in dict.fromkeys(training_task(t) for t in tasks):
             source = Path(str(agent.source_for(task)))
@@ -209,8 +249,8 @@ def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
 
 def _current_settings(agent: AgentEntry, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The settings of ``agent`` as the grid would build it (one env and one load); {}
-    for RL runs, whose cells record their model's hash instead (:func:`_run_fingerprint`)."""
-    if agent.seed is not None:
+    for runs, whose cells record their model's hash instead (:func:`_run_fingerprint`)."""
+    if agent.needs == "run folder":
         return {}
     import gymnasium as gym
 
@@ -297,35 +337,33 @@ def run_robustness(
     episodes: int = 1,
     env_kwargs: Mapping[str, Any] | None = None,
     executor: Executor | None = None,
-    progress: Progress | None = None,
+    progress: bool | ProgressCallback = False,
     plots: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) the grid and write ``robustness.{md,csv,json}`` and the heat map.
 
     Args:
         out_dir: the grid folder (``cells/`` holds one file per finished cell).
-        agents: the agents (registry names with their model file or run folder).
+        agents: the agents (registry names with their model file or run folder;
+            :func:`grid_entries` makes them from ``--agent`` choices).
         perturbations: name -> env arguments (default :data:`PERTURBATIONS`).
         n_heldout: held-out targets (default all 20).
         episodes: evaluation episodes per cell (reset seeds 0, 1, ...; the noise of a
             noisy arm differs between them).
         env_kwargs: extra ``gym.make`` arguments of every cell (e.g. ``n_elements``).
         executor: where jobs run (default a process pool on every core).
-        progress: called as ``progress(done, total, eta_s)`` after each job.
+        progress: True: a progress bar with the ETA; a callable: called as
+            ``progress(done, total, eta_s)`` after each job
+            (:func:`soft_shape_envs.executors.run_jobs`).
         plots: write ``robustness.png``.
 
     Returns:
         The ``robustness.json`` document.
     """
-    from agents.registry import get_agent_spec
-
     out = Path(out_dir)
     commit = git_commit()  # of the code that computes this call's cells
     grid = dict(PERTURBATIONS if perturbations is None else perturbations)
-    for agent in agents:
-        spec = get_agent_spec(agent.name)  # ValueError for an unregistered name
-        if spec.source is not None and agent.source is None:
-            raise ValueError(f"agent {agent.name!r} needs a {spec.source}")
+    _check_agents(agents)
     tasks = grid_tasks(n_heldout)
     covered = {agent: [task for task in tasks if agent.covers(task)] for agent in agents}
     env_kwargs = dict(env_kwargs or {})
@@ -335,49 +373,53 @@ def run_robustness(
         for agent in agents
         for task in covered[agent]
     }
+
+    def finished(job: Sequence[Any]) -> bool:  # every cell of the job is current
+        _, agent, task, *_ = job
+        return all(_is_current(_cell_path(out, agent, task, n), current[agent, task]) for n in grid)
+
+    start = time.perf_counter()
     jobs = [
-        (agent, task, target)
+        (str(out), agent, task, target, grid, episodes, env_kwargs, commit, settings[agent])
         for agent in agents
         for task, target in tasks.items()
         if task in covered[agent]
-        and any(
-            not _is_current(_cell_path(out, agent, task, n), current[agent, task]) for n in grid
-        )
     ]
-    start = time.perf_counter()
-    own = executor is None
-    pool = executor or ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, max(len(jobs), 1)))
-    try:
-        futures = [
-            pool.submit(
-                _job,
-                str(out),
-                agent,
-                task,
-                target,
-                grid,
-                episodes,
-                env_kwargs,
-                commit,
-                settings[agent],
-            )
-            for agent, task, target in jobs
-        ]
-        for done, future in enumerate(as_completed(futures), start=1):
-            future.result()
-            if progress is not None:
-                elapsed = time.perf_counter() - start
-                progress(done, len(jobs), elapsed / done * (len(jobs) - done))
-    finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
+    run_jobs(_job, jobs, executor, finished=finished, progress=progress, label="robustness")
     cells = [
         json.loads(_cell_path(out, agent, task, name).read_text())
         for agent in agents
         for task in covered[agent]
         for name in grid
     ]
-    document = {
+    document = _document(commit, agents, tasks, grid, episodes, env_kwargs, cells, covered)
+    document["wall_clock_s"] = time.perf_counter() - start
+    write_grid(out, document, plots)
+    return document
+
+
+def _check_agents(agents: Sequence[AgentEntry]) -> None:
+    """``ValueError`` for an unregistered agent or one without the source it needs."""
+    from agents.registry import get_agent_spec
+
+    for agent in agents:
+        spec = get_agent_spec(agent.name)  # ValueError for an unregistered name
+        if spec.needs != "nothing" and agent.source is None:
+            raise ValueError(f"agent {agent.name!r} needs a {spec.needs}")
+
+
+def _document(
+    commit: str,
+    agents: Sequence[AgentEntry],
+    tasks: Mapping[str, Any],
+    grid: Mapping[str, Mapping[str, Any]],
+    episodes: int,
+    env_kwargs: Mapping[str, Any],
+    cells: list[dict[str, Any]],
+    covered: Mapping[AgentEntry, Sequence[str]],
+) -> dict[str, Any]:
+    """The ``robustness.json`` document of the grid's cells."""
+    return {
         "format": ROBUSTNESS_FORMAT,
         "format_version": ROBUSTNESS_FORMAT_VERSION,
         "commit": commit,
@@ -385,25 +427,29 @@ def run_robustness(
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "versions": package_versions(),
         "config": {
-            "agents": [{"name": a.name, "source": a.source, "seed": a.seed} for a in agents],
+            "agents": [
+                {"name": a.name, "source": a.source, "seed": a.seed, "run": a.run} for a in agents
+            ],
             "tasks": list(tasks),
-            "perturbations": grid,
+            "perturbations": dict(grid),
             "episodes": episodes,
-            "env_kwargs": env_kwargs,
+            "env_kwargs": dict(env_kwargs),
             "heldout_targets": "pool ids 0, 10, ..., 190 of soft_shape_envs.targets "
             "(RANDOM_TARGET_POOL_SEED), on the nominal arm",
         },
         "rows": cells,
         "runs": _rl_runs(covered),
-        "wall_clock_s": time.perf_counter() - start,
     }
+
+
+def write_grid(out: Path, document: Mapping[str, Any], plots: bool = True) -> None:
+    """Write ``robustness.{json,csv,md}`` and (``plots``) the heat map into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "robustness.json", document, sort_keys=True)
-    atomic_write_text(out / "robustness.csv", format_csv(cells, CSV_FIELDS))
+    atomic_write_text(out / "robustness.csv", format_csv(document["rows"], CSV_FIELDS))
     atomic_write_text(out / "robustness.md", format_markdown(document))
     if plots:
         plot_heat_map(document, out / "robustness.png")
-    return document
 
 
 CSV_FIELDS = (
@@ -434,10 +480,8 @@ def summary_table(document: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One row per agent (and run) x task group x perturbation: mean final error over
     the group's cells (held-out: also the worst), success rate, divergences."""
     rows = []
-    agents = [
-        AgentEntry(a["name"], a["source"], a.get("seed")) for a in document["config"]["agents"]
-    ]
-    for agent, run in ((a.name, a.run) for a in agents):
+    agents = document["config"]["agents"]  # a document written before "run": rebuilt
+    for agent, run in ((a["name"], a.get("run") or _entry(a).run) for a in agents):
         for group, tasks in _groups(document).items():
             for name in document["config"]["perturbations"]:
                 cells = [
@@ -465,6 +509,10 @@ def summary_table(document: Mapping[str, Any]) -> list[dict[str, Any]]:
                     }
                 )
     return rows
+
+
+def _entry(recorded: Mapping[str, Any]) -> AgentEntry:
+    return AgentEntry(recorded["name"], recorded["source"], recorded.get("seed"))
 
 
 def format_markdown(document: Mapping[str, Any]) -> str:

@@ -25,6 +25,7 @@ from agents.experiments.statistics import (
     learning_curve_plateau,
 )
 from agents.koopman.edmd import KoopmanModel
+from agents.registry import AgentChoice, default_choices
 from agents.rl import train_ppo
 
 torch.set_num_threads(1)
@@ -187,8 +188,10 @@ def test_run_leaderboard_writes_tables_and_figures(
     out = tmp_path / "board"
     document = run_leaderboard(
         out,
-        koopman_path,
-        {"ppo": {"C": [ppo_run]}},
+        [
+            *default_choices([koopman_path]),  # koopman-mpc (+ adaptive), zero, random
+            AgentChoice("ppo", ppo_run.parent.parent),  # <folder>/C/seed_0: no tip run
+        ],
         tasks=("tip", "C"),
         seeds=(0,),
         env_kwargs=ENV_KWARGS,
@@ -279,8 +282,7 @@ def test_leaderboard_warns_when_ppo_was_trained_on_another_arm(
     with pytest.warns(UserWarning, match=r"differ in \['n_elements'\]"):
         run_leaderboard(
             tmp_path,
-            None,
-            {"ppo": {"C": [ppo_run]}},
+            [AgentChoice("ppo", ppo_run)],
             tasks=("C",),
             env_kwargs={"n_elements": 10, "max_episode_steps": 3},
             plots=False,
@@ -292,7 +294,7 @@ def test_leaderboard_rejects_a_ppo_run_of_another_task(
 ) -> None:
     with pytest.raises(ValueError, match="trained on task 'C'"):
         run_leaderboard(
-            tmp_path, None, {"ppo": {"U": [ppo_run]}}, tasks=("U",), env_kwargs=ENV_KWARGS
+            tmp_path, [AgentChoice("ppo", ppo_run)], tasks=("U",), env_kwargs=ENV_KWARGS
         )
 
 
@@ -302,7 +304,6 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
     """Training (task x seed) and evaluation (per task) as Ray tasks: the same run
     folders' results and the same rows as the in-process grid."""
     from agents.experiments.leaderboard import train_missing_runs
-    from agents.rl.run import run_dirs
     from soft_shape_envs.executors import RayExecutor
 
     options = {"hyperparams": TINY, "progress_bar": False, "eval_freq": 32}
@@ -320,14 +321,12 @@ def test_leaderboard_grid_on_ray_gives_the_in_process_tables(
             theirs = json.loads((local_dir / "run.json").read_text())["final_evaluation"]
             assert ours["final_error_m"] == theirs["final_error_m"]  # seeded: the same run
         assert train_missing_runs(tmp_path / "ray_runs", tasks, 1, 64, 1, ENV_KWARGS) == []
-        rl_dirs = {"ppo": {task: run_dirs(tmp_path / "ray_runs" / "ppo", task) for task in tasks}}
+        agents = default_choices([koopman_path], rl_root=tmp_path / "ray_runs")
         kwargs = {"tasks": tasks, "env_kwargs": ENV_KWARGS, "n_bootstrap": 50, "plots": False}
-        on_ray = run_leaderboard(
-            tmp_path / "b1", koopman_path, rl_dirs, executor=executor, **kwargs
-        )
+        on_ray = run_leaderboard(tmp_path / "b1", agents, executor=executor, **kwargs)
     finally:
         executor.shutdown()
-    here = run_leaderboard(tmp_path / "b2", koopman_path, rl_dirs, **kwargs)
+    here = run_leaderboard(tmp_path / "b2", agents, **kwargs)
 
     def results(document: dict) -> list:
         return [
@@ -343,13 +342,11 @@ def test_the_heldout_task_is_one_episode_on_each_of_the_20_heldout_targets(
 ) -> None:
     document = run_leaderboard(
         tmp_path / "heldout",
-        koopman_path,
-        {},
+        default_choices([koopman_path], adaptive=False),
         tasks=("heldout",),
         env_kwargs=ENV_KWARGS,
         n_bootstrap=50,
         plots=False,
-        adaptive=False,
     )
     rows = {row["agent"]: row for row in document["rows"]}
     assert set(rows) == {"koopman-mpc", "zero", "random"}
@@ -374,13 +371,13 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
         "sac", "C", 64, 0, 1, tmp_path / "sac" / "C" / "seed_0", hyperparams=sac_tiny,
         env_kwargs=ENV_KWARGS, progress_bar=False, eval_freq=32,
     )  # fmt: skip
-    rl_dirs = {"ppo": {"C": [ppo_run]}, "sac": {"C": [sac_run]}}
+    agents = [AgentChoice("koopman-mpc", koopman_path), AgentChoice("ppo", ppo_run)]
+    agents += [AgentChoice("sac", sac_run), AgentChoice("zero"), AgentChoice("random")]
     (tmp_path / "board").mkdir()
     stale = tmp_path / "board" / "learning_curves_td3.png"  # from an earlier leaderboard
     stale.write_bytes(PNG_MAGIC)
     document = run_leaderboard(
-        tmp_path / "board", koopman_path, rl_dirs, tasks=("C",), env_kwargs=ENV_KWARGS,
-        n_bootstrap=50, adaptive=False,
+        tmp_path / "board", agents, tasks=("C",), env_kwargs=ENV_KWARGS, n_bootstrap=50,
     )  # fmt: skip
     agents = [row["agent"] for row in document["rows"]]
     assert agents == ["koopman-mpc", "ppo", "sac", "zero", "random"]
@@ -395,7 +392,7 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
             :4
         ]
     with pytest.raises(ValueError, match="a sac run, listed as ppo"):
-        run_leaderboard(tmp_path / "b", None, {"ppo": {"C": [sac_run]}}, tasks=("C",),
+        run_leaderboard(tmp_path / "b", [AgentChoice("ppo", sac_run)], tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
     # a second seed trained with other hyperparameters does not join the first's row
     other = train_rl(
@@ -404,8 +401,9 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
         eval_freq=32,
     )  # fmt: skip
     with pytest.raises(ValueError, match="sac runs on C trained with different hyperparameters"):
-        run_leaderboard(tmp_path / "c", None, {"sac": {"C": [sac_run, other]}}, tasks=("C",),
+        run_leaderboard(tmp_path / "c", [AgentChoice("sac", tmp_path / "sac")], tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
+    assert other.parent == sac_run.parent  # seeds 0 and 1 of one row
     # ... nor does one with the same values on another number of arms, and an unfinished
     # run is refused: both from run.json, before anything is evaluated
     for name, edit, message in [
@@ -413,16 +411,17 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
         ("budget", {"budget": {"timesteps": 128}}, r"x 1 arms x 128 timesteps: .*budget"),
         ("running", {"status": "running"}, "is 'running', not complete"),
     ]:
-        copy = tmp_path / "sac" / "C" / name
+        copy = tmp_path / name / "C" / "seed_1"  # beside a copy of seed 0
+        shutil.copytree(sac_run, tmp_path / name / "C" / "seed_0")
         shutil.copytree(sac_run, copy)
         record = json.loads((copy / "run.json").read_text())
         record["config"].update(edit.get("config", {}))
         record.update({k: v for k, v in edit.items() if k != "config"})
         (copy / "run.json").write_text(json.dumps(record))
         with pytest.raises(ValueError, match=message):
-            run_leaderboard(tmp_path / name, None, {"sac": {"C": [sac_run, copy]}},
+            run_leaderboard(tmp_path / name / "board", [AgentChoice("sac", tmp_path / name)],
                             tasks=("C",), env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
-        assert not (tmp_path / name).exists()
+        assert not (tmp_path / name / "board").exists()
 
 
 def test_the_configuration_table_names_every_file_a_rows_seeds_were_read_from() -> None:

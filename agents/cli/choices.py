@@ -1,0 +1,88 @@
+"""The options that choose agents, shared by ``softarm leaderboard`` and ``softarm
+robustness``: ``--agent NAME[=SOURCE]`` (repeatable), or the default set built from
+``--koopman-model``, ``--rl-root`` and the registry; ``--run-seeds`` for the training
+seeds of run-folder agents (``<rl-root>/<name>/<task>/seed_<n>/``, found by
+:func:`agents.registry.find_runs` for both commands)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from agents.registry import AGENTS, AgentChoice, default_choices, get_agent_spec
+
+
+def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> None:
+    """Add the agent options; ``rl_root`` is ``--rl-root``'s default (None: no RL runs
+    unless it is given)."""
+    names = ", ".join(f"{spec.name} ({spec.needs})" for spec in AGENTS.values())
+    parser.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="NAME[=SOURCE]",
+        help="a registered agent to rank, repeatable (default: the set below); SOURCE is "
+        "its model file, or its run folder, a folder of seed_<n> runs, or a root of "
+        "<name>/<task>/seed_<n> (default --rl-root). Registered: " + names,
+    )
+    parser.add_argument(
+        "--koopman-model",
+        nargs="+",
+        default=[],
+        help="default set: fitted Koopman model(s) (.npz), each with its lift's fixed and "
+        "adaptive Koopman-MPC",
+    )
+    parser.add_argument(
+        "--no-adaptive", action="store_true", help="default set: no adaptive Koopman-MPC"
+    )
+    parser.add_argument(
+        "--rl-root",
+        default=rl_root,
+        help="holds <name>/<task>/seed_<n>/ run folders; the default set ranks every "
+        f"registered run-folder agent found there (default {rl_root})",
+    )
+    parser.add_argument(
+        "--run-seeds",
+        type=parse_run_seeds,
+        help="comma-separated training seeds of run-folder agents (default: every seed)",
+    )
+
+
+def parse_run_seeds(text: str) -> list[int]:
+    """``--run-seeds``: comma-separated non-negative integers."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items or not all(item.isdigit() for item in items):
+        raise argparse.ArgumentTypeError(f"takes comma-separated seeds such as 0,1,2: {text!r}")
+    return [int(item) for item in items]
+
+
+def agent_choices(args: argparse.Namespace) -> list[AgentChoice]:
+    """The agents chosen by the options (each checked against what it needs).
+
+    Raises:
+        ValueError: an unregistered name, a source that does not fit, ``--agent`` with
+            ``--koopman-model``, or ``--rl-root`` in the old ``ALGO=DIR`` form.
+    """
+    if args.rl_root is not None and "=" in str(args.rl_root):
+        algo, _, folder = str(args.rl_root).partition("=")
+        raise ValueError(
+            f"--rl-root takes a folder of <name>/<task>/seed_<n> runs; for one agent's "
+            f"runs use --agent {algo}={folder}"
+        )
+    if not args.agent:
+        return default_choices(args.koopman_model, args.rl_root, adaptive=not args.no_adaptive)
+    if args.koopman_model:
+        raise ValueError(
+            "--koopman-model builds the default set; with --agent name each model's agent "
+            "(--agent koopman-mpc=MODEL --agent koopman-mpc-adaptive=MODEL)"
+        )
+    choices = []
+    for text in args.agent:
+        choice = AgentChoice.parse(text)
+        if choice.source is None and get_agent_spec(choice.name).needs == "run folder":
+            if args.rl_root is None:
+                raise ValueError(f"--agent {choice.name} needs its runs: NAME=DIR or --rl-root")
+            choice = AgentChoice(choice.name, Path(args.rl_root))
+        choice.check()
+        choices.append(choice)
+    return choices

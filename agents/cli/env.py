@@ -92,7 +92,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
             seed=args.seed,
             max_torque_density=args.max_torque_density,
             executor=executor,
-            progress=progress_printer("collect"),
+            progress=True,
             arms_per_worker=args.arms_per_worker,
         )
     finally:

@@ -450,9 +450,7 @@ def reproduce(
 
     config = ReproduceConfig() if config is None else config
 
-    def progress(done: int, total: int, eta_s: float) -> None:
-        log(f"  trajectories {done}/{total}, ETA {eta_s:.0f} s")
-
+    progress = log is not _quiet  # the collection's progress bar (tqdm, with its ETA)
     start = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = config.protocol

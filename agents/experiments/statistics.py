@@ -6,9 +6,10 @@ reflect training-seed variability. An agent with a single run (Koopman-MPC, zero
 random) uses its episodes as the units instead (with deterministic agents on fixed
 targets those are identical and the CI collapses to the value). IQM: the mean of the
 middle 50 % (Agarwal et al., "Deep RL at the Edge of the Statistical Precipice",
-NeurIPS 2021), with a percentile-bootstrap 95 % CI.
+NeurIPS 2021; ``scipy.stats.trim_mean`` with proportion 0.25), with a
+percentile-bootstrap 95 % CI.
 
-Pure numpy: no torch, no simulator.
+numpy and scipy: no torch, no simulator.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.stats import trim_mean
 
 from agents.evaluation import EpisodeRecord, summarise
 
@@ -56,14 +58,14 @@ ROW_FIELDS = (
 
 FloatArray = NDArray[np.float64]
 
+IQM_PROPORTION = 0.25
+"""The share cut from each end for the interquartile mean (rliable's IQM)."""
+
 
 def _trimmed_rows(samples: FloatArray) -> FloatArray:
-    """IQM of each row of ``samples`` ``(n_rows, n)``: sort, drop ``int(n / 4)`` values
-    at each end (``scipy.stats.trim_mean(x, 0.25)``), average the rest."""
-    n = samples.shape[1]
-    cut = int(0.25 * n)
-    ordered = np.sort(samples, axis=1)
-    return np.asarray(ordered[:, cut : n - cut].mean(axis=1), dtype=np.float64)
+    """IQM of each row of ``samples`` ``(n_rows, n)``: ``scipy.stats.trim_mean`` with a
+    proportion of 0.25 (``int(n / 4)`` values dropped at each end)."""
+    return np.asarray(trim_mean(samples, IQM_PROPORTION, axis=1), dtype=np.float64)
 
 
 def interquartile_mean(values: ArrayLike) -> float:

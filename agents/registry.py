@@ -244,7 +244,7 @@ def find_runs(
     """
     spec = get_agent_spec(name)
     if spec.needs != "run folder":
-        raise ValueError(f"agent {name!r} needs a {spec.needs}, not run folders")
+        raise ValueError(f"agent {name!r} is not a run-folder agent (it needs {spec.needs})")
     base = runs_root(source, name)
     if (base / spec.run_file).is_file():  # one run folder
         found = [base]

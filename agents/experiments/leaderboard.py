@@ -54,7 +54,7 @@ from agents.experiments.statistics import (
 from agents.koopman.lifts import lift_of
 from agents.registry import AgentChoice, find_runs, get_agent_spec, make_agent
 from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
-from agents.rl.run import read_run, run_configuration
+from agents.rl.run import RUN_FILE, read_run, run_configuration
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.executors import InlineExecutor, run_jobs
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
@@ -127,6 +127,9 @@ def _evaluate_task(
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)
+    from soft_shape_envs.plugins import load_plugins
+
+    load_plugins()  # a fresh worker (Ray) registers the installed plugins' agents too
 
     if task == HELDOUT_TASK:
         from soft_shape_envs.targets import N_HELDOUT_TARGETS
@@ -413,7 +416,10 @@ def run_leaderboard(
         raise ValueError("seeds must name at least one evaluation episode")
     plan = plan_board(agents, tasks, run_seeds)
     rl_dirs = _run_folders(plan)
-    check_rl_runs(rl_dirs)
+    check_rl_runs(  # the run folders of `softarm train`: its run.json records the run
+        {a: {t: [d for d in ds if (d / RUN_FILE).is_file()] for t, ds in by_task.items()}
+         for a, by_task in rl_dirs.items()}
+    )  # fmt: skip
     start = time.perf_counter()
     jobs = [(task, plan[task], seeds, env_kwargs, random_seed) for task in tasks]
     per_task = run_jobs(

@@ -282,6 +282,9 @@ def _job(
     import soft_shape_envs  # noqa: F401  (registers the env)
     from agents.evaluation import evaluate, summarise
     from soft_shape_envs import ENV_ID
+    from soft_shape_envs.plugins import load_plugins
+
+    load_plugins()  # a fresh worker (Ray) registers the installed plugins' agents too
 
     root = Path(out_dir)
     predictor = None

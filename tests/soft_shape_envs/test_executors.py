@@ -1,9 +1,11 @@
-"""Grids on Ray give the files of the process pool; a missing Ray names its extra."""
+"""Grids on Ray give the files of the process pool; a missing Ray names its extra; the
+one job runner keeps job order, resumes from finished files and reports progress."""
 
 from __future__ import annotations
 
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,3 +50,62 @@ def test_a_missing_ray_is_a_clear_error_naming_the_extra(monkeypatch):
         make_executor("dask")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="ray_address needs executor 'ray'"):
         make_executor("process", ray_address="auto")
+
+
+# -- the job runner ------------------------------------------------------------------------
+
+
+def _square_to_file(folder: str, value: int) -> int:
+    """A grid job: writes its result to its own file and returns it."""
+    path = Path(folder) / f"{value}.txt"
+    path.write_text(str(value * value))
+    return value * value
+
+
+def _fail_on(value: int, bad: int) -> int:
+    if value == bad:
+        raise RuntimeError(f"job {value} failed")
+    return value
+
+
+def _finished(job: tuple) -> bool:
+    folder, value = job
+    return (Path(folder) / f"{value}.txt").is_file()
+
+
+@pytest.mark.parametrize("kind", ["inline", "process", "default"])
+def test_run_jobs_returns_results_in_job_order_and_resumes_from_files(
+    tmp_path: Path, kind: str
+) -> None:
+    from soft_shape_envs.executors import InlineExecutor, run_jobs
+
+    jobs = [(str(tmp_path), v) for v in (3, 1, 2, 5)]
+    executor = {"inline": InlineExecutor(), "process": ProcessPoolExecutor(2)}.get(kind)
+    calls: list[tuple[int, int, float]] = []
+    (tmp_path / "1.txt").write_text("1")  # a job finished before (an interrupted grid)
+    results = run_jobs(
+        _square_to_file,
+        jobs,
+        executor,
+        finished=_finished,
+        progress=lambda done, total, eta_s: calls.append((done, total, eta_s)),
+    )
+    assert results == [9, None, 4, 25]
+    assert [(done, total) for done, total, _ in calls] == [(2, 4), (3, 4), (4, 4)]
+    assert calls[-1][2] == 0.0 and all(eta >= 0.0 for _, _, eta in calls)
+    # everything finished: nothing runs again
+    assert run_jobs(_square_to_file, jobs, executor, finished=_finished) == [None] * 4
+    if executor is not None:
+        executor.shutdown()
+
+
+def test_run_jobs_raises_the_first_failure_and_draws_a_tqdm_bar(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from soft_shape_envs.executors import InlineExecutor, run_jobs
+
+    with pytest.raises(RuntimeError, match="job 2 failed"):
+        run_jobs(_fail_on, [(1, 2), (2, 2), (3, 2)], InlineExecutor())
+    run_jobs(_square_to_file, [(str(tmp_path), 4)], InlineExecutor(), progress=True, label="grid")
+    err = capsys.readouterr().err
+    assert "grid: 100%" in err and "1/1" in err  # tqdm's line: label, share, count, ETA

@@ -186,6 +186,13 @@ class AgentChoice:
         return spec
 
 
+def koopman_choices(models: Sequence[Path | str], adaptive: bool = True) -> list[AgentChoice]:
+    """Each model file's Koopman-MPC and (``adaptive``) its adaptive variant; each is
+    ranked as its lift's agent (:meth:`AgentChoice.resolved`)."""
+    names = ("koopman-mpc", "koopman-mpc-adaptive") if adaptive else ("koopman-mpc",)
+    return [AgentChoice(name, Path(model)) for model in models for name in names]
+
+
 def default_choices(
     models: Sequence[Path | str] = (),
     rl_root: Path | str | None = None,
@@ -195,11 +202,7 @@ def default_choices(
     adaptive variant), every registered run-folder agent with its runs under
     ``rl_root`` (``<rl_root>/<name>/<task>/seed_<n>/``), and every registered agent
     that needs nothing, in registry order within each group."""
-    choices: list[AgentChoice] = []
-    for model in models:
-        choices.append(AgentChoice("koopman-mpc", Path(model)))
-        if adaptive:
-            choices.append(AgentChoice("koopman-mpc-adaptive", Path(model)))
+    choices = koopman_choices(models, adaptive)
     if rl_root is not None:
         choices += [
             AgentChoice(spec.name, Path(rl_root))

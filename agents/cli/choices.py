@@ -1,15 +1,17 @@
 """The options that choose agents, shared by ``softarm leaderboard`` and ``softarm
-robustness``: ``--agent NAME[=SOURCE]`` (repeatable), or the default set built from
-``--koopman-model``, ``--rl-root`` and the registry; ``--run-seeds`` for the training
-seeds of run-folder agents (``<rl-root>/<name>/<task>/seed_<n>/``, found by
-:func:`agents.registry.find_runs` for both commands)."""
+robustness``: ``--agent NAME[=SOURCE]`` (repeatable; without it the default set of
+:func:`agents.registry.default_choices`: the RL runs under ``--rl-root`` and the
+baselines that need nothing), ``--koopman-model`` (each file's Koopman-MPC, either way),
+and ``--run-seeds`` for the training seeds of run-folder agents
+(``<rl-root>/<name>/<task>/seed_<n>/``, found by :func:`agents.registry.find_runs` for
+both commands)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from agents.registry import AGENTS, AgentChoice, default_choices, get_agent_spec
+from agents.registry import AGENTS, AgentChoice, default_choices, get_agent_spec, koopman_choices
 
 
 def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> None:
@@ -29,11 +31,11 @@ def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> N
         "--koopman-model",
         nargs="+",
         default=[],
-        help="default set: fitted Koopman model(s) (.npz), each with its lift's fixed and "
-        "adaptive Koopman-MPC",
+        help="fitted Koopman model(s) (.npz), each ranked with its lift's fixed and adaptive "
+        "Koopman-MPC (with or without --agent)",
     )
     parser.add_argument(
-        "--no-adaptive", action="store_true", help="default set: no adaptive Koopman-MPC"
+        "--no-adaptive", action="store_true", help="--koopman-model: no adaptive Koopman-MPC"
     )
     parser.add_argument(
         "--rl-root",
@@ -59,9 +61,12 @@ def parse_run_seeds(text: str) -> list[int]:
 def agent_choices(args: argparse.Namespace) -> list[AgentChoice]:
     """The agents chosen by the options (each checked against what it needs).
 
+    ``--koopman-model`` files add their Koopman-MPC (fixed and adaptive) to the chosen
+    agents as to the default set.
+
     Raises:
-        ValueError: an unregistered name, a source that does not fit, ``--agent`` with
-            ``--koopman-model``, or ``--rl-root`` in the old ``ALGO=DIR`` form.
+        ValueError: an unregistered name, a source that does not fit, or ``--rl-root``
+            in the old ``ALGO=DIR`` form.
     """
     if args.rl_root is not None and "=" in str(args.rl_root):
         algo, _, folder = str(args.rl_root).partition("=")
@@ -71,11 +76,6 @@ def agent_choices(args: argparse.Namespace) -> list[AgentChoice]:
         )
     if not args.agent:
         return default_choices(args.koopman_model, args.rl_root, adaptive=not args.no_adaptive)
-    if args.koopman_model:
-        raise ValueError(
-            "--koopman-model builds the default set; with --agent name each model's agent "
-            "(--agent koopman-mpc=MODEL --agent koopman-mpc-adaptive=MODEL)"
-        )
     choices = []
     for text in args.agent:
         choice = AgentChoice.parse(text)
@@ -85,4 +85,4 @@ def agent_choices(args: argparse.Namespace) -> list[AgentChoice]:
             choice = AgentChoice(choice.name, Path(args.rl_root))
         choice.check()
         choices.append(choice)
-    return choices
+    return [*koopman_choices(args.koopman_model, adaptive=not args.no_adaptive), *choices]

@@ -57,6 +57,7 @@ from agents.rl.hyperparams import hyperparams_path as shipped_hyperparams_path
 from agents.rl.run import REPLAY_BUFFER_FILE, read_run
 from soft_shape_envs import MAX_EPISODE_STEPS
 from soft_shape_envs.provenance import atomic_write_text, git_commit, json_ready, write_json
+from soft_shape_envs.tables import markdown_table
 
 STUDY_FILE = "study.db"
 TUNING_FILE = "tuning.json"
@@ -637,9 +638,8 @@ def _table(
         f"{identity['searched_around']}; - marks a value left to that file. Every trial "
         f"trains with seed {identity['seed']}: the best is chosen on one training seed.",
         "",
-        "| trial | state | score (cm) | env steps | wall-clock (s) | " + " | ".join(keys) + " |",
-        "|---|---|---:|---:|---:|" + "---|" * len(keys),
     ]
+    rows = []
     for t in trials:
         mark = " (shipped)" if t["baseline"] else ""
         mark += " **best**" if best is not None and t["number"] == best["number"] else ""
@@ -651,11 +651,10 @@ def _table(
         )
         wall = f"{t['wall_clock_s']:.0f}" if t["wall_clock_s"] is not None else "-"
         values = [_format_param(t["params"].get(key)) for key in keys]
-        lines.append(
-            f"| {t['number']}{mark} | {t['state']} | {score_text} | {t['env_steps']} | "
-            f"{wall} | " + " | ".join(values) + " |"
-        )
-    return "\n".join(lines) + "\n"
+        rows.append([f"{t['number']}{mark}", t["state"], score_text, t["env_steps"], wall, *values])
+    headers = ["trial", "state", "score (cm)", "env steps", "wall-clock (s)", *keys]
+    align = ["left", "left", "right", "right", "right"] + ["left"] * len(keys)
+    return "\n".join([*lines, markdown_table(headers, rows, align)]) + "\n"
 
 
 def _format_param(value: Any) -> str:

@@ -53,3 +53,18 @@ def test_the_committed_table_ii_regenerates_from_its_timings() -> None:
 
     table = format_koopman_table(_load(RESULTS / "bench_koopman.json"))
     assert table + "\n" == _load(RESULTS / "reproduce.json")["bench"]
+
+
+@pytest.mark.parametrize("study", ["ppo_C", "sac_C"])
+def test_the_committed_tuning_tables_regenerate_from_their_json(study: str) -> None:
+    pytest.importorskip("optuna")
+    from agents.experiments.tuning import _table
+
+    document = _load(RESULTS / "tuning" / study / "tuning.json")
+    table = _table(document["trials"], document["best_trial"], document)
+    expected = (RESULTS / "tuning" / study / "tuning.md").read_text()
+    # ppo_C's prose predates a sentence added since; its table lines are the same
+    assert [line for line in table.splitlines() if line.startswith("|")] == [
+        line for line in expected.splitlines() if line.startswith("|")
+    ]
+    assert table.count("\n|") == len(document["trials"]) + 2  # header, rule, a line each

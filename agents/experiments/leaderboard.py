@@ -1,9 +1,15 @@
-"""The leaderboard: Koopman-MPC against the SB3 baselines (PPO, SAC, TD3), zero and
-random actions.
+"""The leaderboard: any registered agents on the tasks; by default Koopman-MPC against
+the SB3 baselines (PPO, SAC, TD3), zero and random actions.
 
-This module evaluates (it builds the agents through :mod:`agents.registry`, so RL
-rows load torch); the statistics are :mod:`agents.experiments.statistics` and the
-tables and figures :mod:`agents.experiments.report`, neither of which needs torch.
+The agents are :class:`agents.registry.AgentChoice` s (``--agent NAME[=SOURCE]``, or
+:func:`agents.registry.default_choices`); :func:`plan_board` turns them into one entry
+per agent and run on each task (a run-folder agent's runs by
+:func:`agents.registry.find_runs`, the robustness grid's convention too), one job per
+task runs on :func:`soft_shape_envs.executors.run_jobs`, and a row aggregates an
+agent's runs on a task. This module evaluates (it builds the agents through
+:mod:`agents.registry`, so RL rows load torch); the statistics are
+:mod:`agents.experiments.statistics` and the tables and figures
+:mod:`agents.experiments.report`, neither of which needs torch.
 Every agent runs through the one evaluator (:func:`agents.evaluation.evaluate`) on
 the same env (``SoftArmShape-v0`` with the same kwargs) and the same reset seeds.
 Per (task, agent) the leaderboard reports:
@@ -545,6 +551,8 @@ __all__ = [
     "LEADERBOARD_FORMAT",
     "ROW_FIELDS",
     "koopman_agent_name",
+    "plan_board",
+    "write_leaderboard",
     "run_leaderboard",
     "train_missing_runs",
 ]

@@ -161,3 +161,30 @@ def test_an_rl_agent_is_evaluated_with_its_run_of_each_task(tmp_path: Path) -> N
     assert "These runs trained with 2 different configurations." in markdown
     with pytest.raises(ValueError, match="a ppo run, listed as sac"):
         run_robustness(tmp_path / "g2", [AgentEntry("sac", str(root), seed=3)], grid, n_heldout=1)
+
+
+def test_the_robustness_command_takes_the_leaderboards_agent_options(
+    tmp_path: Path, arm_model: KoopmanModel, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--koopman-model`` (fixed and adaptive, named by the lift) and the baselines by
+    default; the old ``--rl-root ALGO=DIR`` form is refused with the new spelling."""
+    from agents.cli import main
+
+    model = tmp_path / "koopman.npz"
+    arm_model.save(model)
+    argv = ["robustness", "--out", str(tmp_path / "grid"), "--koopman-model", str(model)]
+    argv += ["--heldout", "1", "--perturbations", "nominal", "--n-elements", "5"]
+    argv += ["--max-steps", "10"]
+    assert main(argv) == 0
+    document = json.loads((tmp_path / "grid" / "robustness.json").read_text())
+    agents = [(a["name"], a["run"]) for a in document["config"]["agents"]]
+    assert agents == [
+        ("koopman-mpc", "koopman.npz"),
+        ("koopman-mpc-adaptive", "koopman.npz"),
+        ("zero", "-"),
+        ("random", "-"),
+    ]
+    assert len(document["rows"]) == 4 * 5  # 4 agents x (tip, C, S, U, 1 held-out) x nominal
+    capsys.readouterr()
+    assert main([*argv, "--rl-root", f"ppo={tmp_path}"]) == 2
+    assert f"use --agent ppo={tmp_path}" in capsys.readouterr().err

@@ -41,7 +41,8 @@ def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> N
         "--rl-root",
         default=rl_root,
         help="holds <name>/<task>/seed_<n>/ run folders; the default set ranks every "
-        f"registered run-folder agent found there (default {rl_root})",
+        "registered run-folder agent found there "
+        + (f"(default {rl_root})" if rl_root else "(default: none, no RL runs)"),
     )
     parser.add_argument(
         "--run-seeds",

@@ -16,6 +16,7 @@ from typing import Any
 
 from agents.cli.choices import add_agent_options
 from agents.cli.env import add_executor_options
+from agents.registry import AgentChoice
 from agents.rl.run import VECTOR_MODES
 from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, TASK_NAMES
 
@@ -146,7 +147,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 def _rank(
     args: argparse.Namespace,
     tasks: list[str],
-    choices: list[Any],
+    choices: list[AgentChoice],
     env_kwargs: dict[str, Any],
     executor: Executor,
 ) -> int:

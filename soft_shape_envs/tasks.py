@@ -345,6 +345,12 @@ def benchmark_task_names() -> tuple[str, ...]:
     return tuple(name for name, task in TASKS.items() if task.benchmark)
 
 
+def leaderboard_task_names() -> tuple[str, ...]:
+    """The leaderboard's default tasks: :func:`benchmark_task_names` and
+    :data:`HELDOUT_TASK`."""
+    return (*benchmark_task_names(), HELDOUT_TASK)
+
+
 def task_env_id(name: str) -> str:
     """The Gymnasium id of task ``name``: ``SoftArmShape`` + ``name`` capitalised + ``-v0``.
 

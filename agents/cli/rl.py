@@ -20,7 +20,7 @@ from agents.cli.choices import add_agent_options
 from agents.cli.env import add_executor_options
 from agents.registry import AgentChoice
 from agents.rl.run import VECTOR_MODES
-from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, TASK_NAMES
+from soft_shape_envs.tasks import HELDOUT_TASK, leaderboard_task_names, task_names
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -130,7 +130,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def parse_tasks(text: str) -> list[str]:
     """A comma-separated subset of the task table's names and ``heldout``."""
-    names = (*TASK_NAMES, HELDOUT_TASK)
+    names = (*task_names(), HELDOUT_TASK)
     tasks = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in tasks if t not in names]
     if bad or not tasks:
@@ -252,7 +252,7 @@ def _add_train_commands(sub: Any, algorithms: Sequence[str]) -> None:
             train.add_argument("--algo", choices=list(algorithms), default="ppo")
         else:
             train.set_defaults(algo="ppo")
-        train.add_argument("--target", choices=list(TASK_NAMES), default="tip")
+        train.add_argument("--target", choices=list(task_names()), default="tip")
         train.add_argument(
             "--timesteps", type=int, help="env steps (default: the file's n_timesteps)"
         )
@@ -279,7 +279,7 @@ def register(sub: Any) -> None:
         "tune", help="a small Optuna search over one algorithm's hyperparameters on one task"
     )
     tuner.add_argument("--algo", choices=list(ALGORITHMS), default="ppo")
-    tuner.add_argument("--target", choices=list(TASK_NAMES), default="C")
+    tuner.add_argument("--target", choices=list(task_names()), default="C")
     tuner.add_argument("--trials", type=int, default=8, help="finished trials in all")
     tuner.add_argument("--timesteps", type=int, required=True, help="env steps per trial")
     tuner.add_argument("--seed", type=int, default=0, help="training and sampler seed")
@@ -294,7 +294,7 @@ def register(sub: Any) -> None:
     add_agent_options(board, rl_root="runs")
     board.add_argument(
         "--tasks",
-        default=",".join(LEADERBOARD_TASKS),
+        default=",".join(leaderboard_task_names()),
         help="comma-separated; heldout: the 20 held-out targets of the goal task",
     )
     board.add_argument("--episodes", type=int, default=1, help="evaluation episodes per agent")

@@ -60,11 +60,11 @@ from agents.experiments.statistics import (
 from agents.koopman.lifts import lift_of
 from agents.registry import AgentChoice, find_runs, get_agent_spec, make_agent
 from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
-from agents.rl.run import RUN_FILE, read_run, run_configuration
+from agents.rl.run import RUN_FILE, read_run, run_algo, run_configuration
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.executors import InlineExecutor, run_jobs
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
-from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, training_task
+from soft_shape_envs.tasks import HELDOUT_TASK, leaderboard_task_names, training_task
 
 LEADERBOARD_FORMAT = "softarm-leaderboard"
 LEADERBOARD_FORMAT_VERSION = 1
@@ -211,7 +211,7 @@ def _evaluate_rl_run(
     expected = training_task(task)
     if trained_on is not None and trained_on != expected:
         raise ValueError(f"{directory}: {algo} run trained on task {trained_on!r}, not {task!r}")
-    trained_algo = config.get("algo", "ppo")
+    trained_algo = run_algo(info)
     if trained_algo != algo:
         raise ValueError(f"{directory}: a {trained_algo} run, listed as {algo}")
     trained_kwargs = config.get("env_kwargs") or {}
@@ -381,7 +381,7 @@ def _check_planned_configuration(
 def run_leaderboard(
     out_dir: Path | str,
     agents: Sequence[AgentChoice],
-    tasks: Sequence[str] = LEADERBOARD_TASKS,
+    tasks: Sequence[str] | None = None,
     seeds: Sequence[int] = (0,),
     env_kwargs: Mapping[str, Any] | None = None,
     random_seed: int = 0,
@@ -401,9 +401,10 @@ def run_leaderboard(
             lift's agent (``koopman-mpc-strain`` for a strain-lift model), a run-folder
             agent one run per finished ``seed_<n>`` of each task
             (:func:`agents.registry.find_runs`; a task without runs has no row of it).
-        tasks: the tasks, ``"tip"``, ``"C"``, ``"S"``, ``"U"``, :data:`HELDOUT_TASK` (the
-            20 held-out targets, one episode each; its RL runs are the ``"random"``
-            ones) or ``"random"``.
+        tasks: registered task names or :data:`HELDOUT_TASK` (the 20 held-out targets,
+            one episode each; its RL runs are the ``"random"`` ones); default
+            :func:`~soft_shape_envs.tasks.leaderboard_task_names` (the registered
+            benchmark tasks and the held-out targets).
         seeds: reset seeds of the evaluation episodes (the same for every agent).
         env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
         random_seed: seed of the random-action baseline.
@@ -418,6 +419,7 @@ def run_leaderboard(
         The ``leaderboard.json`` document.
     """
     env_kwargs = dict(env_kwargs or {})
+    tasks = leaderboard_task_names() if tasks is None else tuple(tasks)
     if not seeds:
         raise ValueError("seeds must name at least one evaluation episode")
     plan = plan_board(agents, tasks, run_seeds)

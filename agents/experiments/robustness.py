@@ -119,13 +119,13 @@ class AgentEntry:
         """
         if self.needs != "run folder":
             return True
-        from agents.rl.run import RUN_FILE, read_run
+        from agents.rl.run import RUN_FILE, read_run, run_algo
 
         source = self.source_for(task)
         if source is None:
             return False
         if (Path(source) / RUN_FILE).is_file():
-            trained = (read_run(Path(source)).get("config") or {}).get("algo", "ppo")
+            trained = run_algo(read_run(Path(source)))
             if trained != self.name:
                 raise ValueError(f"{source}: a {trained} run, listed as {self.name}")
         return True
@@ -162,11 +162,11 @@ def grid_tasks(n_heldout: int | None = None) -> dict[str, Any]:
     letters and the held-out targets as their (5, 3) points on the nominal arm."""
     from soft_shape_envs.config import RodConfig
     from soft_shape_envs.targets import heldout_target_ids, letter_target, pool_target
-    from soft_shape_envs.tasks import BENCHMARK_TASKS, LETTERS
+    from soft_shape_envs.tasks import LETTERS, benchmark_task_names
 
     nominal = RodConfig()
     tasks: dict[str, Any] = {}
-    for name in BENCHMARK_TASKS:
+    for name in benchmark_task_names():
         tasks[name] = letter_target(name, nominal, 1000.0).points_m if name in LETTERS else name
     ids = heldout_target_ids()
     for target_id in ids[:n_heldout] if n_heldout is not None else ids:

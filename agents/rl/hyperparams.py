@@ -43,7 +43,7 @@ import yaml
 from agents.rl.zoo import Name, parse_expression
 from soft_shape_envs import MAX_EPISODE_STEPS
 from soft_shape_envs.provenance import json_ready
-from soft_shape_envs.tasks import GOAL_TASK, TASK_NAMES, task_env_id
+from soft_shape_envs.tasks import GOAL_TASK, TASK_NAMES, task_env_id, task_names
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -211,8 +211,8 @@ def resolve_entry(
             unknown key or a badly typed value (the message names it and its source).
     """
     _check_algo(algo)
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    if task not in task_names():
+        raise ValueError(f"task must be one of {task_names()}, got {task!r}")
     path = Path(path) if path is not None else hyperparams_path(algo)
     merged: dict[str, Any] = {}
     settings: dict[str, Any] = {"env_kwargs": {}}

@@ -37,7 +37,6 @@ from agents.rl.envs import (
 from agents.rl.hyperparams import (
     OFF_POLICY,
     POLICY,
-    TASKS,
     ResolvedHyperparams,
     algo_kwargs,
     check_her_start,
@@ -68,7 +67,7 @@ from soft_shape_envs.provenance import (
     package_versions,
     write_json,
 )
-from soft_shape_envs.tasks import GOAL_TASK
+from soft_shape_envs.tasks import GOAL_TASK, task_names
 
 
 def check_training_arguments(
@@ -84,8 +83,8 @@ def check_training_arguments(
     tuner checks its trials' arguments with it before it opens a study)."""
     if algo not in ALGORITHM_CLASSES:
         raise ValueError(f"algo must be one of {tuple(ALGORITHM_CLASSES)}, got {algo!r}")
-    if target not in TASKS:
-        raise ValueError(f"target must be one of {TASKS}, got {target!r}")
+    if target not in task_names():
+        raise ValueError(f"target must be one of {task_names()}, got {target!r}")
     if vector not in VECTOR_MODES:
         raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")
     for name, value in (("timesteps", timesteps), ("n_envs", n_envs)):

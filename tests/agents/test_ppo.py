@@ -223,7 +223,9 @@ def test_resume_refuses_a_call_that_does_not_match_the_run(run_dir: Path, tmp_pa
 
 
 def test_shipped_hyperparams_are_the_measured_defaults() -> None:
-    for task in ("tip", "C", "S", "U", "random"):
+    from soft_shape_envs.tasks import TASK_NAMES  # the built-in tasks the file ships
+
+    for task in TASK_NAMES:
         params = load_hyperparams(task)
         assert params["policy_kwargs"]["net_arch"] == {"pi": [256, 256], "vf": [256, 256]}
         assert params["policy_kwargs"]["log_std_init"] == -1.0

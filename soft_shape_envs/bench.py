@@ -1,6 +1,7 @@
 """``softarm bench env``: env throughput with each physics backend against a bare
 PyElastica loop of the same rod; ``softarm bench vector``: the native vector env (both
-backends) against gymnasium's Sync/AsyncVectorEnv.
+backends) against gymnasium's Sync/AsyncVectorEnv; ``softarm bench vector --threads``:
+the native vector env and its physics on each thread count.
 
 Both are measured in the same process, interleaved, repeated; the table gives medians
 and the spread (min-max) over repeats. Not a test: the machine is shared and noisy,
@@ -234,6 +235,127 @@ def format_vector_table(rows: list[dict[str, float | None]]) -> str:
             f"{rate(row, 'reference')} | {rate(row, 'sync')} | {rate(row, 'async')} | "
             f"{ratio(row['fused_over_reference'])} | {ratio(row['native_over_sync'])} | "
             f"{ratio(row['native_over_async'])} |"
+        )
+    return "\n".join(lines)
+
+
+# -- softarm bench vector --threads -------------------------------------------------------
+
+
+def bench_threads(
+    threads: tuple[int, ...] = (1, 2),
+    num_envs: tuple[int, ...] = (16, 64),
+    element_counts: tuple[int, ...] = (20, 50),
+    repeats: int = 5,
+    env_steps: int = 256,
+) -> list[dict[str, float]]:
+    """The native vector env (fused physics) on each thread count, and its physics alone.
+
+    For each (elements, K), one native vector env per thread count (``gym.make_vec``
+    with ``physics_threads``) and one :class:`~soft_shape_envs.physics.ArmSimulator` per
+    thread count; each repeat times them all in turn (interleaved, so machine load hits
+    them alike): ``max(2, env_steps // K)`` vector steps of the env, and as many control
+    steps of the simulator alone (its ``advance``, no observations or rewards).
+
+    Returns:
+        One row per (elements, K, threads): median env steps/s and spread (min-max over
+        repeats), median physics cost per rod and substep [us] and its spread, and the
+        median per-repeat speed-up over the first thread count of ``threads`` (usually 1)
+        of the env and of the physics, and the physics' parallel efficiency (speed-up
+        over one thread / threads).
+    """
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env id)
+    from soft_shape_envs.physics import ArmSimulator
+
+    if not threads:
+        raise ValueError("threads must name at least one thread count")
+    rows: list[dict[str, float]] = []
+    for n_elements in element_counts:
+        config = RodConfig(n_elements=n_elements)
+        substeps = config.substeps_per_control
+        for k in num_envs:
+            envs = {
+                t: gym.make_vec(
+                    "SoftArmShape-v0",
+                    k,
+                    vectorization_mode="vector_entry_point",
+                    n_elements=n_elements,
+                    physics_threads=t,
+                )
+                for t in threads
+            }
+            sims = {t: ArmSimulator(config, k, physics_threads=t) for t in threads}
+            actions = np.random.default_rng(0).uniform(-0.05, 0.05, (k, 10)).astype(np.float32)
+            steps = max(2, env_steps // k)
+            for t in threads:
+                envs[t].reset(seed=0)
+                envs[t].step(actions)  # warm up (and compile, the first time)
+                sims[t].element_torques[...] = 20.0 * config.element_length_m
+                sims[t].advance(substeps)
+            env_rates: dict[int, list[float]] = {t: [] for t in threads}
+            physics_us: dict[int, list[float]] = {t: [] for t in threads}
+            for _ in range(repeats):
+                for t in threads:
+                    start = time.perf_counter()
+                    for _ in range(steps):
+                        envs[t].step(actions)
+                    env_rates[t].append(steps * k / (time.perf_counter() - start))
+                    start = time.perf_counter()
+                    sims[t].advance(steps * substeps)
+                    elapsed = time.perf_counter() - start
+                    physics_us[t].append(elapsed / (steps * substeps * k) * 1e6)
+            for env in envs.values():
+                env.close()
+            rows.extend(_thread_rows(n_elements, k, threads, env_rates, physics_us))
+    return rows
+
+
+def _thread_rows(
+    n_elements: int,
+    num_envs: int,
+    threads: tuple[int, ...],
+    env_rates: dict[int, list[float]],
+    physics_us: dict[int, list[float]],
+) -> list[dict[str, float]]:
+    """:func:`bench_threads`'s rows of one (elements, K) from its per-repeat times."""
+    base = threads[0]
+    base_rates, base_us = np.array(env_rates[base]), np.array(physics_us[base])
+    rows = []
+    for t in threads:
+        rates, us = np.array(env_rates[t]), np.array(physics_us[t])
+        physics_speedup = float(np.median(base_us / us))
+        rows.append(
+            {
+                "n_elements": n_elements,
+                "num_envs": num_envs,
+                "threads": t,
+                "env_steps_per_s": float(np.median(rates)),
+                "env_spread": float(rates.max() - rates.min()),
+                "physics_us_per_rod_substep": float(np.median(us)),
+                "physics_us_spread": float(us.max() - us.min()),
+                "env_speedup": float(np.median(rates / base_rates)),
+                "physics_speedup": physics_speedup,
+                "physics_efficiency": physics_speedup * base / t,
+            }
+        )
+    return rows
+
+
+def format_threads_table(rows: list[dict[str, float]]) -> str:
+    lines = [
+        "| elements | K | threads | env steps/s (spread) | physics us per rod-substep "
+        "(spread) | env speed-up | physics speed-up | parallel efficiency |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['n_elements']:.0f} | {row['num_envs']:.0f} | {row['threads']:.0f} | "
+            f"{row['env_steps_per_s']:.0f} ({row['env_spread']:.0f}) | "
+            f"{row['physics_us_per_rod_substep']:.2f} ({row['physics_us_spread']:.2f}) | "
+            f"{row['env_speedup']:.2f}x | {row['physics_speedup']:.2f}x | "
+            f"{row['physics_efficiency'] * 100:.0f} % |"
         )
     return "\n".join(lines)
 

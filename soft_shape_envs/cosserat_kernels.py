@@ -1,20 +1,32 @@
-"""Allocation-free numba kernels of PyElastica 1.0.0's Cosserat-rod substep.
+"""Allocation-free numba kernels of PyElastica 1.0.0's Cosserat-rod substep, one rod at a time.
 
 PyElastica's kernels (``elastica.rod.cosserat_rod``, ``elastica.rod.data_structures``)
 build every intermediate quantity as a new array: about forty allocations and passes
 over the memory block per substep, which is where a fused substep of many rods spends
 its time. These kernels compute the same quantities element by element into the
-block's own arrays and a few scratch arrays allocated once.
+block's own arrays and a few small scratch arrays allocated once.
 
-Each one performs the floating-point operations of its PyElastica counterpart in the
+Each kernel works on ONE rod of a memory block: its columns ``start`` (first node,
+first element and first Voronoi point) to ``start + n`` (nodes), ``start + n - 1``
+(elements) and ``start + n - 2`` (Voronoi points). Rods of a block are independent
+within a substep, so a rod can run all the substeps of a control step on its own
+columns (its working set stays in the core's cache) and rods can run on different
+threads. Ghost columns between rods are neither read nor written: in PyElastica's block
+kernels they feed nothing into a rod's columns (they are zeroed before every difference
+and every quadrature), so leaving them alone changes no rod's bits.
+
+Each kernel performs the floating-point operations of its PyElastica counterpart in the
 same order (sums accumulated from 0.0 in the same index order, products and quotients
-associated as PyElastica writes them), so its results are bitwise equal to
-PyElastica's; ``tests/soft_shape_envs/test_cosserat_kernels.py`` holds every kernel
-against the kernel it replaces on a multi-rod block. They work on plain arrays in
-PyElastica's memory-block layout (``(3, n)`` vectors, ``(3, 3, n)`` matrices, ghost
-columns between rods) and import nothing from PyElastica.
+associated as PyElastica writes them), including what a ghost neighbour contributes at
+a rod's ends: ``0.0 - x`` after a ghost column and ``0.5 * (0.0 + x)`` in the
+trapezoid, where the block kernel meets a zeroed ghost, but ``-x`` and ``0.5 * x`` at
+the ends of the block itself (``block_start`` / ``block_end``); the two differ in the
+sign of a zero result. So every rod column is bitwise equal to PyElastica's;
+``tests/soft_shape_envs/test_cosserat_kernels.py`` holds every kernel against the kernel
+it replaces on a multi-rod block. They work on plain arrays in PyElastica's memory-block
+layout (``(3, N)`` vectors, ``(3, 3, E)`` matrices) and import nothing from PyElastica.
 
-Shapes: N block nodes, E = N - 1 block elements, V = N - 2 block Voronoi points.
+Arguments: ``start`` is the rod's first column, ``n`` its number of elements.
 """
 
 from __future__ import annotations
@@ -30,16 +42,22 @@ F64 = NDArray[np.float64]
 
 @numba.njit(cache=True)  # type: ignore[misc]
 def kinematic_half_step(
-    prefac: np.float64, position: F64, director: F64, velocity: F64, omega: F64
+    prefac: np.float64,
+    position: F64,
+    director: F64,
+    velocity: F64,
+    omega: F64,
+    start: int,
+    n: int,
 ) -> None:
     """``x += prefac v`` and ``Q <- R(prefac omega) Q`` (Rodrigues), in place.
 
     PyElastica: ``overload_operator_kinematic_numba``.
     """
     for i in range(3):
-        for k in range(position.shape[1]):
+        for k in range(start, start + n + 1):
             position[i, k] += prefac * velocity[i, k]
-    for k in range(director.shape[2]):
+    for k in range(start, start + n):
         v0 = omega[0, k]
         v1 = omega[1, k]
         v2 = omega[2, k]
@@ -86,16 +104,18 @@ def internal_forces(
     shear_matrix: F64,
     internal_stress: F64,
     forces: F64,
-    ghost_elements: NDArray[np.int32],
+    start: int,
+    n: int,
+    block_end: bool,
     scratch_elements: F64,
 ) -> None:
     """Geometry, dilatations, shear/stretch strains and stresses, and the internal
-    forces ``Delta(Q^T n / e)`` (ghost elements contribute nothing).
+    forces ``Delta(Q^T n / e)`` of one rod.
 
-    PyElastica: ``_compute_internal_forces``. ``scratch_elements``: (3, E), overwritten.
+    PyElastica: ``_compute_internal_forces``. ``scratch_elements``: (3, >= n),
+    overwritten.
     """
-    n_elements = lengths.shape[0]
-    for k in range(n_elements):
+    for k in range(start, start + n):
         d0 = 0.0 + (position[0, k + 1] - position[0, k])
         d1 = 0.0 + (position[1, k + 1] - position[1, k])
         d2 = 0.0 + (position[2, k + 1] - position[2, k])
@@ -106,10 +126,10 @@ def internal_forces(
         tangents[2, k] = d2 / length
         radius[k] = np.sqrt(volume[k] / length / pi)
         dilatation[k] = length / rest_lengths[k]
-    for k in range(n_elements - 1):
+    for k in range(start, start + n - 1):
         voronoi_length = 0.5 * (lengths[k + 1] + lengths[k])
         voronoi_dilatation[k] = voronoi_length / rest_voronoi_lengths[k]
-    for k in range(n_elements):
+    for k in range(start, start + n):
         t0 = tangents[0, k]
         t1 = tangents[1, k]
         t2 = tangents[2, k]
@@ -129,8 +149,8 @@ def internal_forces(
         n2 = internal_stress[2, k]
         for i in range(3):
             lab = ((0.0 + director[0, i, k] * n0) + director[1, i, k] * n1) + director[2, i, k] * n2
-            scratch_elements[i, k] = lab / e
-    _two_point_difference(scratch_elements, ghost_elements, forces)
+            scratch_elements[i, k - start] = lab / e
+    _two_point_difference(scratch_elements, n, block_end, forces, start)
 
 
 @numba.njit(cache=True)  # type: ignore[misc]
@@ -153,20 +173,24 @@ def internal_torques(
     dilatation: F64,
     dilatation_rate: F64,
     torques: F64,
-    ghost_voronoi: NDArray[np.int32],
+    start: int,
+    n: int,
+    block_start: bool,
+    block_end: bool,
     scratch_voronoi: F64,
     scratch_elements: F64,
 ) -> None:
-    """Curvature, bending/twist couple, dilatation rate and the internal torques.
+    """Curvature, bending/twist couple, dilatation rate and the internal torques of one
+    rod.
 
     PyElastica: ``_compute_internal_torques`` (run after :func:`internal_forces`, which
     leaves the geometry, dilatations and stresses it reads). ``scratch_voronoi``:
-    (4, V), ``scratch_elements``: (3, E), both overwritten.
+    (4, >= n - 1), ``scratch_elements``: (3, >= n), both overwritten.
     """
-    n_elements = lengths.shape[0]
-    n_voronoi = n_elements - 1
+    n_voronoi = n - 1
     inv_cube = scratch_voronoi[3]
-    for k in range(n_voronoi):
+    for j in range(n_voronoi):
+        k = start + j
         # kappa = log-rotation from frame k to frame k + 1 / rest Voronoi length
         (a0, a1, a2) = _inv_rotate(director, k)
         rest_length = rest_voronoi_lengths[k]
@@ -184,14 +208,15 @@ def internal_torques(
                 (0.0 + bend_matrix[i, 0, k] * b0) + bend_matrix[i, 1, k] * b1
             ) + bend_matrix[i, 2, k] * b2
         cube = voronoi_dilatation[k] ** 3
-        inv_cube[k] = 1.0 / cube
+        inv_cube[j] = 1.0 / cube
     # Delta(tau / e_voronoi^3) into scratch_elements
     for i in range(3):
-        for k in range(n_voronoi):
-            scratch_voronoi[i, k] = internal_couple[i, k] * inv_cube[k]
-    _two_point_difference(scratch_voronoi[:3], ghost_voronoi, scratch_elements)
+        for j in range(n_voronoi):
+            scratch_voronoi[i, j] = internal_couple[i, start + j] * inv_cube[j]
+    _two_point_difference(scratch_voronoi, n_voronoi, block_end, scratch_elements, 0)
     # A[(kappa x tau) D / e_voronoi^3]: the trapezoid, added below from scratch_voronoi
-    for k in range(n_voronoi):
+    for j in range(n_voronoi):
+        k = start + j
         c0, c1, c2 = _cross(
             kappa[0, k],
             kappa[1, k],
@@ -201,13 +226,11 @@ def internal_torques(
             internal_couple[2, k],
         )
         rest_length = rest_voronoi_lengths[k]
-        scratch_voronoi[0, k] = c0 * rest_length * inv_cube[k]
-        scratch_voronoi[1, k] = c1 * rest_length * inv_cube[k]
-        scratch_voronoi[2, k] = c2 * rest_length * inv_cube[k]
-    for i in range(3):
-        for k in ghost_voronoi:
-            scratch_voronoi[i, k] = 0.0
-    for k in range(n_elements):
+        scratch_voronoi[0, j] = c0 * rest_length * inv_cube[j]
+        scratch_voronoi[1, j] = c1 * rest_length * inv_cube[j]
+        scratch_voronoi[2, j] = c2 * rest_length * inv_cube[j]
+    for j in range(n):
+        k = start + j
         rate = (
             (
                 (
@@ -237,32 +260,44 @@ def internal_torques(
         w0 = omega[0, k]
         w1 = omega[1, k]
         w2 = omega[2, k]
-        j = mass_second_moment_of_inertia
-        jw0 = (((0.0 + j[0, 0, k] * w0) + j[0, 1, k] * w1) + j[0, 2, k] * w2) / e
-        jw1 = (((0.0 + j[1, 0, k] * w0) + j[1, 1, k] * w1) + j[1, 2, k] * w2) / e
-        jw2 = (((0.0 + j[2, 0, k] * w0) + j[2, 1, k] * w1) + j[2, 2, k] * w2) / e
+        m = mass_second_moment_of_inertia
+        jw0 = (((0.0 + m[0, 0, k] * w0) + m[0, 1, k] * w1) + m[0, 2, k] * w2) / e
+        jw1 = (((0.0 + m[1, 0, k] * w0) + m[1, 1, k] * w1) + m[1, 2, k] * w2) / e
+        jw2 = (((0.0 + m[2, 0, k] * w0) + m[2, 1, k] * w1) + m[2, 2, k] * w2) / e
         l0, l1, l2 = _cross(jw0, jw1, jw2, w0, w1, w2)
-        # the trapezoid of the 3D couple at element k: ends take half of one value
-        if k == 0:
-            quad0 = 0.5 * scratch_voronoi[0, 0]
-            quad1 = 0.5 * scratch_voronoi[1, 0]
-            quad2 = 0.5 * scratch_voronoi[2, 0]
-        elif k == n_voronoi:
-            quad0 = 0.5 * scratch_voronoi[0, k - 1]
-            quad1 = 0.5 * scratch_voronoi[1, k - 1]
-            quad2 = 0.5 * scratch_voronoi[2, k - 1]
+        # the trapezoid of the 3D couple at element k: PyElastica's block quadrature
+        # takes half of one value at the block's ends and meets a zeroed ghost Voronoi
+        # point at the other rod ends
+        if j == 0:
+            if block_start:
+                quad0 = 0.5 * scratch_voronoi[0, 0]
+                quad1 = 0.5 * scratch_voronoi[1, 0]
+                quad2 = 0.5 * scratch_voronoi[2, 0]
+            else:
+                quad0 = 0.5 * (scratch_voronoi[0, 0] + 0.0)
+                quad1 = 0.5 * (scratch_voronoi[1, 0] + 0.0)
+                quad2 = 0.5 * (scratch_voronoi[2, 0] + 0.0)
+        elif j == n_voronoi:
+            if block_end:
+                quad0 = 0.5 * scratch_voronoi[0, j - 1]
+                quad1 = 0.5 * scratch_voronoi[1, j - 1]
+                quad2 = 0.5 * scratch_voronoi[2, j - 1]
+            else:
+                quad0 = 0.5 * (0.0 + scratch_voronoi[0, j - 1])
+                quad1 = 0.5 * (0.0 + scratch_voronoi[1, j - 1])
+                quad2 = 0.5 * (0.0 + scratch_voronoi[2, j - 1])
         else:
-            quad0 = 0.5 * (scratch_voronoi[0, k] + scratch_voronoi[0, k - 1])
-            quad1 = 0.5 * (scratch_voronoi[1, k] + scratch_voronoi[1, k - 1])
-            quad2 = 0.5 * (scratch_voronoi[2, k] + scratch_voronoi[2, k - 1])
+            quad0 = 0.5 * (scratch_voronoi[0, j] + scratch_voronoi[0, j - 1])
+            quad1 = 0.5 * (scratch_voronoi[1, j] + scratch_voronoi[1, j - 1])
+            quad2 = 0.5 * (scratch_voronoi[2, j] + scratch_voronoi[2, j - 1])
         torques[0, k] = (
-            ((scratch_elements[0, k] + quad0) + s0 * rest_length) + l0
+            ((scratch_elements[0, j] + quad0) + s0 * rest_length) + l0
         ) + jw0 * rate / e
         torques[1, k] = (
-            ((scratch_elements[1, k] + quad1) + s1 * rest_length) + l1
+            ((scratch_elements[1, j] + quad1) + s1 * rest_length) + l1
         ) + jw1 * rate / e
         torques[2, k] = (
-            ((scratch_elements[2, k] + quad2) + s2 * rest_length) + l2
+            ((scratch_elements[2, j] + quad2) + s2 * rest_length) + l2
         ) + jw2 * rate / e
 
 
@@ -277,16 +312,18 @@ def accelerations(
     torques: F64,
     external_torques: F64,
     dilatation: F64,
+    start: int,
+    n: int,
 ) -> None:
-    """``a = (f + f_ext) / m`` and ``alpha = J^-1 (tau + tau_ext) e``.
+    """``a = (f + f_ext) / m`` and ``alpha = J^-1 (tau + tau_ext) e`` of one rod.
 
     PyElastica: ``_update_accelerations``.
     """
     for i in range(3):
-        for k in range(forces.shape[1]):
+        for k in range(start, start + n + 1):
             acceleration[i, k] = (forces[i, k] + external_forces[i, k]) / mass[k]
     inv_j = inv_mass_second_moment_of_inertia
-    for k in range(torques.shape[1]):
+    for k in range(start, start + n):
         tau0 = torques[0, k] + external_torques[0, k]
         tau1 = torques[1, k] + external_torques[1, k]
         tau2 = torques[2, k] + external_torques[2, k]
@@ -318,18 +355,21 @@ def _cross(
 
 
 @numba.njit(cache=True)  # type: ignore[misc]
-def _two_point_difference(values: F64, ghosts: NDArray[np.int32], out: F64) -> None:
-    """``out = Delta(values)``: (3, n) -> (3, n + 1), ghost columns of ``values``
-    zeroed first (in place, as PyElastica's block kernel does)."""
+def _two_point_difference(values: F64, n: int, block_end: bool, out: F64, offset: int) -> None:
+    """``out[:, offset : offset + n + 1] = Delta(values[:, :n])`` of one rod.
+
+    PyElastica's block kernel differences the whole block after zeroing its ghost
+    columns: a rod's first column is ``x - 0.0`` (which is ``x``, bit for bit) and its
+    last ``0.0 - x``, except at the block's end, which is ``-x``.
+    """
     for i in range(3):
-        for k in ghosts:
-            values[i, k] = 0.0
-    n = values.shape[1]
-    for i in range(3):
-        out[i, 0] = values[i, 0]
-        out[i, n] = -values[i, n - 1]
+        out[i, offset] = values[i, 0]
+        if block_end:
+            out[i, offset + n] = -values[i, n - 1]
+        else:
+            out[i, offset + n] = 0.0 - values[i, n - 1]
         for k in range(1, n):
-            out[i, k] = values[i, k] - values[i, k - 1]
+            out[i, offset + k] = values[i, k] - values[i, k - 1]
 
 
 @numba.njit(cache=True, inline="always")  # type: ignore[misc]

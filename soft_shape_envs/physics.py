@@ -11,16 +11,21 @@ PyElastica memory block; the single env is the block of one rod. Two backends st
 - ``"pyelastica"`` (the reference): PyElastica's own ``PositionVerlet().step`` loop,
   one Python call per substep, with one clamp, one damper and one load operator acting
   on the whole block.
-- ``"fused"`` (the default): one numba function runs all the substeps of a control
-  step, in the order ``PositionVerlet().step`` does. The rod equations are
+- ``"fused"`` (the default): one numba call runs all the substeps of a control step,
+  in the order ``PositionVerlet().step`` does, rod by rod: each rod runs its substeps
+  on its own columns of the block (rods are independent within a control step, and
+  one rod's working set stays in cache), and the rods are shared among
+  ``physics_threads`` threads (numba ``prange``; one thread runs a serial build that
+  never starts numba's thread pool). The rod equations are
   :mod:`soft_shape_envs.cosserat_kernels`, allocation-free copies of PyElastica's
   kernels with the same floating-point operations in the same order (bitwise equal
   to them, tested); the clamp, damper and applied loads, numpy code in the reference,
-  are loops with the same operations too. Positions agree with the reference to
-  about 1e-15 m after 30 000 substeps; they are bitwise equal when numpy's AVX512
-  code paths are off (``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"``),
-  because numpy's vectorised ``np.power`` (used by the reference damper) differs from
-  C ``pow`` by one ulp in a few per cent of values.
+  are loops with the same operations too. So the result does not depend on the thread
+  count, bit for bit. Positions agree with the reference to about 1e-15 m after
+  30 000 substeps; they are bitwise equal when numpy's AVX512 code paths are off
+  (``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"``), because numpy's
+  vectorised ``np.power`` (used by the reference damper) differs from C ``pow`` by one
+  ulp in a few per cent of values.
 
 :class:`PlainPyElasticaArm` is the rod set up the way a PyElastica user would (one
 boundary condition, damper and forcing object per rod): the baseline of
@@ -36,8 +41,6 @@ from typing import Any
 import elastica as ea
 import numba
 import numpy as np
-from elastica.rod.cosserat_rod import _zeroed_out_external_forces_and_torques
-from elastica.rod.data_structures import overload_operator_dynamic_numba
 from elastica.version import VERSION as PYELASTICA_VERSION
 from numpy.typing import NDArray
 
@@ -56,8 +59,8 @@ GRAVITY_M_PER_S2 = 9.81
 MAX_SPEED_M_PER_S = 1.0e3
 MAX_ANGULAR_SPEED_RAD_PER_S = 1.0e4
 POSITION_BOUND_FACTOR = 2.0
-# The fused backend repeats the arithmetic of this release's kernels and calls two of
-# its private ones; another release may change either.
+# The fused backend repeats the arithmetic of this release's kernels (and relies on its
+# memory-block layout); another release may change either.
 FUSED_PYELASTICA_VERSIONS = ("1.0.0",)
 
 
@@ -249,80 +252,75 @@ def _register(group: Any, operator: Any) -> _BlockOperator:
 
 
 @numba.njit(cache=True)  # type: ignore[misc]
-def _fused_position_verlet(
+def _advance_rod(
     n_substeps: int,
     dt: np.float64,
-    # state, updated in place
-    position: NDArray[np.float64],
-    director: NDArray[np.float64],
-    velocity: NDArray[np.float64],
-    omega: NDArray[np.float64],
-    acceleration: NDArray[np.float64],
-    alpha: NDArray[np.float64],
-    rates: NDArray[np.float64],
-    rate_derivatives: NDArray[np.float64],
-    # geometry, material and scratch arrays of the block
-    volume: NDArray[np.float64],
-    lengths: NDArray[np.float64],
-    tangents: NDArray[np.float64],
-    radius: NDArray[np.float64],
-    rest_lengths: NDArray[np.float64],
-    rest_voronoi_lengths: NDArray[np.float64],
-    dilatation: NDArray[np.float64],
-    voronoi_dilatation: NDArray[np.float64],
-    sigma: NDArray[np.float64],
-    rest_sigma: NDArray[np.float64],
-    shear_matrix: NDArray[np.float64],
-    internal_stress: NDArray[np.float64],
-    internal_forces_out: NDArray[np.float64],
-    ghost_elements: NDArray[Any],
-    bend_matrix: NDArray[np.float64],
-    rest_kappa: NDArray[np.float64],
-    kappa: NDArray[np.float64],
-    mass_second_moment_of_inertia: NDArray[np.float64],
-    internal_couple: NDArray[np.float64],
-    dilatation_rate: NDArray[np.float64],
-    internal_torques_out: NDArray[np.float64],
-    ghost_voronoi: NDArray[Any],
-    mass: NDArray[np.float64],
-    inv_mass_second_moment_of_inertia: NDArray[np.float64],
-    external_forces: NDArray[np.float64],
-    external_torques: NDArray[np.float64],
-    # clamp: base node and element of each rod and their rest values
-    base_nodes: NDArray[np.int64],
-    base_elements: NDArray[np.int64],
-    base_positions: NDArray[np.float64],
-    base_directors: NDArray[np.float64],
-    # damper
+    rod: int,
+    start: int,
+    n: int,
+    block_start: bool,
+    block_end: bool,
+    arrays: tuple[NDArray[np.float64], ...],
     translational_damping: float,
-    rotational_damping: NDArray[np.float64],
     damping_by_dilatation: bool,
-    # applied loads
-    applied_torques: NDArray[np.float64],
-    applied_forces: NDArray[np.float64],
     has_applied_forces: bool,
-    # scratch: (3, n_block_elements) and (4, n_block_elements - 1)
     scratch_elements: NDArray[np.float64],
     scratch_voronoi: NDArray[np.float64],
 ) -> None:
-    """``n_substeps`` of ``PositionVerlet().step`` on one memory block, in its order.
+    """``n_substeps`` of ``PositionVerlet().step`` on one rod of the block, in its order.
 
     Each substep: kinematic half step, clamp values, internal forces and torques,
     applied loads, accelerations, dynamic step, clamp rates, damper, second kinematic
-    half step, clamp values, zeroing of the external loads. The rod kernels are
+    half step, clamp values, zeroing of the external loads, on the rod's own columns
+    (``start``, ``n`` elements). The rod kernels are
     :mod:`soft_shape_envs.cosserat_kernels` (PyElastica's arithmetic without its
-    temporaries) and PyElastica's own dynamic step and zeroing; the clamp, damper and
-    loads repeat the reference operators' arithmetic element by element.
+    temporaries); the dynamic step, zeroing, clamp, damper and loads repeat the
+    reference operators' arithmetic element by element. ``arrays`` is
+    :meth:`ArmSimulator._fused_argument_tuple`'s tuple.
     """
+    (
+        position,
+        director,
+        velocity,
+        omega,
+        acceleration,
+        alpha,
+        volume,
+        lengths,
+        tangents,
+        radius,
+        rest_lengths,
+        rest_voronoi_lengths,
+        dilatation,
+        voronoi_dilatation,
+        sigma,
+        rest_sigma,
+        shear_matrix,
+        internal_stress,
+        internal_forces_out,
+        bend_matrix,
+        rest_kappa,
+        kappa,
+        mass_second_moment_of_inertia,
+        internal_couple,
+        dilatation_rate,
+        internal_torques_out,
+        mass,
+        inv_mass_second_moment_of_inertia,
+        external_forces,
+        external_torques,
+        base_positions,
+        base_directors,
+        rotational_damping,
+        applied_torques,
+        applied_forces,
+    ) = arrays
     half = 0.5 * dt
-    n_rods = base_nodes.shape[0]
+    nodes = range(start, start + n + 1)
+    elements = range(start, start + n)
     for _ in range(n_substeps):
-        kinematic_half_step(half, position, director, velocity, omega)
-        for r in range(n_rods):
-            for i in range(3):
-                position[i, base_nodes[r]] = base_positions[i, r]
-                for j in range(3):
-                    director[i, j, base_elements[r]] = base_directors[i, j, r]
+        kinematic_half_step(half, position, director, velocity, omega, start, n)
+        _clamp_values(position, director, base_positions, base_directors, rod, start)
         internal_forces(
             position,
             volume,
@@ -339,7 +337,9 @@ def _fused_position_verlet(
             shear_matrix,
             internal_stress,
             internal_forces_out,
-            ghost_elements,
+            start,
+            n,
+            block_end,
             scratch_elements,
         )
         internal_torques(
@@ -361,16 +361,18 @@ def _fused_position_verlet(
             dilatation,
             dilatation_rate,
             internal_torques_out,
-            ghost_voronoi,
+            start,
+            n,
+            block_start,
+            block_end,
             scratch_voronoi,
             scratch_elements,
         )
-        if has_applied_forces:
-            for i in range(3):
-                for k in range(external_forces.shape[1]):
-                    external_forces[i, k] += applied_forces[i, k]
         for i in range(3):
-            for k in range(external_torques.shape[1]):
+            if has_applied_forces:
+                for k in nodes:
+                    external_forces[i, k] += applied_forces[i, k]
+            for k in elements:
                 external_torques[i, k] += applied_torques[i, k]
         accelerations(
             acceleration,
@@ -382,30 +384,142 @@ def _fused_position_verlet(
             internal_torques_out,
             external_torques,
             dilatation,
+            start,
+            n,
         )
-        overload_operator_dynamic_numba(dt, rates, rate_derivatives)
-        for r in range(n_rods):
-            for i in range(3):
-                velocity[i, base_nodes[r]] = 0.0
-                omega[i, base_elements[r]] = 0.0
+        # overload_operator_dynamic_numba: (v, omega) += dt (a, alpha)
         for i in range(3):
-            for k in range(velocity.shape[1]):
+            for k in nodes:
+                velocity[i, k] += dt * acceleration[i, k]
+            for k in elements:
+                omega[i, k] += dt * alpha[i, k]
+        for i in range(3):
+            velocity[i, start] = 0.0
+            omega[i, start] = 0.0
+        for i in range(3):
+            for k in nodes:
                 velocity[i, k] *= translational_damping
         if damping_by_dilatation:
-            for i in range(3):
-                for k in range(omega.shape[1]):
-                    omega[i, k] *= rotational_damping[i, k] ** dilatation[k]
+            _dampen_by_dilatation(omega, rotational_damping, dilatation, start, n)
         else:
             for i in range(3):
-                for k in range(omega.shape[1]):
+                for k in elements:
                     omega[i, k] *= rotational_damping[i, k]
-        kinematic_half_step(half, position, director, velocity, omega)
-        for r in range(n_rods):
-            for i in range(3):
-                position[i, base_nodes[r]] = base_positions[i, r]
-                for j in range(3):
-                    director[i, j, base_elements[r]] = base_directors[i, j, r]
-        _zeroed_out_external_forces_and_torques(external_forces, external_torques)
+        kinematic_half_step(half, position, director, velocity, omega, start, n)
+        _clamp_values(position, director, base_positions, base_directors, rod, start)
+        # _zeroed_out_external_forces_and_torques
+        for i in range(3):
+            for k in nodes:
+                external_forces[i, k] = 0.0
+            for k in elements:
+                external_torques[i, k] = 0.0
+
+
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
+def _clamp_values(
+    position: NDArray[np.float64],
+    director: NDArray[np.float64],
+    base_positions: NDArray[np.float64],
+    base_directors: NDArray[np.float64],
+    rod: int,
+    start: int,
+) -> None:
+    for i in range(3):
+        position[i, start] = base_positions[i, rod]
+        for j in range(3):
+            director[i, j, start] = base_directors[i, j, rod]
+
+
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
+def _dampen_by_dilatation(
+    omega: NDArray[np.float64],
+    rotational_damping: NDArray[np.float64],
+    dilatation: NDArray[np.float64],
+    start: int,
+    n: int,
+) -> None:
+    """``omega *= rotational_damping ** dilatation`` (the reference damper's
+    ``np.power``). ``pow`` is the costliest call of a substep; equal bases of one element
+    (d1 and d2 of a round rod) give equal powers, so they are computed once."""
+    for k in range(start, start + n):
+        e = dilatation[k]
+        base0 = rotational_damping[0, k]
+        base1 = rotational_damping[1, k]
+        base2 = rotational_damping[2, k]
+        power0 = base0**e
+        power1 = power0 if base1 == base0 else base1**e
+        power2 = power1 if base2 == base1 else base2**e
+        omega[0, k] *= power0
+        omega[1, k] *= power1
+        omega[2, k] *= power2
+
+
+@numba.njit(cache=True)  # type: ignore[misc]
+def _fused_serial(
+    n_substeps: int,
+    dt: np.float64,
+    starts: NDArray[np.int64],
+    n: int,
+    arrays: tuple[NDArray[np.float64], ...],
+    translational_damping: float,
+    damping_by_dilatation: bool,
+    has_applied_forces: bool,
+    scratch_elements: NDArray[np.float64],
+    scratch_voronoi: NDArray[np.float64],
+) -> None:
+    """:func:`_advance_rod` for every rod of the block, in turn, on the calling thread."""
+    n_rods = starts.shape[0]
+    for rod in range(n_rods):
+        _advance_rod(
+            n_substeps,
+            dt,
+            rod,
+            starts[rod],
+            n,
+            rod == 0,
+            rod == n_rods - 1,
+            arrays,
+            translational_damping,
+            damping_by_dilatation,
+            has_applied_forces,
+            scratch_elements[rod],
+            scratch_voronoi[rod],
+        )
+
+
+@numba.njit(cache=True, parallel=True)  # type: ignore[misc]
+def _fused_parallel(
+    n_substeps: int,
+    dt: np.float64,
+    starts: NDArray[np.int64],
+    n: int,
+    arrays: tuple[NDArray[np.float64], ...],
+    translational_damping: float,
+    damping_by_dilatation: bool,
+    has_applied_forces: bool,
+    scratch_elements: NDArray[np.float64],
+    scratch_voronoi: NDArray[np.float64],
+) -> None:
+    """:func:`_fused_serial` with the rods shared among the calling thread's
+    ``numba.get_num_threads()`` threads (one fork and join per call; each rod's
+    arithmetic is the same, so are its bits)."""
+    n_rods = starts.shape[0]
+    for rod in numba.prange(n_rods):
+        _advance_rod(
+            n_substeps,
+            dt,
+            rod,
+            starts[rod],
+            n,
+            rod == 0,
+            rod == n_rods - 1,
+            arrays,
+            translational_damping,
+            damping_by_dilatation,
+            has_applied_forces,
+            scratch_elements[rod],
+            scratch_voronoi[rod],
+        )
 
 
 def _check_fused_version() -> None:
@@ -416,6 +530,70 @@ def _check_fused_version() -> None:
             "physics_backend='pyelastica' (gym.make(..., physics_backend='pyelastica')) "
             "to step with PyElastica's own stepper."
         )
+
+
+# -- threads -----------------------------------------------------------------------------
+
+ARMS_PER_THREAD = 4
+"""The default thread count gives every thread at least this many arms."""
+
+
+def physics_thread_limit() -> int:
+    """The most threads the fused backend may use: numba's ``NUMBA_NUM_THREADS`` (every
+    core unless that environment variable says less; fixed when numba is imported)."""
+    return int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+
+
+def default_physics_threads(n_arms: int) -> int:
+    """The thread count ``physics_threads=None`` chooses for a block of ``n_arms`` arms.
+
+    The rule: one thread per :data:`ARMS_PER_THREAD` arms (so 1 for the single env and
+    blocks of fewer than 8 arms), at most the cores this process is meant to use:
+    ``numba.get_num_threads()`` of the calling thread (every core unless
+    ``NUMBA_NUM_THREADS`` or ``numba.set_num_threads`` says less) and
+    ``OMP_NUM_THREADS`` if it is set (Ray sets it to a task's CPUs). Inside a worker
+    process of ``multiprocessing`` (a process pool, ``SubprocVecEnv``), where the pool
+    already spreads work over the cores, it is 1; callers that know their worker count
+    pass ``cores // workers`` themselves. SB3 steps the envs and updates the networks
+    in turn, not at once, so a training process gives the physics every core while
+    torch waits.
+    """
+    import multiprocessing
+    import os
+
+    if multiprocessing.parent_process() is not None:
+        return 1
+    limit = numba.get_num_threads()
+    omp = os.environ.get("OMP_NUM_THREADS", "")
+    if omp.isdigit() and int(omp) > 0:
+        limit = min(limit, int(omp))
+    return max(1, min(limit, n_arms // ARMS_PER_THREAD))
+
+
+def resolve_physics_threads(physics_threads: int | None, n_arms: int) -> int:
+    """``physics_threads``, checked, or :func:`default_physics_threads` for None.
+
+    Raises:
+        ValueError: not a positive integer, or above :func:`physics_thread_limit`.
+    """
+    if physics_threads is None:
+        return default_physics_threads(n_arms)
+    if (
+        not isinstance(physics_threads, int | np.integer)
+        or isinstance(physics_threads, bool)
+        or physics_threads < 1
+    ):
+        raise ValueError(
+            f"physics_threads must be a positive integer or None, got {physics_threads!r}"
+        )
+    limit = physics_thread_limit()
+    if physics_threads > limit:
+        raise ValueError(
+            f"physics_threads={physics_threads} is above numba's thread limit "
+            f"NUMBA_NUM_THREADS={limit} (set that environment variable before numba is "
+            "imported to allow more)"
+        )
+    return int(physics_threads)
 
 
 # -- the simulator ---------------------------------------------------------------------
@@ -433,21 +611,34 @@ class ArmSimulator:
     loads). ``config.physics_backend`` chooses how the block is stepped (module
     docstring).
 
+    The fused backend runs each rod's substeps on that rod's own columns and shares
+    the rods among ``physics_threads`` threads; every rod's arithmetic is the same on
+    any number of threads, so the results are bitwise equal to one thread's.
+
     Args:
         config: the rod's physical and numerical parameters (shared by all arms).
         n_arms: number of arms K (1 for the single env).
+        physics_threads: threads of the fused backend (the reference backend ignores
+            it). None: :func:`default_physics_threads` (1 below 8 arms and in a pool
+            worker, one per 4 arms up to every core otherwise). At most
+            ``NUMBA_NUM_THREADS``. It changes the speed, never the results.
 
     Raises:
-        ValueError: ``n_arms`` is not a positive integer.
+        ValueError: ``n_arms`` is not a positive integer, or ``physics_threads`` is not
+            a positive integer no larger than ``NUMBA_NUM_THREADS``.
         PhysicsBackendError: ``physics_backend="fused"`` with a PyElastica version or
             memory-block layout the fused code does not know.
     """
 
-    def __init__(self, config: RodConfig, n_arms: int = 1) -> None:
+    def __init__(
+        self, config: RodConfig, n_arms: int = 1, physics_threads: int | None = None
+    ) -> None:
         if not isinstance(n_arms, int) or isinstance(n_arms, bool) or n_arms < 1:
             raise ValueError(f"n_arms must be a positive integer, got {n_arms!r}")
         self.config = config
         self.n_arms = n_arms
+        self.physics_threads = resolve_physics_threads(physics_threads, n_arms)
+        """Threads the fused backend steps the block with (the reference uses one)."""
         self.backend = config.physics_backend
         if self.backend == "fused":
             _check_fused_version()
@@ -536,19 +727,18 @@ class ArmSimulator:
         self._all_elements = starts[:, None] + np.arange(n)[None, :]
 
     def _fused_argument_tuple(self) -> tuple[Any, ...]:
-        """The block's arrays in ``_fused_position_verlet``'s order (views, not copies:
-        the block keeps owning the state)."""
+        """The arguments of ``_fused_serial`` after ``n_substeps, dt`` (the block's
+        arrays as views, not copies: the block keeps owning the state)."""
         block = self._block
         forces = self._loads.forces
-        return (
+        n = self.config.n_elements
+        arrays = (
             block.position_collection,
             block.director_collection,
             block.velocity_collection,
             block.omega_collection,
             block.acceleration_collection,
             block.alpha_collection,
-            block.v_w_collection,
-            block.dvdt_dwdt_collection,
             block.volume,
             block.lengths,
             block.tangents,
@@ -562,7 +752,6 @@ class ArmSimulator:
             block.shear_matrix,
             block.internal_stress,
             block.internal_forces,
-            block.ghost_elems_idx,
             block.bend_matrix,
             block.rest_kappa,
             block.kappa,
@@ -570,23 +759,26 @@ class ArmSimulator:
             block.internal_couple,
             block.dilatation_rate,
             block.internal_torques,
-            block.ghost_voronoi_idx,
             block.mass,
             block.inv_mass_second_moment_of_inertia,
             block.external_forces,
             block.external_torques,
-            self._clamp.nodes,
-            self._clamp.nodes,  # element k * stride is rod k's first element too
             self._clamp.positions,
             self._clamp.directors,
-            self._damper.translational,
             self._damper.rotational,
-            self._damper.by_dilatation,
             self._loads.torques,
             forces if forces is not None else np.zeros((3, 0)),
+        )
+        return (
+            self._clamp.nodes,  # rod k's first node, element and Voronoi point
+            n,
+            arrays,
+            self._damper.translational,
+            self._damper.by_dilatation,
             forces is not None,
-            np.zeros((3, block.n_elems)),
-            np.zeros((4, block.n_elems - 1)),
+            # per-rod scratch, so that threads never share one
+            np.zeros((self.n_arms, 3, n)),
+            np.zeros((self.n_arms, 4, n - 1)),
         )
 
     def _state_arrays(self) -> tuple[NDArray[np.float64], ...]:
@@ -636,8 +828,16 @@ class ArmSimulator:
 
     def advance(self, n_substeps: int) -> None:
         """Integrate every arm ``n_substeps`` PositionVerlet steps with current torques."""
-        if self.backend == "fused":
-            _fused_position_verlet(n_substeps, self._dt, *self._fused_arguments)
+        if self.backend == "fused" and self.physics_threads == 1:
+            _fused_serial(n_substeps, self._dt, *self._fused_arguments)
+        elif self.backend == "fused":
+            # numba's thread count belongs to the calling thread: set it for this call
+            previous = numba.get_num_threads()
+            numba.set_num_threads(self.physics_threads)
+            try:
+                _fused_parallel(n_substeps, self._dt, *self._fused_arguments)
+            finally:
+                numba.set_num_threads(previous)
         else:
             # extend_stepper_interface's do_step is broken in 1.0.0: call step
             step = self._stepper.step

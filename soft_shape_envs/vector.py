@@ -71,6 +71,12 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
     |---------------------|------|---------|-------------|
     | `num_envs`          | int  | `1`     | number of arms K |
     | `max_episode_steps` | int  | `300`   | truncation per sub-env (the registration's) |
+    | `physics_threads`   | int  | `None`  | threads of the fused physics (below) |
+
+    ``physics_threads`` changes the speed, never the results (bitwise the same on any
+    number of threads). None chooses 1 below 8 arms and inside a pool worker, else one
+    thread per 4 arms up to every core (``soft_shape_envs.physics.default_physics_threads``
+    states the rule); at most ``NUMBA_NUM_THREADS``.
 
     ``render_mode="rgb_array"`` renders every sub-env (a tuple of frames); ``"human"`` is
     not supported by the vector env.
@@ -97,6 +103,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         rod_config: RodConfig | None = None,
         render_mode: str | None = None,
         max_episode_steps: int = MAX_EPISODE_STEPS,
+        physics_threads: int | None = None,
         **rod_overrides: Any,
     ) -> None:
         if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
@@ -141,7 +148,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
         self._tracked = np.array(first.tracked_indices)
         self._goals = np.stack([first.goal] * num_envs)
 
-        self._sim = ArmSimulator(self.rod_config, num_envs)
+        self._sim = ArmSimulator(self.rod_config, num_envs, physics_threads)
         self._torque_map = SplineTorqueMap(
             self.rod_config.n_elements, self.rod_config.length_m, self.max_torque_density
         )

@@ -21,6 +21,19 @@ def progress_printer(label: str) -> Callable[[int, int, float], None]:
     return report
 
 
+def positive_int_list(text: str) -> tuple[int, ...]:
+    """``"1,2,4"`` -> ``(1, 2, 4)``; an argparse type (its ``ValueError`` is the usage error)."""
+    try:
+        values = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated positive integers, got {text!r}"
+        ) from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return values
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """An episode on each task with the target's own constant action, as GIFs."""
     from soft_shape_envs.demo import demo_episodes
@@ -109,13 +122,28 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "env":
         from soft_shape_envs.bench import bench_env, format_env_table
 
-        rows = bench_env(repeats=args.repeats)
+        rows = bench_env(args.elements or (20, 50, 100), repeats=args.repeats)
         print(format_env_table(rows))
         document = {"bench": "env", "rows": rows}
+    elif args.what == "vector" and args.threads:
+        from soft_shape_envs.bench import bench_threads, format_threads_table
+
+        rows_threads = bench_threads(
+            args.threads,
+            num_envs=args.num_envs or (16, 64),
+            element_counts=args.elements or (20, 50),
+            repeats=args.repeats,
+        )
+        print(format_threads_table(rows_threads))
+        document = {"bench": "vector_threads", "rows": rows_threads}
     elif args.what == "vector":
         from soft_shape_envs.bench import bench_vector, format_vector_table
 
-        rows_vector = bench_vector(repeats=args.repeats)
+        rows_vector = bench_vector(
+            num_envs=args.num_envs or (1, 4, 16, 64),
+            element_counts=args.elements or (20, 50),
+            repeats=args.repeats,
+        )
         print(format_vector_table(rows_vector))
         document = {"bench": "vector", "rows": rows_vector}
     elif args.what == "compile":
@@ -175,4 +203,14 @@ def register(sub: Any) -> None:
     bench.add_argument("--model", help="(koopman) a fitted model file")
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")
+    bench.add_argument(
+        "--threads",
+        type=positive_int_list,
+        help="(vector) physics thread counts to compare, e.g. 1,2,4: the native vector env "
+        "and its physics on each, with speed-up and parallel efficiency over the first",
+    )
+    bench.add_argument("--num-envs", type=positive_int_list, help="(vector) arms K, e.g. 16,64")
+    bench.add_argument(
+        "--elements", type=positive_int_list, help="(env, vector) element counts, e.g. 20,50"
+    )
     bench.set_defaults(func=cmd_bench)

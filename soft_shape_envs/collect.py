@@ -163,10 +163,12 @@ def simulate_trajectories_batched(
     seed: int,
     cases: list[tuple[str, int]],
     max_torque_density: float,
+    physics_threads: int | None = None,
 ) -> list[Trajectory]:
     """Simulate several ``(split, index)`` trajectories at once in the native vector env
-    (all arms in one PyElastica memory block). Each equals ``simulate_trajectory`` of
-    the same case bit for bit (the vector env equals single envs exactly)."""
+    (all arms in one PyElastica memory block, stepped on ``physics_threads`` threads).
+    Each equals ``simulate_trajectory`` of the same case bit for bit (the vector env
+    equals single envs exactly, on any number of threads)."""
     from soft_shape_envs.vector import SoftArmShapeVectorEnv
 
     inputs = [_inputs(config, protocol, seed, s, i, max_torque_density) for s, i in cases]
@@ -178,6 +180,7 @@ def simulate_trajectories_batched(
         rod_config=config,
         max_torque_density=max_torque_density,
         max_episode_steps=n_steps + 1,
+        physics_threads=physics_threads,
     )
     layout = OBSERVATION_LAYOUT
     observations = np.empty((n_arms, n_steps + 1, layout.size), dtype=np.float32)
@@ -252,19 +255,36 @@ def _dataset_identity(manifest: dict[str, Any]) -> dict[str, Any]:
     return identity
 
 
-Job = tuple[dict[str, Any], dict[str, Any], int, list[tuple[str, int, str]], float]
+def _physics_threads_per_job(executor: Executor | None, n_jobs: int) -> int | None:
+    """A process pool runs ``min(cores, n_jobs)`` jobs at once: each job's block gets its
+    share of the cores as physics threads. Other executors (Ray): None, the simulator's
+    default in the worker (which follows the task's ``OMP_NUM_THREADS``)."""
+    from soft_shape_envs.physics import physics_thread_limit
+
+    if executor is not None and not isinstance(executor, ProcessPoolExecutor):
+        return None
+    cores = min(os.cpu_count() or 1, physics_thread_limit())
+    return max(1, cores // max(1, min(cores, n_jobs)))
+
+
+Job = tuple[dict[str, Any], dict[str, Any], int, list[tuple[str, int, str]], float, int | None]
 
 
 def _job(args: Job) -> list[str]:
     """Simulate and write one chunk of trajectories (one arm each in one batched env)."""
-    config_dict, protocol_dict, seed, cases, max_torque = args
+    config_dict, protocol_dict, seed, cases, max_torque, physics_threads = args
     config, protocol = RodConfig.from_dict(config_dict), CollectionProtocol(**protocol_dict)
     if len(cases) == 1:
         split, index, _ = cases[0]
         trajectories = [simulate_trajectory(config, protocol, seed, split, index, max_torque)]
     else:
         trajectories = simulate_trajectories_batched(
-            config, protocol, seed, [(split, index) for split, index, _ in cases], max_torque
+            config,
+            protocol,
+            seed,
+            [(split, index) for split, index, _ in cases],
+            max_torque,
+            physics_threads,
         )
     for (_, _, path), trajectory in zip(cases, trajectories, strict=True):
         save_trajectory(Path(path), trajectory)
@@ -294,7 +314,8 @@ def collect(
         progress: called as ``progress(done, total, eta_s)`` after each finished job.
         arms_per_worker: trajectories simulated together in one native vector env
             (one PyElastica memory block) per job; 1 simulates each alone. The files
-            are bit-identical either way.
+            are bit-identical either way. In a process pool each job's block runs on
+            ``cores // min(cores, jobs)`` physics threads.
 
     Returns:
         The manifest.
@@ -334,6 +355,7 @@ def collect(
         # atomic writes: an existing file is complete
         if not (out_dir / split / f"traj_{index:05d}.npz").exists()
     ]
+    threads = _physics_threads_per_job(executor, -(-len(missing) // arms_per_worker))
     jobs: list[Job] = [
         (
             config.to_dict(),
@@ -341,6 +363,7 @@ def collect(
             seed,
             missing[i : i + arms_per_worker],
             max_torque_density,
+            threads,
         )
         for i in range(0, len(missing), arms_per_worker)
     ]

@@ -204,8 +204,9 @@ def _add_training_options(
         "--vector",
         choices=list(VECTOR_MODES),
         default="native",
-        help="native: all arms in one PyElastica memory block (default); split: one such "
-        "batched env per core; subproc: SubprocVecEnv of single envs",
+        help="native: all arms in one PyElastica memory block, its physics on one thread "
+        "per 4 arms up to every core (default); split: one such batched env per core, one "
+        "physics thread each; subproc: SubprocVecEnv of single envs",
     )
     parser.add_argument("--n-elements", type=int, help="rod elements (default 50)")
     parser.add_argument("--max-steps", type=int, help="episode length (default 300)")

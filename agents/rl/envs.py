@@ -72,6 +72,10 @@ def _vec_env(
     ``"native"``: one process, all arms in one memory block; ``"split"``: one native
     batched env per core (``min(cpu_count, n_envs)`` worker processes, arms split
     evenly); ``"subproc"``: ``SubprocVecEnv`` of single envs (``DummyVecEnv`` for one).
+    Physics threads follow the vector env's default ``physics_threads=None``: in
+    ``"native"`` one per 4 arms up to every core (SB3 steps the envs and updates the
+    networks in turn, and the training keeps torch on ``torch_threads=1`` by default, so
+    they do not compete); in a ``"split"`` worker process one.
     """
     if vector not in VECTOR_MODES:
         raise ValueError(f"vector must be one of {VECTOR_MODES}, got {vector!r}")

@@ -316,8 +316,6 @@ def _advance_rod(
         applied_forces,
     ) = arrays
     half = 0.5 * dt
-    nodes = range(start, start + n + 1)
-    elements = range(start, start + n)
     for _ in range(n_substeps):
         kinematic_half_step(half, position, director, velocity, omega, start, n)
         _clamp_values(position, director, base_positions, base_directors, rod, start)
@@ -368,12 +366,9 @@ def _advance_rod(
             scratch_voronoi,
             scratch_elements,
         )
-        for i in range(3):
-            if has_applied_forces:
-                for k in nodes:
-                    external_forces[i, k] += applied_forces[i, k]
-            for k in elements:
-                external_torques[i, k] += applied_torques[i, k]
+        if has_applied_forces:
+            _add_scaled(external_forces, 1.0, applied_forces, start, start + n + 1)
+        _add_scaled(external_torques, 1.0, applied_torques, start, start + n)
         accelerations(
             acceleration,
             internal_forces_out,
@@ -388,31 +383,56 @@ def _advance_rod(
             n,
         )
         # overload_operator_dynamic_numba: (v, omega) += dt (a, alpha)
-        for i in range(3):
-            for k in nodes:
-                velocity[i, k] += dt * acceleration[i, k]
-            for k in elements:
-                omega[i, k] += dt * alpha[i, k]
+        _add_scaled(velocity, dt, acceleration, start, start + n + 1)
+        _add_scaled(omega, dt, alpha, start, start + n)
         for i in range(3):
             velocity[i, start] = 0.0
             omega[i, start] = 0.0
-        for i in range(3):
-            for k in nodes:
-                velocity[i, k] *= translational_damping
+        _scale(velocity, translational_damping, start, start + n + 1)
         if damping_by_dilatation:
             _dampen_by_dilatation(omega, rotational_damping, dilatation, start, n)
         else:
             for i in range(3):
-                for k in elements:
-                    omega[i, k] *= rotational_damping[i, k]
+                row = omega[i, start : start + n]
+                factors = rotational_damping[i, start : start + n]
+                for k in range(n):
+                    row[k] *= factors[k]
         kinematic_half_step(half, position, director, velocity, omega, start, n)
         _clamp_values(position, director, base_positions, base_directors, rod, start)
         # _zeroed_out_external_forces_and_torques
-        for i in range(3):
-            for k in nodes:
-                external_forces[i, k] = 0.0
-            for k in elements:
-                external_torques[i, k] = 0.0
+        _scale(external_forces, 0.0, start, start + n + 1, zero=True)
+        _scale(external_torques, 0.0, start, start + n, zero=True)
+
+
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
+def _add_scaled(
+    target: NDArray[np.float64],
+    factor: float,
+    source: NDArray[np.float64],
+    start: int,
+    stop: int,
+) -> None:
+    """``target[:, start:stop] += factor * source[:, start:stop]``, row by row on
+    contiguous views (loops the compiler vectorises; the same operations per value)."""
+    for i in range(3):
+        row = target[i, start:stop]
+        other = source[i, start:stop]
+        for k in range(row.shape[0]):
+            row[k] += factor * other[k]
+
+
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
+def _scale(
+    target: NDArray[np.float64], factor: float, start: int, stop: int, zero: bool = False
+) -> None:
+    """``target[:, start:stop] *= factor``, or ``= 0.0`` with ``zero``."""
+    for i in range(3):
+        row = target[i, start:stop]
+        for k in range(row.shape[0]):
+            if zero:
+                row[k] = 0.0
+            else:
+                row[k] *= factor
 
 
 @numba.njit(cache=True, inline="always")  # type: ignore[misc]

@@ -108,12 +108,15 @@ def internal_forces(
     n: int,
     block_end: bool,
     scratch_elements: F64,
+    with_radius: bool = True,
 ) -> None:
     """Geometry, dilatations, shear/stretch strains and stresses, and the internal
     forces ``Delta(Q^T n / e)`` of one rod.
 
     PyElastica: ``_compute_internal_forces``. ``scratch_elements``: (3, >= n),
-    overwritten.
+    overwritten. ``with_radius=False`` skips the radius (a square root and two
+    divisions per element that nothing in a substep reads): a caller running many
+    substeps computes it in the last one only.
     """
     for k in range(start, start + n):
         d0 = 0.0 + (position[0, k + 1] - position[0, k])
@@ -124,7 +127,8 @@ def internal_forces(
         tangents[0, k] = d0 / length
         tangents[1, k] = d1 / length
         tangents[2, k] = d2 / length
-        radius[k] = np.sqrt(volume[k] / length / pi)
+        if with_radius:
+            radius[k] = np.sqrt(volume[k] / length / pi)
         dilatation[k] = length / rest_lengths[k]
     for k in range(start, start + n - 1):
         voronoi_length = 0.5 * (lengths[k + 1] + lengths[k])

@@ -316,7 +316,7 @@ def _advance_rod(
         applied_forces,
     ) = arrays
     half = 0.5 * dt
-    for _ in range(n_substeps):
+    for substep in range(n_substeps):
         kinematic_half_step(half, position, director, velocity, omega, start, n)
         _clamp_values(position, director, base_positions, base_directors, rod, start)
         internal_forces(
@@ -339,6 +339,7 @@ def _advance_rod(
             n,
             block_end,
             scratch_elements,
+            substep == n_substeps - 1,  # the radius feeds nothing: the last one only
         )
         internal_torques(
             position,

@@ -230,3 +230,21 @@ def test_benchmarks_time_both_backends_and_format_their_tables():
     assert vector_rows[0]["reference_steps_per_s"] is not None
     assert vector_rows[0]["async_steps_per_s"] is None
     assert "| 5 | 2 |" in format_vector_table(vector_rows)
+
+
+def test_thread_benchmark_compares_each_thread_count_with_the_first():
+    from soft_shape_envs.bench import bench_threads, format_threads_table
+
+    threads = (1, min(2, physics.physics_thread_limit()))
+    rows = bench_threads(threads, num_envs=(3,), element_counts=(5,), repeats=2, env_steps=6)
+    assert [(row["num_envs"], row["threads"]) for row in rows] == [(3, t) for t in threads]
+    first = rows[0]
+    assert first["env_speedup"] == first["physics_speedup"] == first["physics_efficiency"] == 1.0
+    for row in rows:
+        assert row["env_steps_per_s"] > 0 and row["physics_us_per_rod_substep"] > 0
+        efficiency = row["physics_speedup"] / row["threads"]
+        assert row["physics_efficiency"] == pytest.approx(efficiency)
+    table = format_threads_table(rows).splitlines()
+    assert len(table) == 2 + len(threads) and table[2].startswith("| 5 | 3 | 1 |")
+    with pytest.raises(ValueError, match="threads"):
+        bench_threads(())

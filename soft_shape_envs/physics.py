@@ -578,6 +578,10 @@ def default_physics_threads(n_arms: int) -> int:
     pass ``cores // workers`` themselves. SB3 steps the envs and updates the networks
     in turn, not at once, so a training process gives the physics every core while
     torch waits.
+
+    One thread runs a serial build that never starts numba's thread pool. That matters
+    because numba's OpenMP layer is not fork-safe: a forked child of a process that ran
+    a threaded block must stay on one thread (the default in a child).
     """
     import multiprocessing
     import os

@@ -26,7 +26,9 @@ sign of a zero result. So every rod column is bitwise equal to PyElastica's;
 it replaces on a multi-rod block. They work on plain arrays in PyElastica's memory-block
 layout (``(3, N)`` vectors, ``(3, 3, E)`` matrices) and import nothing from PyElastica.
 
-Arguments: ``start`` is the rod's first column, ``n`` its number of elements.
+Arguments: ``start`` is the rod's first column, ``n`` its number of elements. The
+kernels are inlined into their numba callers (``inline="always"``: measured a few per
+cent faster in the fused rod step) and can be called from Python as well.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
 def kinematic_half_step(
     prefac: np.float64,
     position: F64,
@@ -87,7 +89,7 @@ def kinematic_half_step(
             director[2, m, k] = ((0.0 + r20 * d0) + r21 * d1) + r22 * d2
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
 def internal_forces(
     position: F64,
     volume: F64,
@@ -157,7 +159,7 @@ def internal_forces(
     _two_point_difference(scratch_elements, n, block_end, forces, start)
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
 def internal_torques(
     position: F64,
     velocity: F64,
@@ -305,7 +307,7 @@ def internal_torques(
         ) + jw2 * rate / e
 
 
-@numba.njit(cache=True)  # type: ignore[misc]
+@numba.njit(cache=True, inline="always")  # type: ignore[misc]
 def accelerations(
     acceleration: F64,
     forces: F64,

@@ -18,7 +18,8 @@ written to its own file atomically: an interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import json
-from concurrent.futures import Executor
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal

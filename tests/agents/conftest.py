@@ -154,9 +154,9 @@ def input_factory() -> Callable[..., FloatArray]:
 
 
 @pytest.fixture(scope="session")
-def small_arm_strain_model(tmp_path_factory: pytest.TempPathFactory) -> KoopmanModel:
-    """A strain-lift model of a 20-element arm from a tiny identification set: two
-    piecewise-constant datasets of 4 x 5 s at 600 and 1000 N*m/m."""
+def small_arm_datasets(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Two tiny identification sets of a 20-element arm: piecewise-constant actions,
+    4 x 5 s at 600 and 1000 N*m/m."""
     root = tmp_path_factory.mktemp("small_arm")
     dirs: list[Path] = []
     for amplitude, seed in ((600.0, 3), (1000.0, 4)):
@@ -165,5 +165,18 @@ def small_arm_strain_model(tmp_path_factory: pytest.TempPathFactory) -> KoopmanM
         )
         collect(root / f"a{amplitude:.0f}", RodConfig(n_elements=20), protocol, seed=seed)
         dirs.append(root / f"a{amplitude:.0f}")
-    model: KoopmanModel = fit_model(dirs, "strain")
+    return dirs
+
+
+@pytest.fixture(scope="session")
+def small_arm_strain_model(small_arm_datasets: list[Path]) -> KoopmanModel:
+    """A strain-lift model of the 20-element arm fitted on :func:`small_arm_datasets`."""
+    model: KoopmanModel = fit_model(small_arm_datasets, "strain")
+    return model
+
+
+@pytest.fixture(scope="session")
+def small_arm_paper_model(small_arm_datasets: list[Path]) -> KoopmanModel:
+    """The paper's lift fitted on :func:`small_arm_datasets`."""
+    model: KoopmanModel = fit_model(small_arm_datasets, "paper")
     return model

@@ -4,8 +4,9 @@ The lift and the identified model stay; each env gets its own copy of ``[A B]`` 
 regressed rows (the features that are not exact shifts) recursive least squares
 (:mod:`agents.koopman.online`) updates from every observed transition
 ``(z_{k-1}, u_{k-1}) -> z_k``. The condensed QP follows the model: it is rebuilt from
-the current copy every ``recondense_every`` control steps (the OSQP solver keeps its
-warm start and the fallback on a failed solve). ``reset()`` and ``episode_start``
+the current copy every ``recondense_every`` control steps (the controller hands the
+new solver its last solution as the warm start, and keeps the fallback on a failed
+solve). ``reset()`` and ``episode_start``
 restore the identified model.
 
 Why: a global linear model, stable everywhere, cannot represent a local instability
@@ -64,12 +65,12 @@ class AdaptiveMixin:
                 scales[i] = self.max_torque_density
         scales[nb:] = self.max_torque_density
         self._regressor_scales = scales
-        s = self.settings
+        s = self.settings.adaptation
         self._rls_settings = RLSSettings(
-            forgetting=s.adaptation_forgetting,
-            prior_variance=s.adaptation_prior_variance,
-            dead_zone=s.adaptation_dead_zone,
-            max_trace=s.adaptation_max_trace,
+            forgetting=s.forgetting,
+            prior_variance=s.prior_variance,
+            dead_zone=s.dead_zone,
+            max_trace=s.max_trace,
         )
         self._online: dict[int, _OnlineModel] = {}
 
@@ -142,7 +143,10 @@ class AdaptiveMixin:
     def _model_changed(self, env_index: int) -> bool:
         """Re-condense every ``recondense_every`` control steps once the model has changed."""
         online = self._online_model(env_index)
-        return online.changed and online.steps_since_condense >= self.settings.recondense_every
+        return (
+            online.changed
+            and online.steps_since_condense >= self.settings.adaptation.recondense_every
+        )
 
     def _problem(self, env_index: int, tracked: tuple[int, ...]) -> CondensedMPC:
         """A QP of the env's own adapted model (never shared between envs)."""

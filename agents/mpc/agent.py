@@ -93,8 +93,8 @@ class KoopmanMPCAgent:
         defaults: dict[str, Any] = {}
         for klass in reversed(type(self).__mro__):  # a subclass overrides what it names
             defaults.update(vars(klass).get("agent_defaults", {}))
-        resolved = {k: v for k, v in defaults.items() if getattr(settings, k) is None}
-        self.settings = replace(settings, **resolved)
+        resolved = {k: v for k, v in defaults.items() if settings.flat_value(k) is None}
+        self.settings = settings.with_overrides(**resolved)
         scale = self.settings.max_torque_density
         if scale is None:
             scale = model.max_torque_density
@@ -104,15 +104,17 @@ class KoopmanMPCAgent:
                 "equal to the env's max_torque_density [N*m/m]"
             )
         self.max_torque_density = float(scale)
-        assert self.settings.disturbance_gain is not None
-        self.disturbance_gain = float(self.settings.disturbance_gain)
+        estimator = self.settings.estimator
+        assert estimator.disturbance_gain is not None
+        self.disturbance_gain = float(estimator.disturbance_gain)
         self._problems: dict[tuple[int, ...], CondensedMPC] = {}
         self._controllers: dict[int, MPCController] = {}
         self._histories: dict[int, _History] = {}
         self._filter_states: dict[int, FloatArray] = {}
-        assert self.settings.max_action_delay_steps is not None
+        delay = self.settings.delay
+        assert delay.max_action_delay_steps is not None
         self._delay = ActuationDelay(
-            self.settings.action_delay_steps, self.settings.max_action_delay_steps, ACTION_DIM
+            delay.action_delay_steps, delay.max_action_delay_steps, ACTION_DIM
         )
         self._retired_times: list[float] = []
         self._retired_counts = [0, 0]
@@ -156,7 +158,7 @@ class KoopmanMPCAgent:
         """The observation estimator (``MPCSettings.observation_filter_gain`` g < 1):
         ``x_hat <- x_hat + g (x - x_hat)`` per env on everything but the previous action
         (the agent's own command), restarted at the observation on episode start."""
-        gain = self.settings.observation_filter_gain
+        gain = self.settings.estimator.observation_filter_gain
         assert gain is not None  # resolved from agent_defaults
         if gain == 1.0:
             return flat
@@ -343,10 +345,10 @@ class KoopmanMPCAgent:
         weight when only the tip is tracked)."""
         C = self.model.C_
         assert C is not None
-        settings = self.settings
+        cost = self.settings.cost
         if tracked == TIP_OUTPUTS:
-            settings = replace(settings, input_weight=settings.tip_input_weight)
-        return CondensedMPC(A, B, C, tracked, settings, self.max_torque_density)
+            cost = replace(cost, input_weight=cost.tip_input_weight)
+        return CondensedMPC(A, B, C, tracked, cost, self.max_torque_density)
 
     def _problem(self, env_index: int, tracked: tuple[int, ...]) -> CondensedMPC:
         """The QP env ``env_index`` solves: one per tracked outputs, shared by the envs."""
@@ -373,14 +375,14 @@ class KoopmanMPCAgent:
             assert controller is not None
             return controller
         problem = self._problem(env_index, tracked)
-        solver = make_solver(problem, self.settings)
+        solver = make_solver(problem, self.settings.solver)
         if same_task:  # the model changed: the new QP keeps the warm start and the stats
             assert controller is not None
             controller.rebuild(problem, solver)
             return controller
         if controller is not None:  # the task changed for this env: keep its stats
             self._retire(controller)
-        controller = MPCController(problem, solver)
+        controller = MPCController(problem, solver, self.settings.solver.warm_start)
         self._controllers[env_index] = controller
         return controller
 

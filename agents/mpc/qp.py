@@ -29,27 +29,28 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from agents.mpc.settings import MPCSettings
+from agents.mpc.settings import OSQP_OPTIONS, CostSettings, MPCSettings, SolverSettings
 
 FloatArray = NDArray[np.float64]
 
 
 class CondensedMPC:
-    """The constant QP data for one (model, settings, tracked outputs) triple.
+    """The constant QP data for one (model, cost, tracked outputs) triple.
 
     Args:
         A: ``(n_b, n_b)`` Koopman transition.
         B: ``(n_b, m)`` input matrix per physical unit [per N*m/m].
         C: ``(n_y, n_b)`` output map [m].
         tracked_outputs: rows of y that enter the cost (e.g. ``range(15, 18)``: tip).
-        settings: weights and horizon.
+        cost: horizon and weights (:class:`~agents.mpc.settings.CostSettings`, or the
+            ``cost`` of an :class:`~agents.mpc.settings.MPCSettings`).
         max_torque_density: action scale [N*m/m].
     """
 
@@ -59,92 +60,51 @@ class CondensedMPC:
         B: FloatArray,
         C: FloatArray,
         tracked_outputs: Sequence[int],
-        settings: MPCSettings,
+        cost: CostSettings | MPCSettings,
         max_torque_density: float,
     ) -> None:
         A, B, C = (np.asarray(x, dtype=np.float64) for x in (A, B, C))
-        nb, m = B.shape
-        if A.shape != (nb, nb):
-            raise ValueError(f"A matrix is the wrong shape: {A.shape}, expected {(nb, nb)}")
-        if C.ndim != 2 or C.shape[1] != nb:
-            raise ValueError(f"C matrix is the wrong shape: {C.shape}, expected (n_y, {nb})")
-        tracked = np.asarray(tracked_outputs, dtype=int)
-        if (
-            tracked.ndim != 1
-            or tracked.size == 0
-            or tracked.min() < 0
-            or tracked.max() >= C.shape[0]
-        ):
-            raise ValueError(f"tracked_outputs must index rows of C (0..{C.shape[0] - 1})")
+        tracked = _checked_tracked_outputs(A, B, C, tracked_outputs)
         if not max_torque_density > 0:
             raise ValueError(f"max_torque_density must be > 0, got {max_torque_density}")
-        self.settings = settings
+        self.cost_settings = cost.cost if isinstance(cost, MPCSettings) else cost
         self.max_torque_density = float(max_torque_density)
         self.tracked_outputs = tuple(int(i) for i in tracked)
-        nh, nt = settings.horizon, tracked.size
+        nh, nt, (nb, m) = self.cost_settings.horizon, tracked.size, B.shape
         self.horizon, self.n_inputs, self.n_states, self.n_tracked = nh, m, nb, nt
         self.n_variables = nh * m
-
-        b_v = B * self.max_torque_density
-        c_t = C[tracked]
-        # Markov parameters S C A^k B_v and S C A^{k+1}, k = 0..Nh-1
-        markov = np.empty((nh, nt, m))
-        psi = np.empty((nh, nt, nb))
-        ca = c_t.copy()
-        for k in range(nh):
-            markov[k] = ca @ b_v
-            ca = ca @ A
-            psi[k] = ca
-        theta = np.zeros((nh, nt, nh, m))
-        for i in range(nh):
-            for j in range(i + 1):
-                theta[i, :, j, :] = markov[i - j]
-        self.Psi = psi.reshape(nh * nt, nb)
-        self.Theta = theta.reshape(nh * nt, nh * m)
-        # Gamma: effect of a constant one-step output disturbance, injected by E = C^+
-        injection = np.linalg.pinv(C)
-        gamma = np.empty((nh, nt, C.shape[0]))
-        carried = np.zeros_like(injection)  # (I + A + ... + A^{k}) E
-        power = injection.copy()  # A^k E
-        for k in range(nh):
-            carried += power
-            gamma[k] = c_t @ carried
-            power = A @ power
-        self.Gamma = gamma.reshape(nh * nt, C.shape[0])
         self.n_outputs = int(C.shape[0])
 
-        step_weights = np.full(nh, settings.tracking_weight)
-        step_weights[-1] *= settings.terminal_weight_factor
-        w = np.repeat(step_weights, nt)  # diagonal of W
-        n = self.n_variables
+        b_v = B * self.max_torque_density
+        markov, self.Psi, self.Theta = _prediction_matrices(A, b_v, C[tracked], nh)
+        self.Gamma = _disturbance_matrix(A, C, C[tracked], nh)
+        self.null_projector = _null_input_projector(markov)
+        self._w = _tracking_weights(self.cost_settings, nh, nt)
+        self._build_qp()
+
+    def _build_qp(self) -> None:
+        """H and F (scaled to unit mean Hessian diagonal), F_d, bounds, factor of H."""
+        cost, m, nh, n = self.cost_settings, self.n_inputs, self.horizon, self.n_variables
+        w = self._w
         diff = np.eye(n) - np.eye(n, k=-m)  # (D V)_i = v_i - v_{i-1}
         first = np.zeros((n, m))
         first[:m] = np.eye(m)  # D V - first @ v_last
-
-        # Input directions with no effect on the tracked points at the horizon end.
-        gain = markov.sum(axis=0)  # response at step Nh to a held unit input
-        _, sv, vt = np.linalg.svd(gain)
-        rank = int(np.sum(sv > 1e-6 * max(sv[0], 1e-300))) if sv.size else 0
-        null_basis = vt[rank:]
-        self.null_projector = null_basis.T @ null_basis
-
         theta_w = self.Theta.T * w
         hessian = 2.0 * (
             theta_w @ self.Theta
-            + settings.input_weight * np.eye(n)
-            + settings.input_rate_weight * diff.T @ diff
-            + settings.null_input_weight * np.kron(np.eye(nh), self.null_projector)
+            + cost.input_weight * np.eye(n)
+            + cost.input_rate_weight * diff.T @ diff
+            + cost.null_input_weight * np.kron(np.eye(nh), self.null_projector)
         )
         hessian = 0.5 * (hessian + hessian.T)
-        stacked_identity = np.tile(np.eye(nt), (nh, 1))
+        stacked_identity = np.tile(np.eye(self.n_tracked), (nh, 1))
         f_z = 2.0 * theta_w @ self.Psi
         f_r = -2.0 * theta_w @ stacked_identity
-        f_u = -2.0 * settings.input_rate_weight * diff.T @ first
+        f_u = -2.0 * cost.input_rate_weight * diff.T @ first
         self.cost_scale = float(1.0 / np.mean(np.diag(hessian)))
         self.H = hessian * self.cost_scale
         self.F = np.concatenate([f_z, f_r, f_u], axis=1) * self.cost_scale
         self.F_d = 2.0 * theta_w @ self.Gamma * self.cost_scale
-        self._w = w
         self._cho = scipy.linalg.cho_factor(self.H)
         self.lower_bound = -np.ones(n)
         self.upper_bound = np.ones(n)
@@ -204,7 +164,7 @@ class CondensedMPC:
         disturbance: FloatArray | None = None,
     ) -> float:
         """The unscaled MPC cost of a plan (all terms, see the module docstring)."""
-        s = self.settings
+        s = self.cost_settings
         error = (self.predict_tracked(z0, V, disturbance) - np.ravel(reference)).ravel()
         plan = np.ravel(V).reshape(self.horizon, self.n_inputs)
         rates = np.diff(np.vstack([np.ravel(v_last), plan]), axis=0)
@@ -217,33 +177,130 @@ class CondensedMPC:
         )
 
 
+def _checked_tracked_outputs(
+    A: FloatArray, B: FloatArray, C: FloatArray, tracked_outputs: Sequence[int]
+) -> NDArray[np.int_]:
+    """The tracked rows as an index array, after checking the shapes of A, B and C."""
+    nb = B.shape[0]
+    if A.shape != (nb, nb):
+        raise ValueError(f"A matrix is the wrong shape: {A.shape}, expected {(nb, nb)}")
+    if C.ndim != 2 or C.shape[1] != nb:
+        raise ValueError(f"C matrix is the wrong shape: {C.shape}, expected (n_y, {nb})")
+    tracked = np.asarray(tracked_outputs, dtype=int)
+    if tracked.ndim != 1 or tracked.size == 0 or tracked.min() < 0 or tracked.max() >= C.shape[0]:
+        raise ValueError(f"tracked_outputs must index rows of C (0..{C.shape[0] - 1})")
+    return tracked
+
+
+def _prediction_matrices(
+    A: FloatArray, b_v: FloatArray, c_t: FloatArray, nh: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Markov parameters ``S C A^k B_v`` ``(Nh, n_t, m)``, Psi and Theta."""
+    (nt, nb), m = c_t.shape, b_v.shape[1]
+    # Markov parameters S C A^k B_v and S C A^{k+1}, k = 0..Nh-1
+    markov = np.empty((nh, nt, m))
+    psi = np.empty((nh, nt, nb))
+    ca = c_t.copy()
+    for k in range(nh):
+        markov[k] = ca @ b_v
+        ca = ca @ A
+        psi[k] = ca
+    theta = np.zeros((nh, nt, nh, m))
+    for i in range(nh):
+        for j in range(i + 1):
+            theta[i, :, j, :] = markov[i - j]
+    return markov, psi.reshape(nh * nt, nb), theta.reshape(nh * nt, nh * m)
+
+
+def _disturbance_matrix(A: FloatArray, C: FloatArray, c_t: FloatArray, nh: int) -> FloatArray:
+    """Gamma: effect of a constant one-step output disturbance, injected by E = C^+."""
+    injection = np.linalg.pinv(C)
+    gamma = np.empty((nh, c_t.shape[0], C.shape[0]))
+    carried = np.zeros_like(injection)  # (I + A + ... + A^{k}) E
+    power = injection.copy()  # A^k E
+    for k in range(nh):
+        carried += power
+        gamma[k] = c_t @ carried
+        power = A @ power
+    return gamma.reshape(nh * c_t.shape[0], C.shape[0])
+
+
+def _null_input_projector(markov: FloatArray) -> FloatArray:
+    """Projector on the input directions with no effect on the tracked outputs at the
+    horizon end (the response to a held unit input)."""
+    gain = markov.sum(axis=0)
+    _, sv, vt = np.linalg.svd(gain)
+    rank = int(np.sum(sv > 1e-6 * max(sv[0], 1e-300))) if sv.size else 0
+    null_basis = vt[rank:]
+    projector: FloatArray = null_basis.T @ null_basis
+    return projector
+
+
+def _tracking_weights(cost: CostSettings, nh: int, nt: int) -> FloatArray:
+    """Diagonal of W: the tracking weight per step and tracked output, terminal scaled."""
+    step_weights = np.full(nh, cost.tracking_weight)
+    step_weights[-1] *= cost.terminal_weight_factor
+    weights: FloatArray = np.repeat(step_weights, nt)
+    return weights
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """Where a solve starts: a plan and, when known, the bound multipliers.
+
+    Attributes:
+        primal: ``(Nh * m,)`` plan V (normalised actions).
+        dual: ``(Nh * m,)`` multipliers of the box bounds ``-1 <= V <= 1`` (OSQP's y,
+            proxsuite's z), or None when the solver that made it has none.
+    """
+
+    primal: FloatArray
+    dual: FloatArray | None = None
+
+    def shifted(self, n_inputs: int) -> WarmStart:
+        """Moved one step earlier, the last input repeated: the next step's start."""
+        dual = None if self.dual is None else shifted_plan(self.dual, n_inputs)
+        return WarmStart(shifted_plan(self.primal, n_inputs), dual)
+
+
 @dataclass(frozen=True)
 class QPResult:
-    """Outcome of one QP solve."""
+    """Outcome of one QP solve.
+
+    Attributes:
+        x: ``(Nh * m,)`` plan, None when the solve failed.
+        success: solved (or solved inaccurately) with a finite plan.
+        status: the solver's status text.
+        iterations: the solver's iteration count (-1: not reported).
+        dual: ``(Nh * m,)`` box-bound multipliers, None when the solver has none.
+    """
 
     x: FloatArray | None
     success: bool
     status: str
     iterations: int
+    dual: FloatArray | None = None
 
 
 class QPSolver(Protocol):
     """Solves ``min 1/2 V^T H V + q^T V, -1 <= V <= 1`` for a fixed H, one q at a time.
 
     The public solver interface. A solver is built as ``factory(problem, settings)``
-    from a :class:`CondensedMPC` (``H``, bounds, ``n_inputs``) and
-    :class:`~agents.mpc.settings.MPCSettings`; it must honour ``eps_abs``, ``eps_rel``
-    and ``max_iter`` where its method has them, and with ``warm_start`` start each
-    solve from the previous solution shifted one step (``[v_1 .. v_{Nh-1}, v_{Nh-1}]``).
-    Register it with :func:`register_solver`; ``MPCSettings(solver=NAME)`` selects it.
+    from a :class:`CondensedMPC` (``H``, bounds, ``n_inputs``) and its
+    :class:`~agents.mpc.settings.SolverSettings` (``options`` in the solver's own
+    names). The controller owns the warm start: each :meth:`solve` receives the start
+    to use (the previous solution shifted one step, also across a rebuild of the QP
+    from an adapted model) or None. Register it with :func:`register_solver`;
+    ``MPCSettings(solver=NAME)`` or ``--mpc-solver NAME`` selects it.
     """
 
-    def solve(self, q: FloatArray) -> QPResult:
-        """Minimise for the linear term ``q`` ``(Nh * m,)``; never raise for a hard QP."""
+    def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
+        """Minimise for the linear term ``q`` ``(Nh * m,)`` from ``warm_start``; never
+        raise for a hard QP (report ``success=False``)."""
         ...
 
 
-SolverFactory = Callable[[CondensedMPC, MPCSettings], QPSolver]
+SolverFactory = Callable[[CondensedMPC, SolverSettings], QPSolver]
 
 
 def shifted_plan(plan: FloatArray, n_inputs: int) -> FloatArray:
@@ -251,17 +308,20 @@ def shifted_plan(plan: FloatArray, n_inputs: int) -> FloatArray:
     return np.concatenate([plan[n_inputs:], plan[-n_inputs:]])
 
 
-class OSQPSolver:
-    """OSQP set up once; per step only ``q`` is updated, warm started by a shifted plan."""
+def _finite(x: Any) -> bool:
+    return x is not None and bool(np.all(np.isfinite(x)))
 
-    def __init__(self, problem: CondensedMPC, settings: MPCSettings) -> None:
+
+class OSQPSolver:
+    """OSQP set up once; per step only ``q`` is updated (options: OSQP's own names,
+    over :data:`~agents.mpc.settings.OSQP_OPTIONS`)."""
+
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
         import osqp
 
-        self._osqp_module = osqp
-        self.problem = problem
         n = problem.n_variables
-        self.m = problem.n_inputs
-        self.warm_start = settings.warm_start
+        self.problem = problem
+        self.options = settings.resolved_options(OSQP_OPTIONS)
         self.solver = osqp.OSQP()
         self.solver.setup(
             P=sp.csc_matrix(np.triu(problem.H)),
@@ -270,86 +330,108 @@ class OSQPSolver:
             l=problem.lower_bound,
             u=problem.upper_bound,
             verbose=False,
-            eps_abs=settings.eps_abs,
-            eps_rel=settings.eps_rel,
-            max_iter=settings.max_iter,
-            check_termination=settings.check_termination,
-            polishing=settings.polish,
             warm_starting=settings.warm_start,
+            **self.options,
         )
-        self._solved = osqp.SolverStatus.OSQP_SOLVED
-        self._inaccurate = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
-        self._x: FloatArray | None = None
-        self._y: FloatArray | None = None
+        self._solved = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
-    def solve(self, q: FloatArray) -> QPResult:
+    def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
         self.solver.update(q=q)
-        if self.warm_start and self._x is not None and self._y is not None:
-            x = shifted_plan(self._x, self.m)
-            y = shifted_plan(self._y, self.m)
-            self.solver.warm_start(x=x, y=y)
+        if warm_start is not None:
+            n = self.problem.n_variables
+            dual = np.zeros(n) if warm_start.dual is None else warm_start.dual
+            self.solver.warm_start(x=warm_start.primal, y=dual)
         result = self.solver.solve(raise_error=False)
-        status = result.info.status_val
         x = np.asarray(result.x, dtype=np.float64)
-        success = status in (self._solved, self._inaccurate) and bool(np.all(np.isfinite(x)))
-        if success:
-            self._x = x.copy()
-            self._y = np.asarray(result.y, dtype=np.float64).copy()
+        success = result.info.status_val in self._solved and _finite(x)
         return QPResult(
             x=x if success else None,
             success=success,
             status=str(result.info.status),
             iterations=int(result.info.iter),
+            dual=np.asarray(result.y, dtype=np.float64).copy() if success else None,
         )
 
 
-QPSOLVERS_OPTIONS: dict[str, dict[str, str]] = {
-    "osqp": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iter"},
-    "proxqp": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iter"},
-    "piqp": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iter"},
-    "scs": {"eps_abs": "eps_abs", "eps_rel": "eps_rel", "max_iter": "max_iters"},
-    "clarabel": {"eps_abs": "tol_gap_abs", "eps_rel": "tol_gap_rel", "max_iter": "max_iter"},
-}
-"""MPCSettings fields -> each ``qpsolvers`` backend's own option names. Backends not
-listed (active-set and interior-point methods such as quadprog, daqp, cvxopt) solve to
-their own exactness and take none of them."""
+PROXSUITE_OPTIONS: dict[str, Any] = {"eps_abs": 1e-3, "eps_rel": 0.0, "max_iter": 4000}
+"""The options the suite sets on proxsuite's dense ProxQP (its ``settings`` names):
+the same absolute tolerance as OSQP on the normalised cost, no relative one
+(proxsuite's default) and the same iteration limit."""
+
+
+class ProxsuiteSolver:
+    """proxsuite's dense ProxQP, set up once with the box as ``-1 <= I V <= 1``.
+
+    The bounds are written as dense inequalities, not as proxsuite's box constraints,
+    because its warm start takes the multipliers of inequalities only. No warm start is
+    set before the first solve (DESIGN.md: proxsuite segfaults on that). Options are
+    attributes of proxsuite's ``settings`` (``eps_abs``, ``max_iter``, ...).
+    """
+
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
+        import proxsuite
+
+        n = problem.n_variables
+        self._guess = proxsuite.proxqp.InitialGuess
+        self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        self.problem = problem
+        self.qp = proxsuite.proxqp.dense.QP(n, 0, n)
+        for key, value in settings.resolved_options(PROXSUITE_OPTIONS).items():
+            if not hasattr(self.qp.settings, key):
+                raise ValueError(f"proxsuite has no setting {key!r} (solver options)")
+            setattr(self.qp.settings, key, value)
+        self.qp.settings.initial_guess = self._guess.NO_INITIAL_GUESS
+        self.qp.init(
+            problem.H, np.zeros(n), None, None, np.eye(n), problem.lower_bound, problem.upper_bound
+        )
+        self._n = n
+
+    def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
+        self.qp.update(g=np.asarray(q, dtype=np.float64))
+        if warm_start is None:
+            self.qp.settings.initial_guess = self._guess.NO_INITIAL_GUESS
+            self.qp.solve()
+        else:
+            self.qp.settings.initial_guess = self._guess.WARM_START
+            dual = np.zeros(self._n) if warm_start.dual is None else warm_start.dual
+            self.qp.solve(warm_start.primal, np.zeros(0), dual)
+        results = self.qp.results
+        x = np.array(results.x, dtype=np.float64)
+        success = results.info.status == self._solved and _finite(x)
+        return QPResult(
+            x=x if success else None,
+            success=success,
+            status=str(results.info.status),
+            iterations=int(results.info.iter),
+            dual=np.array(results.z, dtype=np.float64) if success else None,
+        )
 
 
 class QpsolversSolver:
     """Any ``qpsolvers`` backend by name (re-builds the problem each step: slower).
 
-    Passes the settings' tolerances and iteration limit under the backend's own names
-    (:data:`QPSOLVERS_OPTIONS`) and, with ``warm_start``, the previous plan shifted one
-    step as the initial guess.
+    Options go to ``qpsolvers.solve_problem`` under the backend's own names; a warm
+    start is passed as the initial guess (``initvals``).
     """
 
-    def __init__(self, problem: CondensedMPC, settings: MPCSettings) -> None:
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
         import qpsolvers
 
-        if settings.solver not in qpsolvers.available_solvers:
+        if settings.name not in qpsolvers.available_solvers:
             raise ValueError(
-                f"solver {settings.solver!r} is not installed; registered: "
-                f"{sorted(QP_SOLVERS)}; qpsolvers backends available: "
-                f"{sorted(qpsolvers.available_solvers)}"
+                f"solver {settings.name!r} is neither registered ({sorted(QP_SOLVERS)}) nor "
+                f"an installed qpsolvers backend ({sorted(qpsolvers.available_solvers)})"
             )
         self._qpsolvers = qpsolvers
         self.problem = problem
-        self.name = settings.solver
-        self.warm_start = settings.warm_start
-        names = QPSOLVERS_OPTIONS.get(self.name, {})
-        self.options = {names[field]: getattr(settings, field) for field in names}
-        self._x: FloatArray | None = None
+        self.name = settings.name
+        self.options = dict(settings.options)
 
-    def solve(self, q: FloatArray) -> QPResult:
+    def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
         qp = self._qpsolvers.Problem(
-            P=self.problem.H,
-            q=q,
-            lb=self.problem.lower_bound,
-            ub=self.problem.upper_bound,
+            P=self.problem.H, q=q, lb=self.problem.lower_bound, ub=self.problem.upper_bound
         )
-        initial = None
-        if self.warm_start and self._x is not None:
-            initial = shifted_plan(self._x, self.problem.n_inputs)
+        initial = None if warm_start is None else warm_start.primal
         with warnings.catch_warnings():
             # sparse backends convert the dense H on every call: this path's known cost
             warnings.simplefilter("ignore", self._qpsolvers.warnings.SparseConversionWarning)
@@ -358,11 +440,9 @@ class QpsolversSolver:
                 qp, solver=self.name, initvals=initial, **self.options
             )
         x = solution.x
-        success = bool(solution.found) and x is not None and bool(np.all(np.isfinite(x)))
-        if success:
-            self._x = np.asarray(x, dtype=np.float64)
+        success = bool(solution.found) and _finite(x)
         return QPResult(
-            x=self._x if success else None,
+            x=np.asarray(x, dtype=np.float64) if success else None,
             success=success,
             status="solved" if success else "failed",
             iterations=-1,
@@ -370,52 +450,73 @@ class QpsolversSolver:
 
 
 QP_SOLVERS: dict[str, SolverFactory] = {}
-"""Registered solvers by ``MPCSettings.solver`` name. Any other name is looked up among
-the installed ``qpsolvers`` backends (:class:`QpsolversSolver`)."""
+"""Registered solvers by ``SolverSettings.name``. Any other name is looked up among the
+installed ``qpsolvers`` backends (:class:`QpsolversSolver`)."""
 
 
 def register_solver(name: str, factory: SolverFactory) -> None:
-    """Make ``MPCSettings(solver=name)`` build ``factory(problem, settings)``."""
+    """Make ``MPCSettings(solver=name)`` (and ``--mpc-solver name``) build
+    ``factory(problem, solver_settings)``; ``ValueError`` if the name is taken."""
     if name in QP_SOLVERS:
         raise ValueError(f"QP solver {name!r} is already registered")
     QP_SOLVERS[name] = factory
 
 
-def make_solver(problem: CondensedMPC, settings: MPCSettings) -> QPSolver:
-    """The registered solver ``settings.solver`` (OSQP by default), otherwise the
+def solver_names() -> list[str]:
+    """The registered solvers, then the installed ``qpsolvers`` backends not among them
+    (what ``--mpc-solver`` accepts)."""
+    names = list(QP_SOLVERS)
+    try:
+        import qpsolvers
+    except ImportError:
+        return names
+    return names + sorted(set(qpsolvers.available_solvers) - set(names))
+
+
+def make_solver(problem: CondensedMPC, settings: SolverSettings | MPCSettings) -> QPSolver:
+    """The registered solver ``settings.name`` (OSQP by default), otherwise the
     ``qpsolvers`` backend of that name (``ValueError`` if it is not installed)."""
-    factory = QP_SOLVERS.get(settings.solver, QpsolversSolver)
+    if isinstance(settings, MPCSettings):
+        settings = settings.solver
+    factory = QP_SOLVERS.get(settings.name, QpsolversSolver)
     return factory(problem, settings)
 
 
 register_solver("osqp", OSQPSolver)
+register_solver("proxsuite", ProxsuiteSolver)
 
 
 class MPCController:
     """One receding-horizon controller: QP per step, fallback on solver failure.
 
-    On failure (status not solved, non-finite solution or an exception from the
-    backend) the previous action is returned and ``n_failures`` is incremented.
+    It keeps the last solution and hands the solver its shifted copy as the warm start
+    (``warm_start=True``), also after :meth:`rebuild`. On failure (status not solved,
+    non-finite solution or an exception from the backend) the previous action is
+    returned, ``n_failures`` is incremented and the warm start stays the last good one.
     """
 
-    def __init__(self, problem: CondensedMPC, solver: QPSolver) -> None:
+    def __init__(self, problem: CondensedMPC, solver: QPSolver, warm_start: bool = True) -> None:
         self.problem = problem
         self.solver = solver
+        self.warm_start = warm_start
         self.n_solves = 0
         self.n_failures = 0
         self.solve_times_s: list[float] = []
         self.last_status = ""
         self.last_plan: FloatArray | None = None
+        self._last_solution: WarmStart | None = None
 
     def rebuild(self, problem: CondensedMPC, solver: QPSolver) -> None:
         """Switch to the QP of a changed model (same tracked outputs): the new solver
-        starts from the old one's last solution, and the statistics carry on."""
-        previous = self.solver
-        for name in ("_x", "_y"):
-            if hasattr(previous, name) and hasattr(solver, name):
-                setattr(solver, name, getattr(previous, name))
+        starts from the last solution, and the statistics carry on."""
         self.problem = problem
         self.solver = solver
+
+    def next_warm_start(self) -> WarmStart | None:
+        """The start the next solve receives: the last solution shifted one step."""
+        if not self.warm_start or self._last_solution is None:
+            return None
+        return self._last_solution.shifted(self.problem.n_inputs)
 
     def step(
         self,
@@ -435,7 +536,7 @@ class MPCController:
         start = time.perf_counter()
         q = self.problem.linear_term(z0, reference, v_last, disturbance)
         try:
-            result = self.solver.solve(q)
+            result = self.solver.solve(q, self.next_warm_start())
         except Exception as error:  # a backend error must not crash the control loop
             result = QPResult(x=None, success=False, status=f"error: {error}", iterations=-1)
         self.solve_times_s.append(time.perf_counter() - start)
@@ -447,4 +548,5 @@ class MPCController:
             self.last_plan = None
             return np.clip(np.asarray(v_last, dtype=np.float64), -1.0, 1.0)
         self.last_plan = result.x
+        self._last_solution = WarmStart(result.x.copy(), result.dual)
         return np.clip(result.x[:m], -1.0, 1.0)

@@ -1,119 +1,67 @@
-"""Settings of the Koopman MPC (one frozen dataclass, validated on construction)."""
+"""Settings of the Koopman MPC, one frozen dataclass per concern.
+
+:class:`MPCSettings` groups them: the QP's cost and horizon (:class:`CostSettings`),
+the QP solver and its own options (:class:`SolverSettings`), the adaptive agents'
+recursive least squares (:class:`AdaptationSettings`), the estimates made from the
+measurements before the QP (:class:`EstimatorSettings`) and the actuation delay
+(:class:`DelaySettings`). Every class validates itself on construction. What each
+default was chosen from (the measurements) is in ``docs/koopman-mpc.md``.
+
+The flat keywords of the first ``MPCSettings`` (``MPCSettings(horizon=10,
+eps_abs=1e-4, adaptation_forgetting=0.95)``, 22 fields in one class) still construct
+it, and still read (``settings.horizon``): :data:`FLAT_FIELDS` says where each one
+lives now.
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
+
+OSQP_OPTIONS: Mapping[str, Any] = {
+    "eps_abs": 1e-3,
+    "eps_rel": 1e-3,
+    "max_iter": 4000,
+    "check_termination": 5,
+    "polishing": False,
+}
+"""The options the suite sets on OSQP (its own names), under ``SolverSettings.options``:
+absolute and relative tolerance on the cost normalised to unit mean Hessian diagonal,
+the iteration limit (hitting it is a solver failure), how often convergence is checked
+[iterations] and no solution polishing."""
 
 
 @dataclass(frozen=True)
-class MPCSettings:
-    """Weights, horizon and solver options of :class:`~agents.mpc.agent.KoopmanMPCAgent`.
+class CostSettings:
+    """The QP's horizon and weights (:mod:`agents.mpc.qp` writes the cost out).
 
-    The QP works in normalised action units v in [-1, 1] (torque density
-    ``v * max_torque_density`` [N*m/m]); position errors are in metres. Cost::
+    The QP works in normalised actions v in [-1, 1] (torque density
+    ``v * max_torque_density`` [N*m/m]) and tracked outputs in their own units (m for
+    positions, rad for strains). Cost::
 
-        sum_{i=1..Nh} w_i * tracking_weight * ||y_i - r||^2               [m^2]
+        sum_{i=1..Nh} w_i * tracking_weight * ||y_i - r||^2
         + input_weight      * sum_i ||v_i||^2
         + input_rate_weight * sum_i ||v_i - v_{i-1}||^2   (v_{-1} = last commanded action)
         + null_input_weight * sum_i ||P_null v_i||^2
 
-    with ``w_Nh = terminal_weight_factor`` and 1 otherwise. ``P_null`` projects onto
-    input directions that do not move the tracked points at the end of the horizon
-    (non-trivial for the tip task: 10 inputs, 3 tracked coordinates); without it those
-    directions drift where the model is wrong.
+    with ``w_Nh = terminal_weight_factor`` and 1 otherwise; ``P_null`` projects onto the
+    input directions that do not move the tracked outputs at the end of the horizon.
 
     Attributes:
-        horizon: prediction horizon Nh [control steps].
-        tracking_weight: Q [1/m^2], scalar, same for every tracked coordinate.
-        input_weight: R on normalised actions; keep tiny (large R leaves offsets).
-        tip_input_weight: R used instead when only the tip is tracked: 3 tracked
-            coordinates leave 7 input directions free, and a 26 cm tip target drifted
-            7 cm away at 1e-6 as the free directions wandered where the position model
-            is wrong; 1e-4 kept every reachable tip target within 4 mm (at the cost of
-            that small offset).
-        input_rate_weight: penalty on action changes, including the change from the
-            last commanded action; stops bang-bang chatter once converged. Weights are
-            per normalised action, so their effect scales with max_torque_density^2;
-            0.1 was tuned at 1000 N*m/m on the 10-element arm (1e-4 and 1e-3 let the
-            loop go unstable or chatter after about 0.4 s; 0.1 holds 0.1 mm).
-        null_input_weight: penalty on the input components that do not affect the
-            tracked points (see above).
-        terminal_weight_factor: multiplies the tracking weight at step Nh.
-        solver: ``"osqp"`` (used directly: set up once, warm started) or any
-            ``qpsolvers`` solver name such as ``"proxqp"``, ``"quadprog"``, ``"daqp"``.
-        max_torque_density: action scale [N*m/m]; ``None`` takes it from the model's
-            metadata (recorded at fit time) and fails if that is missing too.
-        eps_abs: OSQP absolute tolerance, on the cost normalised to unit mean Hessian
-            diagonal. With the shifted warm start the iterations carry over between
-            steps, so 1e-3 reaches the same closed-loop error as 1e-4 at a third of
-            the time (about 5 instead of 20 iterations per step).
-        eps_rel: OSQP relative tolerance.
-        max_iter: OSQP iteration limit; hitting it counts as a solver failure.
-        check_termination: OSQP checks convergence every this many iterations (its
-            default 25 makes every warm-started solve cost at least 25 iterations,
-            about 1.3 ms at this size; 5 gives about 0.5 ms).
-        disturbance_gain: offset-free MPC, in [0, 1] (0: off). Each step the model's
-            one-step output prediction error ``y_k - C (A z_{k-1} + B u_{k-1})``
-            updates a constant disturbance estimate ``d += g (error - d)``, and the QP
-            predicts with ``d`` added to every step's output (see :mod:`agents.mpc.qp`).
-            Where the model's steady state is wrong, this moves the closed loop's
-            equilibrium onto the measured target instead of the model's. ``None``: the
-            agent's default, 0 for the paper's lift (the paper's MPC) and 0.3 for the
-            strain lift (C/S/U final error 0.06/0.17/0.33 cm without it, 0.02/0.00/0.01
-            cm with it).
-        polish: OSQP solution polishing (more accurate, slower).
-        warm_start: start each solve from the previous solution shifted one step.
-        adaptation_forgetting: adaptive agents only (:mod:`agents.mpc.adaptive`): the
-            recursive least squares' forgetting factor (memory about 1 / (1 - lambda)
-            steps). Measured on the paper's tip target with the strain lift (50
-            elements, 10 s), one setting at a time from forgetting 0.99, prior variance
-            1, trace bound 100 and re-condensing every 10 steps: that start reached 1 cm
-            at 5.3 s and lost it again (4.6 cm at 10 s); forgetting 0.95 / 0.999 reached
-            1 cm at 3.9 s / 4.8 s and ended at 0.05 / 0.10 cm.
-        adaptation_prior_variance: the covariance P_0 = variance * I of the prior (the
-            identified model) on the scaled regressors. 1e-2 / 1e2 / 1e3 / 1e4 reached
-            1 cm at 2.25 / 2.43 / 2.46 / 2.35 s; from 1e2 up the error then stayed below
-            1 cm to 10 s (final 0.05-0.07 cm).
-        adaptation_dead_zone: skip transitions whose one-step prediction error (norm
-            over the regressed features) is below this; 0 learns from every step.
-        adaptation_max_trace: bound on trace(P) after each update (constant-trace
-            normalisation against covariance wind-up under low excitation; None:
-            unbounded). With prior 1e2, unbounded reached 1 cm only at 6.2 s. 10 (the
-            default) against 100, strain lift with the delay estimate, 3 s, C / S / U /
-            held-out target 0 / tip [cm]: nominal 0.01 / 0.02 / 0.00 / 0.00 / 0.46
-            against 0.06 / 0.05 / 0.09 / 0.00 / 0.54; with 1 mm position noise 0.60 /
-            0.50 / 0.29 / 0.44 / 10 against 1.18 / 0.60 / 2.71 / 0.18 / 41. 1 was
-            slower on the tip (3.0 cm at 3 s).
-        observation_filter_gain: the agent's observation estimator, a first-order
-            filter ``x_hat += g (x - x_hat)`` on the sensed observation (not the previous
-            action) before the lift; 1 is no filter. None: the agent's default, 1 for
-            every agent: the lag is a dynamics the model does not have, and where it
-            helps under noise it hurts some target on the nominal arm (fixed strain
-            agent, held-out target 160: 0.35 cm unfiltered, 0.72 at g = 0.5, 1.80 at
-            0.7). Measured with
-            ``python examples/noise_filter.py`` (C / U / held-out target 0, 3 s, final
-            error [cm]): with 1 mm position noise the adaptive strain agent goes from
-            1.18 / 2.71 / 0.18 unfiltered to 0.07 / 0.15 / 0.11 at g = 0.25; with 5 mm
-            from 61 / 49 / 4.5 to 3.3 / 1.7 / 0.96. The fixed strain agent prefers 0.5
-            (5 mm: 1.74 / 2.27 / 1.35 -> 1.00 / 0.76 / 1.05) and loses at 0.25 (3-7 cm):
-            the lag is a dynamics its fixed model does not have.
-        action_delay_steps: the actuation delay k [control steps] the agent compensates
-            (:mod:`agents.mpc.latency`): its model pairs each transition with the
-            command sent k steps earlier, and the QP plans from the Smith prediction
-            k steps ahead. 0 (the default): commands act at once, the paper's MPC.
-            While the delay is estimated (``max_action_delay_steps`` > 0, the strain
-            agents' default) this is only the starting guess: pass
-            ``max_action_delay_steps=0`` to fix a measured latency.
-        max_action_delay_steps: estimate the delay per episode in ``0 .. max`` from
-            the model's one-step prediction errors instead (0: use
-            ``action_delay_steps``). None: the agent's default (0 for the paper's lift,
-            the paper's MPC; 3 for the strain agents,
-            :data:`~agents.mpc.strain_agent.MAX_ACTION_DELAY_STEPS`).
-        recondense_every: rebuild the condensed QP from the adapted model every this
-            many control steps (each rebuild is a Hessian and an OSQP set-up). With
-            prior 1e2: every 1 / 5 / 10 steps reached 1 cm at 6.8 / 2.5 / 2.4 s.
+        horizon: prediction horizon Nh [control steps], default 25 (0.25 s at 0.01 s).
+        tracking_weight: Q [1 / unit^2 of the tracked outputs], default 1.
+        input_weight: R on normalised actions [1], default 1e-6 (keep tiny: a large R
+            leaves an offset).
+        input_rate_weight: R_d on action changes, including the change from the last
+            commanded action [1], default 0.1 (stops bang-bang chatter once converged;
+            its effect scales with max_torque_density^2).
+        tip_input_weight: R instead of ``input_weight`` when only the tip is tracked
+            (3 tracked coordinates leave 7 input directions free) [1], default 1e-4.
+        null_input_weight: R_n on the input components that do not move the tracked
+            outputs [1], default 1.
+        terminal_weight_factor: multiplies the tracking weight at step Nh [1], default 1.
     """
 
     horizon: int = 25
@@ -123,28 +71,9 @@ class MPCSettings:
     tip_input_weight: float = 1e-4
     null_input_weight: float = 1.0
     terminal_weight_factor: float = 1.0
-    solver: str = "osqp"
-    max_torque_density: float | None = None
-    eps_abs: float = 1e-3
-    eps_rel: float = 1e-3
-    max_iter: int = 4000
-    check_termination: int = 5
-    disturbance_gain: float | None = None
-    adaptation_forgetting: float = 0.99
-    adaptation_prior_variance: float = 1.0e4
-    adaptation_dead_zone: float = 0.0
-    adaptation_max_trace: float | None = 10.0
-    recondense_every: int = 10
-    observation_filter_gain: float | None = None
-    action_delay_steps: int = 0
-    max_action_delay_steps: int | None = None
-    polish: bool = False
-    warm_start: bool = True
 
     def __post_init__(self) -> None:
         _check_int("horizon", self.horizon, low=1)
-        _check_int("max_iter", self.max_iter, low=1)
-        _check_int("check_termination", self.check_termination, low=1)
         _check_float("tracking_weight", self.tracking_weight, strictly_positive=True)
         for name in (
             "input_weight",
@@ -158,19 +87,141 @@ class MPCSettings:
             raise ValueError(
                 "input_weight and input_rate_weight are both 0: the QP Hessian may be singular"
             )
-        if self.disturbance_gain is not None:
-            _check_float("disturbance_gain", self.disturbance_gain, strictly_positive=False)
-        if self.disturbance_gain is not None and self.disturbance_gain > 1:
-            raise ValueError(f"disturbance_gain must be in [0, 1], got {self.disturbance_gain!r}")
-        if not (0.0 < self.adaptation_forgetting <= 1.0):
-            raise ValueError(
-                f"adaptation_forgetting must be in (0, 1], got {self.adaptation_forgetting!r}"
-            )
-        _check_float("adaptation_prior_variance", self.adaptation_prior_variance, True)
-        _check_float("adaptation_dead_zone", self.adaptation_dead_zone, False)
-        if self.adaptation_max_trace is not None:
-            _check_float("adaptation_max_trace", self.adaptation_max_trace, True)
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """The QP solver, by its registered name, with its own options.
+
+    Attributes:
+        name: a solver of :data:`agents.mpc.qp.QP_SOLVERS` (default ``"osqp"``: set up
+            once, only the linear term updated per step; ``"proxsuite"``: proxsuite's
+            dense ProxQP) or any installed ``qpsolvers`` backend name.
+        warm_start: start each solve from the previous solution shifted one step
+            (primal and, where the solver has them, dual values), default True.
+        options: passed to the solver under its own names, the way python-control
+            passes ``minimize_options`` (default {}: the solver's defaults, for OSQP
+            :data:`OSQP_OPTIONS`); an option the solver does not know is an error.
+    """
+
+    name: str = "osqp"
+    warm_start: bool = True
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"solver must be a non-empty solver name, got {self.name!r}")
+        if not isinstance(self.warm_start, bool):
+            raise ValueError(f"warm_start must be a bool, got {self.warm_start!r}")
+        if not isinstance(self.options, Mapping) or not all(
+            isinstance(key, str) for key in self.options
+        ):
+            raise ValueError(f"solver options must map option names to values: {self.options!r}")
+        options = dict(self.options)
+        for key in ("eps_abs", "eps_rel"):
+            if key in options:
+                _check_float(key, options[key], strictly_positive=True)
+        for key in ("max_iter", "check_termination"):
+            if key in options:
+                _check_int(key, options[key], low=1)
+        if "polishing" in options and not isinstance(options["polishing"], bool):
+            raise ValueError(f"polish must be a bool, got {options['polishing']!r}")
+        object.__setattr__(self, "options", options)
+
+    def resolved_options(self, defaults: Mapping[str, Any]) -> dict[str, Any]:
+        """``defaults`` (a solver's own) overridden by :attr:`options`."""
+        return {**defaults, **self.options}
+
+
+@dataclass(frozen=True)
+class AdaptationSettings:
+    """The adaptive agents' online model (:mod:`agents.mpc.adaptive`): recursive least
+    squares on the regressed rows of ``[A B]`` (:mod:`agents.koopman.online`).
+
+    Attributes:
+        forgetting: lambda in (0, 1] [1], default 0.99 (memory about 1 / (1 - lambda)
+            = 100 control steps, 1 s).
+        prior_variance: P_0 = prior_variance * I on the scaled regressors [1], default
+            1e4 (the first transitions may override the identified model).
+        dead_zone: one-step prediction-error norm below which a transition is skipped
+            [units of the regressed features, m and rad], default 0 (learn every step).
+        max_trace: bound on trace(P) after each update [1], default 10 (constant-trace
+            normalisation against covariance wind-up; None: unbounded).
+        recondense_every: rebuild the condensed QP from the adapted model every this
+            many control steps, default 10 (each rebuild is a Hessian and a solver
+            set-up; the warm start carries over).
+    """
+
+    forgetting: float = 0.99
+    prior_variance: float = 1.0e4
+    dead_zone: float = 0.0
+    max_trace: float | None = 10.0
+    recondense_every: int = 10
+
+    def __post_init__(self) -> None:
+        if (
+            isinstance(self.forgetting, bool)
+            or not isinstance(self.forgetting, (int, float))
+            or not 0.0 < self.forgetting <= 1.0
+        ):
+            raise ValueError(f"adaptation_forgetting must be in (0, 1], got {self.forgetting!r}")
+        _check_float("adaptation_prior_variance", self.prior_variance, True)
+        _check_float("adaptation_dead_zone", self.dead_zone, False)
+        if self.max_trace is not None:
+            _check_float("adaptation_max_trace", self.max_trace, True)
         _check_int("recondense_every", self.recondense_every, low=1)
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """What the agent estimates from the measurements before each QP.
+
+    Today two first-order filters; a state estimator (a Kalman filter on the lifted
+    model) would be a further field here.
+
+    Attributes:
+        observation_filter_gain: g in (0, 1] of ``x_hat += g (x - x_hat)`` on the
+            sensed observation (not the previous action) before the lift [1]; 1 is no
+            filter. Default None: the agent's own (1 for every agent).
+        disturbance_gain: g in [0, 1] of the offset-free estimate ``d += g (error - d)``
+            of the model's one-step output prediction error, added to every predicted
+            step [1]; 0 is off. Default None: the agent's own (0 for the paper's lift,
+            0.3 for the strain lift).
+    """
+
+    observation_filter_gain: float | None = None
+    disturbance_gain: float | None = None
+
+    def __post_init__(self) -> None:
+        gain = self.disturbance_gain
+        if gain is not None:
+            _check_float("disturbance_gain", gain, strictly_positive=False)
+            if gain > 1:
+                raise ValueError(f"disturbance_gain must be in [0, 1], got {gain!r}")
+        gain = self.observation_filter_gain
+        if gain is not None and not (
+            isinstance(gain, (int, float)) and not isinstance(gain, bool) and 0.0 < gain <= 1.0
+        ):
+            raise ValueError(f"observation_filter_gain must be in (0, 1], got {gain!r}")
+
+
+@dataclass(frozen=True)
+class DelaySettings:
+    """The actuation delay the agent compensates (:mod:`agents.mpc.latency`).
+
+    Attributes:
+        action_delay_steps: the delay k [control steps] assumed (or the starting guess
+            while it is estimated), default 0: commands act at once.
+        max_action_delay_steps: estimate k per episode in ``0 .. max`` [control steps]
+            from the model's one-step prediction errors; 0 uses ``action_delay_steps``.
+            Default None: the agent's own (0 for the paper's lift, 3 for the strain
+            agents).
+    """
+
+    action_delay_steps: int = 0
+    max_action_delay_steps: int | None = None
+
+    def __post_init__(self) -> None:
         _check_int("action_delay_steps", self.action_delay_steps, low=0)
         if self.max_action_delay_steps is not None:
             _check_int("max_action_delay_steps", self.max_action_delay_steps, low=0)
@@ -179,30 +230,187 @@ class MPCSettings:
                     f"action_delay_steps {self.action_delay_steps} is outside the estimated "
                     f"range 0..{self.max_action_delay_steps} (max_action_delay_steps)"
                 )
-        if self.observation_filter_gain is not None and not (
-            isinstance(self.observation_filter_gain, (int, float))
-            and 0.0 < self.observation_filter_gain <= 1.0
-        ):
-            raise ValueError(
-                f"observation_filter_gain must be in (0, 1], got {self.observation_filter_gain!r}"
+
+
+SECTIONS: Mapping[str, type[Any]] = {
+    "cost": CostSettings,
+    "solver": SolverSettings,
+    "adaptation": AdaptationSettings,
+    "estimator": EstimatorSettings,
+    "delay": DelaySettings,
+}
+"""The concerns of :class:`MPCSettings`, by field name."""
+
+FLAT_FIELDS: Mapping[str, tuple[str, str]] = {
+    **{f.name: ("cost", f.name) for f in fields(CostSettings)},
+    "solver": ("solver", "name"),
+    "warm_start": ("solver", "warm_start"),
+    "eps_abs": ("options", "eps_abs"),
+    "eps_rel": ("options", "eps_rel"),
+    "max_iter": ("options", "max_iter"),
+    "check_termination": ("options", "check_termination"),
+    "polish": ("options", "polishing"),
+    "adaptation_forgetting": ("adaptation", "forgetting"),
+    "adaptation_prior_variance": ("adaptation", "prior_variance"),
+    "adaptation_dead_zone": ("adaptation", "dead_zone"),
+    "adaptation_max_trace": ("adaptation", "max_trace"),
+    "recondense_every": ("adaptation", "recondense_every"),
+    "observation_filter_gain": ("estimator", "observation_filter_gain"),
+    "disturbance_gain": ("estimator", "disturbance_gain"),
+    "action_delay_steps": ("delay", "action_delay_steps"),
+    "max_action_delay_steps": ("delay", "max_action_delay_steps"),
+}
+"""Each flat name of the first ``MPCSettings`` -> (section, field). ``"options"`` means
+an OSQP option in ``SolverSettings.options`` (``polish`` is OSQP's ``polishing``)."""
+
+
+@dataclass(frozen=True, init=False)
+class MPCSettings:
+    """Settings of :class:`~agents.mpc.agent.KoopmanMPCAgent`, by concern.
+
+    Args:
+        cost: horizon and weights (default :class:`CostSettings`()).
+        solver: the QP solver (default :class:`SolverSettings`(): OSQP); a name
+            (``"proxsuite"``) is short for ``SolverSettings(name=...)``.
+        adaptation: the adaptive agents' recursive least squares.
+        estimator: the observation filter and the offset-free disturbance estimate.
+        delay: the actuation delay.
+        max_torque_density: action scale [N*m/m]; None (default) takes it from the
+            model's metadata (recorded at fit time) and fails if that is missing too.
+        **flat: the flat names of :data:`FLAT_FIELDS` (``horizon=10``, ``eps_abs=1e-4``),
+            applied on top of the sections.
+
+    Raises:
+        TypeError: an unknown keyword.
+        ValueError: a value out of range (the message names the field).
+    """
+
+    cost: CostSettings
+    solver: SolverSettings
+    adaptation: AdaptationSettings
+    estimator: EstimatorSettings
+    delay: DelaySettings
+    max_torque_density: float | None
+
+    def __init__(
+        self,
+        cost: CostSettings | None = None,
+        solver: SolverSettings | str | None = None,
+        adaptation: AdaptationSettings | None = None,
+        estimator: EstimatorSettings | None = None,
+        delay: DelaySettings | None = None,
+        max_torque_density: float | None = None,
+        **flat: Any,
+    ) -> None:
+        unknown = sorted(set(flat) - set(FLAT_FIELDS))
+        if unknown:
+            raise TypeError(
+                f"MPCSettings got unexpected keyword arguments {unknown}; sections: "
+                f"{sorted(SECTIONS)}, flat names: {sorted(FLAT_FIELDS)}"
             )
-        for name in ("eps_abs", "eps_rel"):
-            _check_float(name, getattr(self, name), strictly_positive=True)
-        if self.max_torque_density is not None:
-            _check_float("max_torque_density", self.max_torque_density, strictly_positive=True)
-        if not isinstance(self.solver, str) or not self.solver:
-            raise ValueError(f"solver must be a non-empty solver name, got {self.solver!r}")
-        for name in ("polish", "warm_start"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if isinstance(solver, str):
+            solver = SolverSettings(name=solver)
+        given: dict[str, Any] = {"cost": cost, "solver": solver, "adaptation": adaptation}
+        given |= {"estimator": estimator, "delay": delay}
+        sections = {}
+        for name, klass in SECTIONS.items():
+            value = given[name]
+            if value is None:
+                value = klass()
+            elif not isinstance(value, klass):
+                raise TypeError(f"MPCSettings {name} must be a {klass.__name__}, got {value!r}")
+            sections[name] = value
+        for name, value in _apply_flat(sections, flat).items():
+            object.__setattr__(self, name, value)
+        if max_torque_density is not None:
+            _check_float("max_torque_density", max_torque_density, strictly_positive=True)
+        object.__setattr__(self, "max_torque_density", max_torque_density)
+
+    def __getattr__(self, name: str) -> Any:
+        """The flat names of :data:`FLAT_FIELDS` read from their sections."""
+        if name not in FLAT_FIELDS:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return self.flat_value(name)
+
+    def flat_value(self, name: str) -> Any:
+        """The value of flat name ``name`` (:data:`FLAT_FIELDS`; OSQP's options resolved
+        over :data:`OSQP_OPTIONS`, None for an option another solver is not given)."""
+        section, key = FLAT_FIELDS[name]
+        if section == "options":
+            options = self.solver.options
+            if self.solver.name == "osqp":
+                options = self.solver.resolved_options(OSQP_OPTIONS)
+            return options.get(key)
+        return getattr(getattr(self, section), key)
 
     def with_overrides(self, **overrides: Any) -> MPCSettings:
-        """Copy with some fields replaced; unknown names raise ``ValueError``."""
-        known = {f.name for f in fields(self)}
+        """Copy with some fields replaced: sections, ``max_torque_density`` or flat names
+        (:data:`FLAT_FIELDS`); unknown names raise ``ValueError``."""
+        known = {*SECTIONS, "max_torque_density", *FLAT_FIELDS}
         unknown = sorted(set(overrides) - known)
         if unknown:
             raise ValueError(f"unknown MPCSettings fields {unknown}; known: {sorted(known)}")
-        return replace(self, **overrides)
+        current: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
+        nested = {k: v for k, v in overrides.items() if k in current}
+        flat = {k: v for k, v in overrides.items() if k not in current}
+        if isinstance(nested.get("solver"), str):
+            nested["solver"] = SolverSettings(name=nested["solver"])
+        return MPCSettings(**{**current, **nested}, **flat)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The settings as JSON values, by section (:meth:`from_dict` reads it back)."""
+        return asdict(self)
+
+    def to_flat(self) -> dict[str, Any]:
+        """The settings under the flat names of the first ``MPCSettings`` (what results
+        recorded before the split), plus ``solver_options`` for options of another
+        solver than OSQP or beyond :data:`OSQP_OPTIONS`."""
+        flat: dict[str, Any] = {name: self.flat_value(name) for name in FLAT_FIELDS}
+        flat["max_torque_density"] = self.max_torque_density
+        if self.solver.name != "osqp":
+            for name, (section, _) in FLAT_FIELDS.items():
+                if section == "options":
+                    flat.pop(name)
+        extra = {
+            k: v
+            for k, v in self.solver.options.items()
+            if self.solver.name != "osqp" or k not in OSQP_OPTIONS
+        }
+        if extra:
+            flat["solver_options"] = extra
+        return flat
+
+    @classmethod
+    def from_dict(cls, document: Mapping[str, Any]) -> MPCSettings:
+        """Settings from :meth:`to_dict` (by section) or from :meth:`to_flat` (flat
+        names, as results recorded them before the split)."""
+        document = dict(document)
+        kwargs: dict[str, Any] = {}
+        for name, klass in SECTIONS.items():
+            if isinstance(document.get(name), Mapping):
+                kwargs[name] = klass(**document.pop(name))
+        extra = document.pop("solver_options", None)
+        settings = cls(**kwargs, **document)
+        if extra:
+            options = {**settings.solver.options, **extra}
+            settings = replace(settings, solver=replace(settings.solver, options=options))
+        return settings
+
+
+def _apply_flat(sections: dict[str, Any], flat: Mapping[str, Any]) -> dict[str, Any]:
+    """``sections`` with the flat names' values put where :data:`FLAT_FIELDS` says."""
+    changes: dict[str, dict[str, Any]] = {name: {} for name in SECTIONS}
+    options: dict[str, Any] = {}
+    for name, value in flat.items():
+        section, key = FLAT_FIELDS[name]
+        if section == "options":
+            options[key] = value
+        else:
+            changes[section][key] = value
+    if options:
+        current = dict(sections["solver"].options)
+        changes["solver"]["options"] = {**current, **options}
+    return {name: replace(sections[name], **changes[name]) for name in SECTIONS}
 
 
 def _check_int(name: str, value: Any, low: int) -> None:

@@ -21,11 +21,12 @@ from agents.mpc.qp import (
     OSQPSolver,
     QPResult,
     QpsolversSolver,
+    WarmStart,
     make_solver,
     register_solver,
     shifted_plan,
 )
-from agents.mpc.settings import MPCSettings
+from agents.mpc.settings import MPCSettings, SolverSettings
 
 SCALE = 200.0  # conftest.MAX_TORQUE
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True, "max_iter": 200000}
@@ -35,6 +36,11 @@ def _problem(model: KoopmanModel, tracked: tuple[int, ...], **kwargs: Any) -> Co
     settings = MPCSettings(max_torque_density=SCALE, **kwargs)
     assert model.A_ is not None and model.B_ is not None and model.C_ is not None
     return CondensedMPC(model.A_, model.B_, model.C_, tracked, settings, SCALE)
+
+
+def _solver(**kwargs: Any) -> SolverSettings:
+    """The solver settings that ``MPCSettings(**kwargs)`` gives (flat names)."""
+    return MPCSettings(**kwargs).solver
 
 
 def _state(model: KoopmanModel, plant: Any) -> np.ndarray:
@@ -196,7 +202,7 @@ def test_osqp_equals_unconstrained_solution_when_bounds_inactive(
     q = problem.linear_term(z0, reference, np.zeros(10))
     unconstrained = problem.unconstrained_solution(q)
     assert 0.05 < np.abs(unconstrained).max() < 0.9  # informative and inside the box
-    result = OSQPSolver(problem, problem.settings).solve(q)
+    result = OSQPSolver(problem, _solver(**TIGHT)).solve(q)
     assert result.success and result.x is not None
     np.testing.assert_allclose(result.x, unconstrained, atol=1e-6)
 
@@ -210,7 +216,7 @@ def test_osqp_respects_active_bounds_and_beats_clipping(
     q = problem.linear_term(z0, reference, np.zeros(10))
     unconstrained = problem.unconstrained_solution(q)
     assert np.abs(unconstrained).max() > 1.5  # bounds matter
-    result = OSQPSolver(problem, problem.settings).solve(q)
+    result = OSQPSolver(problem, _solver(**TIGHT)).solve(q)
     assert result.success and result.x is not None
     x = result.x
     assert np.all(np.abs(x) <= 1 + 1e-7)
@@ -240,13 +246,13 @@ def test_qpsolvers_backend_matches_osqp(arm_model: KoopmanModel, arm_plant: Any)
     problem = _problem(arm_model, TIP_OUTPUTS, horizon=10)
     z0 = _state(arm_model, arm_plant)
     q = problem.linear_term(z0, arm_plant.y_rest[15:] + [0.1, 0.0, -0.02], np.zeros(10))
-    result = QpsolversSolver(problem, problem.settings).solve(q)
-    direct = OSQPSolver(problem, problem.settings).solve(q)
+    result = QpsolversSolver(problem, SolverSettings()).solve(q)
+    direct = OSQPSolver(problem, SolverSettings()).solve(q)
     assert result.success and result.x is not None and direct.x is not None
     assert problem.objective(result.x, q) == pytest.approx(
         problem.objective(direct.x, q), rel=1e-3, abs=1e-6
     )
-    with pytest.raises(ValueError, match="not installed"):
+    with pytest.raises(ValueError, match="'no-such-solver' is neither registered"):
         make_solver(problem, MPCSettings(solver="no-such-solver"))
 
 
@@ -257,7 +263,7 @@ class _FailingSolver:
     def __init__(self, error: bool) -> None:
         self.error = error
 
-    def solve(self, q: np.ndarray) -> QPResult:
+    def solve(self, q: np.ndarray, warm_start: WarmStart | None = None) -> QPResult:
         if self.error:
             raise RuntimeError("backend crashed")
         return QPResult(x=None, success=False, status="primal infeasible", iterations=3)
@@ -278,7 +284,9 @@ def test_controller_falls_back_to_previous_input(
 
 def test_max_iter_one_counts_as_failure(arm_model: KoopmanModel, arm_plant: Any) -> None:
     problem = _problem(arm_model, TIP_OUTPUTS, max_iter=1, check_termination=1)
-    controller = MPCController(problem, make_solver(problem, problem.settings))
+    controller = MPCController(
+        problem, make_solver(problem, _solver(max_iter=1, check_termination=1))
+    )
     v_last = np.full(10, 0.25)
     action = controller.step(_state(arm_model, arm_plant), arm_plant.y_rest[15:] + 0.1, v_last)
     np.testing.assert_array_equal(action, v_last)
@@ -290,9 +298,9 @@ def test_qpsolvers_backend_honours_max_iter(arm_model: KoopmanModel, arm_plant: 
     problem = _problem(arm_model, TIP_OUTPUTS, max_iter=1, check_termination=1)
     z0 = _state(arm_model, arm_plant)
     q = problem.linear_term(z0, arm_plant.y_rest[15:] + 0.1, np.zeros(10))
-    assert not QpsolversSolver(problem, problem.settings).solve(q).success
+    assert not QpsolversSolver(problem, _solver(max_iter=1, check_termination=1)).solve(q).success
     relaxed = _problem(arm_model, TIP_OUTPUTS, max_iter=4000)
-    assert QpsolversSolver(relaxed, relaxed.settings).solve(q).success
+    assert QpsolversSolver(relaxed, _solver(max_iter=4000)).solve(q).success
 
 
 def test_shifted_plan_drops_the_first_input_and_repeats_the_last() -> None:
@@ -303,10 +311,10 @@ def test_shifted_plan_drops_the_first_input_and_repeats_the_last() -> None:
 class _UnconstrainedClipped:
     """A registered test solver: the unconstrained minimiser, clipped to the box."""
 
-    def __init__(self, problem: CondensedMPC, settings: MPCSettings) -> None:
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
         self.problem = problem
 
-    def solve(self, q: np.ndarray) -> QPResult:
+    def solve(self, q: np.ndarray, warm_start: WarmStart | None = None) -> QPResult:
         x = np.clip(self.problem.unconstrained_solution(q), -1.0, 1.0)
         return QPResult(x=x, success=True, status="solved", iterations=0)
 
@@ -316,7 +324,7 @@ def test_a_registered_solver_is_selected_by_name(
 ) -> None:
     monkeypatch.setitem(QP_SOLVERS, "clipped-test", _UnconstrainedClipped)
     problem = _problem(arm_model, SHAPE_OUTPUTS, solver="clipped-test")
-    solver = make_solver(problem, problem.settings)
+    solver = make_solver(problem, _solver(solver="clipped-test"))
     assert isinstance(solver, _UnconstrainedClipped)
     z0 = _state(arm_model, arm_plant)
     q = problem.linear_term(z0, arm_plant.y_rest[3:] + 0.001, np.zeros(10))

@@ -4,7 +4,8 @@ the ones recorded at commit 27fbab2 (before lifts, solvers and settings were rew
 The reference file holds, per case, the actions of a few closed-loop steps with the
 default solver (OSQP). The adaptive cases run past several re-condensings, so a lost
 warm start on a rebuild changes them. Regenerate (only when a changed default is the
-point) with ``SOFTARM_RECORD_MPC_REFERENCE=1 pytest tests/agents/test_mpc_regression.py``.
+point) with ``SOFTARM_RECORD_MPC_REFERENCE=1 pytest tests/agents/test_mpc_regression.py``;
+``SOFTARM_MPC_REFERENCE_BITWISE=1`` compares bitwise (on the machine that recorded it).
 """
 
 from __future__ import annotations
@@ -59,6 +60,8 @@ def test_default_solver_actions_match_the_recorded_reference(
     with np.load(REFERENCE) as reference:
         assert sorted(reference.files) == sorted(CASES)
         for name, actions in recorded.items():
-            # bitwise on the machine that recorded it; 1e-6 leaves room for another BLAS
+            # 1e-6 leaves room for another BLAS; on the machine that recorded it, bitwise
+            if os.environ.get("SOFTARM_MPC_REFERENCE_BITWISE"):
+                np.testing.assert_array_equal(actions, reference[name], err_msg=name)
             np.testing.assert_allclose(actions, reference[name], rtol=0, atol=1e-6, err_msg=name)
             assert np.abs(actions).max() > 0.05, name  # the loop did move the arm

@@ -11,10 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from agents.koopman.edmd import KoopmanModel
-from agents.koopman.lifting import DelayLift
 from agents.koopman.lifts import get_lift
 from soft_shape_envs.dataset import DatasetError, load_split, read_manifest
-from soft_shape_envs.layout import ACTION_DIM
 
 
 def fit_model(
@@ -27,13 +25,14 @@ def fit_model(
             config and the action scale.
         lift: a registered lift (``"paper"``: z = [y_k, y_{k-1}, u_{k-1}, 1] on the 18
             tracking-point coordinates; ``"strain"``: the same delay lift on
-            y = [positions (18), segment strains (15)]).
-        delays: output delays d of the delay lift.
+            y = [positions (18), segment strains (15)]); the model is built from the
+            outputs and the observable it names (:mod:`agents.koopman.lifts`).
+        delays: output delays d, passed to the lift's observable.
         ridge: ridge weight of the regression.
 
     Returns:
-        The fitted model; ``metadata["lift"]`` names the lift, ``metadata["dataset"]``
-        the data it came from.
+        The fitted model; ``metadata["lift"]`` names the lift, ``metadata["outputs"]``
+        its output layout, ``metadata["dataset"]`` the data it came from.
 
     Raises:
         ValueError: an unknown lift.
@@ -47,9 +46,9 @@ def fit_model(
     if len(rods) > 1 or len(scales) > 1:
         raise DatasetError("datasets to fit together must share the rod config and action scale")
     trajectories = [t for d in folders for t in load_split(d, "train")]
-    model = KoopmanModel(DelayLift(n_outputs=spec.n_outputs, n_inputs=ACTION_DIM, delays=delays))
+    model = KoopmanModel(spec.build_observable(delays))
     model.fit(
-        spec.model_data(trajectories),
+        spec.training_data(trajectories),
         ridge=ridge,
         max_torque_density=float(scales.pop()),
         dataset_info={
@@ -62,4 +61,5 @@ def fit_model(
         },
     )
     model.metadata["lift"] = spec.name
+    model.metadata["outputs"] = spec.layout.to_metadata()
     return model

@@ -2,8 +2,8 @@
 
 The model runs from the first lifted state of each validation trajectory with the
 recorded inputs only; no measurement corrects it along the way. Eq. 11 is computed on
-the 18 tracking-point coordinates for every lift (a strain-lift model also predicts
-the positions: they are in its state).
+the 18 tracking-point coordinates for every lift (a lift's outputs must hold the
+``positions`` block: a strain-lift model also predicts them, they are in its state).
 """
 
 from __future__ import annotations
@@ -15,8 +15,7 @@ from typing import Any
 import numpy as np
 
 from agents.koopman.edmd import FloatArray, KoopmanModel
-from agents.koopman.lifts import lift_of
-from agents.koopman.strain import POSITION_ROWS
+from agents.koopman.lifts import OutputLayout, lift_of
 from soft_shape_envs.dataset import Trajectory
 
 MPC_HORIZON_STEPS = 25
@@ -31,19 +30,24 @@ def model_data(
 
 
 def horizon_rmse_m(
-    model: KoopmanModel, outputs: FloatArray, inputs: FloatArray, horizon: int, stride: int = 10
+    model: KoopmanModel,
+    outputs: FloatArray,
+    inputs: FloatArray,
+    horizon: int,
+    stride: int = 10,
+    extras: dict[str, FloatArray] | None = None,
 ) -> float:
     """RMSE [m] of the 18 positions ``horizon`` steps after every ``stride``-th sample,
     each prediction started from the true lifted state there (as the MPC uses it)."""
     observable = model.observable
     k0 = observable.first_index
-    lifted = observable.lift_trajectory(outputs, inputs)
+    lifted = observable.lift_trajectory(outputs, inputs, extras)
     starts = np.arange(k0, outputs.shape[0] - horizon, stride)
     if len(starts) == 0:
         raise ValueError(f"trajectory too short for a {horizon}-step horizon")
     windows = inputs[starts[:, None] + np.arange(horizon)[None, :]]
     predicted = model.rollout(lifted[starts - k0], windows)[:, -1]
-    rows = list(POSITION_ROWS)
+    rows = list(OutputLayout.of_model(model).rows("positions"))
     return float(np.sqrt(np.mean((predicted[:, rows] - outputs[starts + horizon][:, rows]) ** 2)))
 
 
@@ -62,12 +66,12 @@ def validate(
         raise ValueError("no validation trajectories")
     per_trajectory = []
     squared_by_point = []
-    rows = list(POSITION_ROWS)
+    rows = list(OutputLayout.of_model(model).rows("positions"))
     k0 = model.observable.first_index
-    for trajectory, (outputs, inputs) in zip(
-        trajectories, model_data(model, trajectories), strict=True
+    for trajectory, (outputs, inputs, extras) in zip(
+        trajectories, lift_of(model).training_data(trajectories), strict=True
     ):
-        z = model.observable.lift_trajectory(outputs, inputs)
+        z = model.observable.lift_trajectory(outputs, inputs, extras)
         predicted = model.rollout(z[0], inputs[k0:])[:, rows]
         diff = predicted - outputs[k0:, rows]
         errors = np.sqrt(np.mean(diff**2, axis=1)) / length_m  # Eq. 11
@@ -76,7 +80,9 @@ def validate(
             {
                 "mean_rmse_m": float(errors.mean()),
                 "final_rmse_m": float(errors[-1]),
-                "horizon_rmse_m": horizon_rmse_m(model, outputs, inputs, MPC_HORIZON_STEPS),
+                "horizon_rmse_m": horizon_rmse_m(
+                    model, outputs, inputs, MPC_HORIZON_STEPS, extras=extras
+                ),
                 "errors_m": errors.tolist(),
                 "times_s": trajectory.times_s[k0:].tolist(),
             }

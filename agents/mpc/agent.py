@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.koopman.edmd import KoopmanModel
-from agents.koopman.lifts import lift_of
+from agents.koopman.lifts import OutputLayout, lift_of
 from agents.mpc.latency import ActuationDelay, smith_prediction
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
@@ -28,14 +28,20 @@ TIP_OUTPUTS = tuple(range(3 * TIP_INDEX, 3 * TIP_INDEX + 3))
 """Rows of y (18) tracked for the tip task: point 5, xyz."""
 SHAPE_OUTPUTS = tuple(range(3, 3 * N_TRACKING_POINTS))
 """Rows of y tracked for shape tasks: points 1..5, xyz (the base never moves)."""
+POSITION_ROWS = tuple(range(3 * N_TRACKING_POINTS))
+"""Rows of the tracking-point positions in the paper's outputs."""
 
 
-def tracked_outputs_for_goal(goal_size: int) -> tuple[int, ...]:
-    """Tracked output rows from the size of ``desired_goal`` (3: tip, 15: shape)."""
+def tracked_outputs_for_goal(
+    goal_size: int, position_rows: Sequence[int] = POSITION_ROWS
+) -> tuple[int, ...]:
+    """Tracked output rows from the size of ``desired_goal`` (3: tip, 15: shape), for
+    outputs whose 18 tracking-point coordinates are ``position_rows``."""
+    rows = tuple(position_rows)
     if goal_size == len(TIP_OUTPUTS):
-        return TIP_OUTPUTS
+        return rows[3 * TIP_INDEX : 3 * TIP_INDEX + 3]
     if goal_size == len(SHAPE_OUTPUTS):
-        return SHAPE_OUTPUTS
+        return rows[3:]
     raise ValueError(
         f"desired_goal has {goal_size} values; expected 3 (tip) or 15 (tracking points 1..5)"
     )
@@ -70,8 +76,9 @@ class KoopmanMPCAgent:
         disturbance_gain: the offset-free filter gain in use (see ``MPCSettings``).
     """
 
-    n_model_outputs = 3 * N_TRACKING_POINTS
-    """Outputs y the model must have (the tracking-point positions)."""
+    required_outputs: tuple[str, ...] = ("positions",)
+    """Output blocks the model must have (:class:`~agents.koopman.lifts.OutputLayout`):
+    the tracked tracking-point positions, wherever the lift puts them."""
     agent_defaults: Mapping[str, Any] = {
         "disturbance_gain": 0.0,
         "observation_filter_gain": 1.0,
@@ -83,11 +90,17 @@ class KoopmanMPCAgent:
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         if not model.is_fitted:
             raise ValueError("model is not fitted: call fit() or KoopmanModel.load()")
-        if model.n_inputs != ACTION_DIM or model.n_outputs != self.n_model_outputs:
+        if model.n_inputs != ACTION_DIM:
+            raise ValueError(f"model has {model.n_inputs} inputs; the arm has {ACTION_DIM}")
+        self.outputs = OutputLayout.of_model(model)
+        missing = [name for name in self.required_outputs if name not in self.outputs.names]
+        if missing:
             raise ValueError(
-                f"model has {model.n_outputs} outputs and {model.n_inputs} inputs; "
-                f"{type(self).__name__} needs {self.n_model_outputs} and {ACTION_DIM}"
+                f"{type(self).__name__} needs a model with {list(self.required_outputs)} "
+                f"outputs; this one has {self.outputs.blocks} ({model.n_outputs} outputs)"
             )
+        self._position_rows = self.outputs.rows("positions")
+        self._tip_rows = tracked_outputs_for_goal(len(TIP_OUTPUTS), self._position_rows)
         self.model = model
         settings = MPCSettings() if settings is None else settings
         defaults: dict[str, Any] = {}
@@ -269,12 +282,21 @@ class KoopmanMPCAgent:
         return self._delay.delay(env_index)
 
     def _outputs(self, flat: FloatArray) -> FloatArray:
-        """Model outputs y_k from observations: (n_envs, 118) -> (n_envs, n_y)."""
-        return OBSERVATION_LAYOUT.positions(flat).reshape(flat.shape[0], -1)
+        """Model outputs y_k from observations: (n_envs, 118) -> (n_envs, n_y), in the
+        model file's output layout."""
+        layout = OBSERVATION_LAYOUT
+        arrays = {
+            "positions": layout.positions(flat),
+            "orientations": layout.orientations(flat),
+            "velocities": flat[..., layout.slices["velocities"]].reshape(
+                *flat.shape[:-1], layout.n_points, 3
+            ),
+        }
+        return self.outputs.compute(arrays)
 
     def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
         """Tracked rows of y and their reference for one env's ``desired_goal``."""
-        return tracked_outputs_for_goal(goal.shape[0]), goal
+        return tracked_outputs_for_goal(goal.shape[0], self._position_rows), goal
 
     def _update_history(
         self, env_index: int, y: FloatArray, previous_action: FloatArray, start: bool
@@ -346,7 +368,7 @@ class KoopmanMPCAgent:
         C = self.model.C_
         assert C is not None
         cost = self.settings.cost
-        if tracked == TIP_OUTPUTS:
+        if tracked == self._tip_rows:
             cost = replace(cost, input_weight=cost.tip_input_weight)
         return CondensedMPC(A, B, C, tracked, cost, self.max_torque_density)
 

@@ -18,15 +18,11 @@ import numpy as np
 
 from agents.koopman.edmd import KoopmanModel
 from agents.koopman.strain import (
-    N_STRAIN_MODEL_OUTPUTS,
-    STRAIN_ROWS,
     segment_strains,
-    strain_outputs,
 )
 from agents.mpc.agent import FloatArray, KoopmanMPCAgent
 from agents.mpc.settings import MPCSettings
 from soft_shape_envs.config import RodConfig
-from soft_shape_envs.layout import OBSERVATION_LAYOUT
 from soft_shape_envs.statics import fit_constant_action, random_starts, steady_tracking_frames
 
 TIP_STRAIN_RIDGE = 1e-2
@@ -96,7 +92,7 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
             residual of its steady state to the target [m].
     """
 
-    n_model_outputs = N_STRAIN_MODEL_OUTPUTS
+    required_outputs = ("positions", "strains")
     agent_defaults = {
         "disturbance_gain": STRAIN_DISTURBANCE_GAIN,
         "observation_filter_gain": 1.0,
@@ -109,12 +105,9 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
         if rod is None:
             raise ValueError("strain model has no dataset.rod_config in its metadata")
         self.rod_config = RodConfig.from_dict(rod)
+        self._strain_rows = self.outputs.rows("strains")
         self._references: dict[bytes, FloatArray] = {}
         self.target_fits: dict[bytes, dict[str, Any]] = {}
-
-    def _outputs(self, flat: FloatArray) -> FloatArray:
-        layout = OBSERVATION_LAYOUT
-        return strain_outputs(layout.positions(flat), layout.orientations(flat))
 
     def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
         key = np.asarray(goal, dtype=np.float32).tobytes()
@@ -124,7 +117,8 @@ class StrainKoopmanMPCAgent(KoopmanMPCAgent):
             positions, orientations = steady_tracking_frames(
                 self.rod_config, action, self.max_torque_density
             )
-            reference = strain_outputs(positions, orientations)[list(STRAIN_ROWS)]
+            steady = self.outputs.compute({"positions": positions, "orientations": orientations})
+            reference = steady[list(self._strain_rows)]
             self._references[key] = reference
             self.target_fits[key] = {"action": action, "residual_m": residual}
-        return STRAIN_ROWS, reference
+        return self._strain_rows, reference

@@ -123,6 +123,6 @@ def test_strain_agent_rejects_a_position_model():
         ],
         max_torque_density=1000.0,
     )
-    with pytest.raises(ValueError, match="33"):
+    with pytest.raises(ValueError, match=r"needs a model with \[.positions., .strains.\] outputs"):
         StrainKoopmanMPCAgent(model, MPCSettings())
     assert STRAIN_ROWS == tuple(range(18, 33))

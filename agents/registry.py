@@ -31,11 +31,13 @@ class AgentContext:
         source: the model file or run folder (agents that need one).
         max_torque_density: the env's action scale [N*m/m].
         seed: seed of a stochastic baseline.
+        mpc_solver: the QP solver of an MPC agent (``--mpc-solver``; None: its default).
     """
 
     source: Path | None
     max_torque_density: float
     seed: int = 0
+    mpc_solver: str | None = None
 
 
 @dataclass(frozen=True)
@@ -84,8 +86,10 @@ def make_agent(
     source: Path | str | None = None,
     max_torque_density: float = 1000.0,
     seed: int = 0,
+    mpc_solver: str | None = None,
 ) -> Predictor:
-    """Build the registered agent ``name`` for an env of action scale ``max_torque_density``.
+    """Build the registered agent ``name`` for an env of action scale ``max_torque_density``
+    (an MPC agent with the QP solver ``mpc_solver`` when given).
 
     Raises:
         ValueError: ``name`` is not registered, or it needs a ``source`` and got none.
@@ -97,6 +101,7 @@ def make_agent(
         source=None if source is None else Path(source),
         max_torque_density=float(max_torque_density),
         seed=seed,
+        mpc_solver=mpc_solver,
     )
     return spec.factory(context)
 
@@ -107,8 +112,12 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
         from agents.mpc.agent import load_agent
 
         assert context.source is not None
+        solver = {} if context.mpc_solver is None else {"solver": context.mpc_solver}
         agent = load_agent(
-            context.source, adaptive=adaptive, max_torque_density=context.max_torque_density
+            context.source,
+            adaptive=adaptive,
+            max_torque_density=context.max_torque_density,
+            **solver,
         )
         found = lift_of(agent.model).name
         if lift is not None and found != lift:

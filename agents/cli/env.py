@@ -124,6 +124,16 @@ def cmd_bench(args: argparse.Namespace) -> int:
         rows_compile = bench_compile()
         print(format_compile_table(rows_compile))
         document = {"bench": "compile", "rows": rows_compile}
+    elif args.what == "mpc":
+        from agents.experiments.bench import bench_mpc, format_mpc_table
+
+        if not args.model:
+            raise ValueError("softarm bench mpc needs --model MODEL")
+        solvers = args.mpc_solver.split(",") if args.mpc_solver else ["osqp", "proxsuite"]
+        document = bench_mpc(
+            Path(args.model), solvers, steps=args.steps, n_elements=args.n_elements
+        )
+        print(format_mpc_table(document))
     else:
         from agents.experiments.bench import bench_koopman, format_koopman_table
 
@@ -171,8 +181,15 @@ def register(sub: Any) -> None:
     coll.set_defaults(func=cmd_collect)
 
     bench = sub.add_parser("bench", help="benchmarks that print tables")
-    bench.add_argument("what", choices=["env", "vector", "compile", "koopman"])
-    bench.add_argument("--model", help="(koopman) a fitted model file")
+    bench.add_argument("what", choices=["env", "vector", "compile", "koopman", "mpc"])
+    bench.add_argument("--model", help="(koopman, mpc) a fitted model file")
+    bench.add_argument(
+        "--mpc-solver",
+        help="(mpc) comma-separated QP solvers to compare, the first the baseline "
+        "(default osqp,proxsuite)",
+    )
+    bench.add_argument("--steps", type=int, default=100, help="(mpc) control steps per task")
+    bench.add_argument("--n-elements", type=int, help="(mpc) rod elements (default 50)")
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")
     bench.set_defaults(func=cmd_bench)

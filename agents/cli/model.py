@@ -12,6 +12,27 @@ from agents.registry import AGENTS
 from soft_shape_envs.tasks import TASK_NAMES
 
 
+def add_mpc_solver_option(parser: argparse.ArgumentParser) -> None:
+    """``--mpc-solver NAME``: the QP solver of the MPC agents a command runs."""
+    from agents.mpc.qp import QP_SOLVERS
+
+    parser.add_argument(
+        "--mpc-solver",
+        default=None,
+        metavar="NAME",
+        help=f"QP solver of the MPC agents: {', '.join(QP_SOLVERS)} (registered; "
+        "plugins may add more) or an installed qpsolvers backend; default osqp",
+    )
+
+
+def mpc_solver(args: argparse.Namespace) -> str | None:
+    """The ``--mpc-solver`` value, checked (``ValueError`` naming the known solvers)."""
+    from agents.mpc.qp import check_solver_name
+
+    name: str | None = getattr(args, "mpc_solver", None)
+    return None if name is None else check_solver_name(name)
+
+
 def cmd_fit(args: argparse.Namespace) -> int:
     """Fit a Koopman model of the named lift and save it."""
     from agents.identification import fit_model
@@ -74,6 +95,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         task=args.target,
         env_kwargs=parse_env_overrides(args.env),
+        mpc_solver=mpc_solver(args),
     )
     if args.json:
         write_json(Path(args.json), document)
@@ -83,7 +105,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Run the paper's pipeline end to end, printing its progress."""
-    from agents.experiments.reproduce import reproduce
+    from agents.experiments.reproduce import ReproduceConfig, reproduce
 
     reproduce(
         Path(args.out),
@@ -91,6 +113,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         Path(args.model),
         bench=not args.skip_bench,
         log=lambda line: print(line, flush=True),
+        config=ReproduceConfig(mpc_solver=mpc_solver(args) or "osqp"),
     )
     print(f"report -> {Path(args.out) / 'reproduce.md'}")
     return 0
@@ -107,7 +130,7 @@ def register(sub: Any) -> None:
         choices=list(LIFTS),
         help="; ".join(f"{name}: {lift.description}" for name, lift in LIFTS.items()),
     )
-    fit.add_argument("--delays", type=int, default=1)
+    fit.add_argument("--delays", type=int, default=1, help="output delays d of the lift")
     fit.add_argument("--ridge", type=float, default=0.0)
     fit.set_defaults(func=cmd_fit)
 
@@ -142,6 +165,7 @@ def register(sub: Any) -> None:
         "--env action_delay_steps=1 (values read as JSON where they parse)",
     )
     ev.add_argument("--json")
+    add_mpc_solver_option(ev)
     ev.set_defaults(func=cmd_evaluate)
 
     rep = sub.add_parser("reproduce", help="the paper end to end: data, fit, validate, control")
@@ -149,4 +173,5 @@ def register(sub: Any) -> None:
     rep.add_argument("--data", default="data/step_a40")
     rep.add_argument("--model", default="models/koopman.npz")
     rep.add_argument("--skip-bench", action="store_true")
+    add_mpc_solver_option(rep)
     rep.set_defaults(func=cmd_reproduce)

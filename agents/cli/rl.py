@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.env import add_executor_options
+from agents.cli.model import add_mpc_solver_option, mpc_solver
 from agents.rl.run import VECTOR_MODES
 from soft_shape_envs.tasks import HELDOUT_TASK, LEADERBOARD_TASKS, TASK_NAMES
 
@@ -184,6 +185,7 @@ def _rank(
         env_kwargs=env_kwargs,
         adaptive=not args.no_adaptive,
         executor=executor,
+        mpc_solver=mpc_solver(args),
     )
     for row in document["rows"]:
         print(
@@ -293,6 +295,7 @@ def register(sub: Any) -> None:
     )
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
     add_executor_options(board)
+    add_mpc_solver_option(board)
     board.add_argument(
         "--no-adaptive",
         action="store_true",

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.cli.env import add_executor_options
+from agents.cli.model import add_mpc_solver_option, mpc_solver
 
 
 def cmd_robustness(args: argparse.Namespace) -> int:
@@ -21,7 +22,10 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     for model_path in args.koopman_model:
         lift = lift_of(KoopmanModel.load(Path(model_path)))
         variants = (False,) if args.no_adaptive else (False, True)
-        agents += [AgentEntry(lift.registry_name(a), str(model_path)) for a in variants]
+        agents += [
+            AgentEntry(lift.registry_name(a), str(model_path), mpc_solver=mpc_solver(args))
+            for a in variants
+        ]
     for spec in args.rl_root:
         from agents.rl.hyperparams import ALGORITHMS as RL_ALGORITHMS
 
@@ -96,4 +100,5 @@ def register(sub: Any) -> None:
     rob.add_argument("--perturbations", help="comma-separated subset of the grid's names")
     rob.add_argument("--n-elements", type=int, help="rod elements (default 50)")
     add_executor_options(rob)
+    add_mpc_solver_option(rob)
     rob.set_defaults(func=cmd_robustness)

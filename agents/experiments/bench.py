@@ -1,11 +1,14 @@
-"""Table II of the paper: physics substeps against Koopman steps, as rows and a table.
+"""Table II of the paper (physics substeps against Koopman steps) and the MPC's QP
+solvers compared, as rows and tables.
 
 :func:`bench_koopman` times and returns rows; :func:`format_koopman_table` turns them
 into the Markdown ``softarm bench koopman`` prints and ``reproduce.md`` embeds.
+:func:`bench_mpc` / :func:`format_mpc_table` do the same for ``softarm bench mpc``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -127,5 +130,102 @@ def format_koopman_table(document: dict[str, Any]) -> str:
         lines.append(
             f"| {row['batch']} | {fmt(row['koopman_s'])} ({fmt(row['koopman_spread_s'])}) | "
             f"{fmt(row['koopman_s'] / row['batch'] / 100)} |"
+        )
+    return "\n".join(lines)
+
+
+MPC_BENCH_TASKS = ("C", "S", "U", "tip")
+"""The tasks ``softarm bench mpc`` runs: the letters and the paper's tip target."""
+
+
+def bench_mpc(
+    model_path: Path | str,
+    solvers: Sequence[str] = ("osqp", "proxsuite"),
+    tasks: Sequence[str] = MPC_BENCH_TASKS,
+    steps: int = 100,
+    n_elements: int | None = None,
+    adaptive: bool = False,
+) -> dict[str, Any]:
+    """Time the MPC's QP per control step with each solver, in closed loop on the arm.
+
+    Every solver runs the same episodes (reset seed 0, ``steps`` control steps per task)
+    with the model file's agent (:func:`agents.mpc.agent.load_agent`); a step's time is
+    the linear term plus the solve (``KoopmanMPCAgent.solve_times_s``).
+
+    Returns:
+        ``{"bench": "mpc", "model", "steps", "adaptive", "rows"}``: one row per task and
+        solver with ``solve_ms_median``, ``solve_ms_p95``, ``failures``,
+        ``final_error_m`` and ``ratio_to_first`` (the first solver's median over this
+        one's: above 1 is faster than it).
+    """
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+    from agents.mpc.agent import load_agent
+    from agents.mpc.qp import check_solver_name
+
+    for name in solvers:
+        check_solver_name(name)
+    env_kwargs: dict[str, Any] = {"max_episode_steps": steps}
+    if n_elements is not None:
+        env_kwargs["n_elements"] = n_elements
+    rows: list[dict[str, Any]] = []
+    for task in tasks:
+        baseline = None
+        for solver in solvers:
+            env = gym.make("SoftArmShape-v0", target=task, **env_kwargs)
+            try:
+                scale = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+                agent = load_agent(model_path, adaptive, max_torque_density=scale, solver=solver)
+                final_error_m = _closed_loop_error(agent, env, steps)
+            finally:
+                env.close()
+            stats = agent.stats
+            baseline = stats["solve_ms_median"] if baseline is None else baseline
+            rows.append(
+                {
+                    "task": task,
+                    "solver": solver,
+                    "solve_ms_median": stats["solve_ms_median"],
+                    "solve_ms_p95": stats["solve_ms_p95"],
+                    "failures": stats["failures"],
+                    "final_error_m": final_error_m,
+                    "ratio_to_first": baseline / stats["solve_ms_median"],
+                }
+            )
+    return {
+        "bench": "mpc",
+        "model": str(model_path),
+        "steps": steps,
+        "adaptive": adaptive,
+        "rows": rows,
+    }
+
+
+def _closed_loop_error(agent: Any, env: Any, steps: int) -> float:
+    """Run one episode of ``steps`` steps from reset seed 0; the final tracking error [m]."""
+    obs, info = env.reset(seed=0)
+    for k in range(steps):
+        action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    return float(info["tracking_error_m"])
+
+
+def format_mpc_table(document: dict[str, Any]) -> str:
+    """The Markdown table of :func:`bench_mpc`'s document."""
+    first = document["rows"][0]["solver"] if document["rows"] else ""
+    lines = [
+        f"MPC QP per control step, {document['steps']} closed-loop steps per task "
+        f"({'adaptive' if document['adaptive'] else 'fixed'} agent of {document['model']})",
+        f"| task | solver | median | p95 | speed-up vs {first} | failures | final error |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for row in document["rows"]:
+        lines.append(
+            f"| {row['task']} | {row['solver']} | {row['solve_ms_median']:.3f} ms | "
+            f"{row['solve_ms_p95']:.3f} ms | {row['ratio_to_first']:.2f}x | {row['failures']} | "
+            f"{row['final_error_m'] * 100:.2f} cm |"
         )
     return "\n".join(lines)

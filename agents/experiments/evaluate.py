@@ -69,6 +69,7 @@ def evaluate_agent(
     max_steps: int | None = None,
     task: str | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
+    mpc_solver: str | None = None,
 ) -> dict[str, Any]:
     """Run the registered ``agent`` for ``episodes`` episodes from reset seeds
     ``seed, seed + 1, ...``.
@@ -85,6 +86,7 @@ def evaluate_agent(
         task: the task's label in the document (default: the name, or ``"custom"``).
         env_kwargs: any other ``SoftArmShape-v0`` arguments (perturbations: RodConfig
             fields, ``tip_mass_kg``, ``observation_noise_std``, ``action_delay_steps``).
+        mpc_solver: the QP solver of an MPC agent (None: its default, OSQP).
 
     Returns:
         JSON-ready: the agent, task, model, env kwargs, :func:`agents.evaluation.summarise`
@@ -109,7 +111,7 @@ def evaluate_agent(
     env = gym.make(ENV_ID, **kwargs)
     try:
         max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
-        predictor = make_agent(agent, model, max_torque, seed=seed)
+        predictor = make_agent(agent, model, max_torque, seed=seed, mpc_solver=mpc_solver)
         records = evaluate(predictor, env, seeds=[seed + i for i in range(episodes)])
     finally:
         env.close()

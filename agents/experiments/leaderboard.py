@@ -91,6 +91,7 @@ def _evaluate_task(
     env_kwargs: Mapping[str, Any],
     random_seed: int,
     adaptive: bool = True,
+    mpc_solver: str | None = None,
 ) -> list[AgentRun]:
     import gymnasium as gym
 
@@ -110,7 +111,7 @@ def _evaluate_task(
             for variant in (
                 ("koopman-mpc", "koopman-mpc-adaptive") if adaptive else ("koopman-mpc",)
             ):
-                koopman = make_agent(variant, koopman_model, max_torque)
+                koopman = make_agent(variant, koopman_model, max_torque, mpc_solver=mpc_solver)
                 metadata = koopman.model.metadata  # type: ignore[attr-defined]
                 runs.append(
                     AgentRun(
@@ -341,6 +342,7 @@ def run_leaderboard(
     plots: bool = True,
     adaptive: bool = True,
     executor: Executor | None = None,
+    mpc_solver: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate every agent on every task and write the leaderboard files.
 
@@ -363,6 +365,7 @@ def run_leaderboard(
             (``koopman-mpc-adaptive`` / ``koopman-mpc-strain-adaptive`` rows).
         executor: where the per-task evaluations run (None: here, in turn); the
             document is the same either way but for wall-clock fields.
+        mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
 
     Returns:
         The ``leaderboard.json`` document.
@@ -398,9 +401,11 @@ def run_leaderboard(
     ]
     if executor is None:
         for job in jobs:
-            runs += _evaluate_task(*job, random_seed, adaptive)
+            runs += _evaluate_task(*job, random_seed, adaptive, mpc_solver)
     else:  # one job per task; the results are gathered in task order
-        futures = [executor.submit(_evaluate_task, *job, random_seed, adaptive) for job in jobs]
+        futures = [
+            executor.submit(_evaluate_task, *job, random_seed, adaptive, mpc_solver) for job in jobs
+        ]
         for future in futures:
             runs += future.result()
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent

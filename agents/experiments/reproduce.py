@@ -82,6 +82,7 @@ class ReproduceConfig:
         bench_repeats: repeats of the Table II timing.
         hold_steps: length of the paper's tip target held by every Koopman agent, fixed
             and adaptive (1000: 10 s).
+        mpc_solver: the MPC's QP solver (``--mpc-solver``; the published numbers: OSQP).
     """
 
     rod: RodConfig = field(default_factory=RodConfig)
@@ -93,6 +94,7 @@ class ReproduceConfig:
     episode_steps: int | None = None
     bench_repeats: int = 7
     hold_steps: int = 1000
+    mpc_solver: str = "osqp"
 
     def env_kwargs(self) -> dict[str, Any]:
         """``gym.make`` kwargs every control episode shares."""
@@ -149,7 +151,9 @@ def run_tasks(
     reachable shapes and tip targets."""
     config = ReproduceConfig() if config is None else config
     n_reachable = config.n_reachable
-    agent = load_agent(model_path, adaptive=adaptive, max_torque_density=1000.0)
+    agent = load_agent(
+        model_path, adaptive=adaptive, max_torque_density=1000.0, solver=config.mpc_solver
+    )
     rows: list[dict[str, Any]] = []
     cases: list[tuple[str, str, dict[str, Any]]] = [
         ("tip [0.1, 0.2, 0.3]", get_task("tip").kind, {"target": "tip"}),
@@ -194,7 +198,9 @@ def run_tip_hold(
     rows: list[dict[str, Any]] = []
     for model_path in model_paths:
         for adaptive in (False, True):
-            agent = load_agent(model_path, adaptive=adaptive, max_torque_density=1000.0)
+            agent = load_agent(
+                model_path, adaptive=adaptive, max_torque_density=1000.0, solver=config.mpc_solver
+            )
             kwargs = {**config.env_kwargs(), "max_episode_steps": config.hold_steps}
             record, stats = _run(agent, target="tip", **kwargs)
             errors = np.asarray(record.errors_m)

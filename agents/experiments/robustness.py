@@ -76,11 +76,13 @@ class AgentEntry:
             ``<source>/<task>/seed_<seed>/`` per training task (the held-out targets
             use the goal-conditioned ``random`` run).
         seed: the RL training seed; None for an agent with one source for every task.
+        mpc_solver: the QP solver of an MPC agent (``--mpc-solver``; None: its default).
     """
 
     name: str
     source: str | None = None
     seed: int | None = None
+    mpc_solver: str | None = None
 
     @property
     def run(self) -> str:
@@ -144,7 +146,9 @@ def agent_settings(predictor: Any) -> dict[str, Any]:
     settings = getattr(predictor, "settings", None)
     if not dataclasses.is_dataclass(settings) or isinstance(settings, type):
         return {}
-    document: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(settings)))
+    # MPCSettings under its flat names, as cells recorded them before it was split
+    flat = settings.to_flat() if hasattr(settings, "to_flat") else dataclasses.asdict(settings)
+    document: dict[str, Any] = json.loads(json.dumps(flat))
     return document
 
 
@@ -203,7 +207,7 @@ def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
     from agents.registry import make_agent
 
     max_torque = float(env.unwrapped.max_torque_density)
-    return make_agent(agent.name, agent.source_for(task), max_torque)
+    return make_agent(agent.name, agent.source_for(task), max_torque, mpc_solver=agent.mpc_solver)
 
 
 def _current_settings(agent: AgentEntry, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:

@@ -324,7 +324,10 @@ class FeatureObservable(Observable):
     ) -> None:
         if isinstance(function, str):
             if function not in FEATURE_FUNCTIONS:
-                raise ValueError(f"feature function {function!r} is not registered")
+                raise ValueError(
+                    f"feature function {function!r} is not registered (a plugin's: load it "
+                    "first, softarm --plugin MODULE)"
+                )
             name = function if name is None else name
             function = FEATURE_FUNCTIONS[function]
         if n_features < 1:

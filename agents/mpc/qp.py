@@ -473,6 +473,15 @@ def solver_names() -> list[str]:
     return names + sorted(set(qpsolvers.available_solvers) - set(names))
 
 
+def check_solver_name(name: str) -> str:
+    """``name`` if it selects a solver (:func:`solver_names`), else ``ValueError`` listing
+    them; for a command to fail before its run, not at its first solve."""
+    names = solver_names()
+    if name not in names:
+        raise ValueError(f"unknown QP solver {name!r}; registered or installed: {names}")
+    return name
+
+
 def make_solver(problem: CondensedMPC, settings: SolverSettings | MPCSettings) -> QPSolver:
     """The registered solver ``settings.name`` (OSQP by default), otherwise the
     ``qpsolvers`` backend of that name (``ValueError`` if it is not installed)."""

@@ -131,7 +131,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise ValueError("softarm bench mpc needs --model MODEL")
         solvers = args.mpc_solver.split(",") if args.mpc_solver else ["osqp", "proxsuite"]
         document = bench_mpc(
-            Path(args.model), solvers, steps=args.steps, n_elements=args.n_elements
+            Path(args.model),
+            solvers,
+            steps=args.steps,
+            n_elements=args.n_elements,
+            adaptive=args.adaptive,
         )
         print(format_mpc_table(document))
     else:
@@ -190,6 +194,7 @@ def register(sub: Any) -> None:
     )
     bench.add_argument("--steps", type=int, default=100, help="(mpc) control steps per task")
     bench.add_argument("--n-elements", type=int, help="(mpc) rod elements (default 50)")
+    bench.add_argument("--adaptive", action="store_true", help="(mpc) the model's adaptive agent")
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")
     bench.set_defaults(func=cmd_bench)

@@ -353,19 +353,30 @@ class OSQPSolver:
         )
 
 
-PROXSUITE_OPTIONS: dict[str, Any] = {"eps_abs": 1e-3, "eps_rel": 0.0, "max_iter": 4000}
-"""The options the suite sets on proxsuite's dense ProxQP (its ``settings`` names):
-the same absolute tolerance as OSQP on the normalised cost, no relative one
-(proxsuite's default) and the same iteration limit."""
+PROXSUITE_OPTIONS: dict[str, Any] = {
+    "eps_abs": 1e-3,
+    "eps_rel": 0.0,
+    "max_iter": 4000,
+    "warm_start_with_previous_result": True,
+}
+"""The options the suite sets on proxsuite's dense ProxQP: its ``settings`` (the same
+absolute tolerance as OSQP on the normalised cost, no relative one, proxsuite's
+default, and the same iteration limit) and ``warm_start_with_previous_result``
+(:class:`ProxsuiteSolver`)."""
 
 
 class ProxsuiteSolver:
     """proxsuite's dense ProxQP, set up once with the box as ``-1 <= I V <= 1``.
 
-    The bounds are written as dense inequalities, not as proxsuite's box constraints,
-    because its warm start takes the multipliers of inequalities only. No warm start is
-    set before the first solve (DESIGN.md: proxsuite segfaults on that). Options are
-    attributes of proxsuite's ``settings`` (``eps_abs``, ``max_iter``, ...).
+    The bounds are dense inequalities, not proxsuite's box constraints, because its
+    explicit warm start takes the multipliers of inequalities only. An explicit warm
+    start (``InitialGuess.WARM_START``) refactorises the KKT system on every solve
+    (about 1.5 ms at Nh = 25, m = 10 on this machine, against 0.2 ms without); so with
+    ``warm_start_with_previous_result`` (default) a solver that solved its previous QP
+    starts from that result with its factorisation kept (proxsuite's
+    ``WARM_START_WITH_PREVIOUS_RESULT``, unshifted), and the warm start it is handed
+    is used on its first solve, i.e. after the adaptive agent rebuilds the QP, and
+    after a failed solve. The other options are attributes of proxsuite's ``settings``.
     """
 
     def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
@@ -374,9 +385,10 @@ class ProxsuiteSolver:
         n = problem.n_variables
         self._guess = proxsuite.proxqp.InitialGuess
         self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
-        self.problem = problem
         self.qp = proxsuite.proxqp.dense.QP(n, 0, n)
-        for key, value in settings.resolved_options(PROXSUITE_OPTIONS).items():
+        options = settings.resolved_options(PROXSUITE_OPTIONS)
+        self.reuse_previous_result = bool(options.pop("warm_start_with_previous_result"))
+        for key, value in options.items():
             if not hasattr(self.qp.settings, key):
                 raise ValueError(f"proxsuite has no setting {key!r} (solver options)")
             setattr(self.qp.settings, key, value)
@@ -385,11 +397,15 @@ class ProxsuiteSolver:
             problem.H, np.zeros(n), None, None, np.eye(n), problem.lower_bound, problem.upper_bound
         )
         self._n = n
+        self._has_result = False
 
     def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
         self.qp.update(g=np.asarray(q, dtype=np.float64))
         if warm_start is None:
             self.qp.settings.initial_guess = self._guess.NO_INITIAL_GUESS
+            self.qp.solve()
+        elif self._has_result and self.reuse_previous_result:
+            self.qp.settings.initial_guess = self._guess.WARM_START_WITH_PREVIOUS_RESULT
             self.qp.solve()
         else:
             self.qp.settings.initial_guess = self._guess.WARM_START
@@ -398,6 +414,7 @@ class ProxsuiteSolver:
         results = self.qp.results
         x = np.array(results.x, dtype=np.float64)
         success = results.info.status == self._solved and _finite(x)
+        self._has_result = success
         return QPResult(
             x=x if success else None,
             success=success,

@@ -345,7 +345,8 @@ class MPCSettings:
 
     def with_overrides(self, **overrides: Any) -> MPCSettings:
         """Copy with some fields replaced: sections, ``max_torque_density`` or flat names
-        (:data:`FLAT_FIELDS`); unknown names raise ``ValueError``."""
+        (:data:`FLAT_FIELDS`); unknown names raise ``ValueError``. A solver name
+        (``solver="proxsuite"``) selects that solver at its own default options."""
         known = {*SECTIONS, "max_torque_density", *FLAT_FIELDS}
         unknown = sorted(set(overrides) - known)
         if unknown:
@@ -353,8 +354,8 @@ class MPCSettings:
         current: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
         nested = {k: v for k, v in overrides.items() if k in current}
         flat = {k: v for k, v in overrides.items() if k not in current}
-        if isinstance(nested.get("solver"), str):
-            nested["solver"] = SolverSettings(name=nested["solver"])
+        if isinstance(nested.get("solver"), str):  # another solver, with its own options
+            nested["solver"] = replace(self.solver, name=nested["solver"], options={})
         return MPCSettings(**{**current, **nested}, **flat)
 
     def to_dict(self) -> dict[str, Any]:

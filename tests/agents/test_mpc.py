@@ -6,6 +6,7 @@ import copy
 import subprocess
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from agents.mpc.qp import (
     CondensedMPC,
     MPCController,
     OSQPSolver,
+    ProxsuiteSolver,
     QPResult,
     QpsolversSolver,
     WarmStart,
@@ -26,7 +28,7 @@ from agents.mpc.qp import (
     register_solver,
     shifted_plan,
 )
-from agents.mpc.settings import MPCSettings, SolverSettings
+from agents.mpc.settings import AdaptationSettings, CostSettings, MPCSettings, SolverSettings
 
 SCALE = 200.0  # conftest.MAX_TORQUE
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True, "max_iter": 200000}
@@ -521,3 +523,110 @@ def test_observation_filter_is_a_first_order_estimator_restarted_each_episode(
     np.testing.assert_array_equal(agent._filter_states[0], obs["observation"][:sensed])
     with pytest.raises(ValueError, match="observation_filter_gain"):
         MPCSettings(observation_filter_gain=0.0)
+
+
+# --------------------------------------------------- settings by concern, solvers
+
+
+PUBLISHED_CELL_SETTINGS = {
+    # agent_settings of a koopman-mpc row in results/robustness/robustness.json (27fbab2)
+    "action_delay_steps": 0, "adaptation_dead_zone": 0.0, "adaptation_forgetting": 0.99,
+    "adaptation_max_trace": 10.0, "adaptation_prior_variance": 10000.0,
+    "check_termination": 5, "disturbance_gain": 0.0, "eps_abs": 0.001, "eps_rel": 0.001,
+    "horizon": 25, "input_rate_weight": 0.1, "input_weight": 1e-06,
+    "max_action_delay_steps": 0, "max_iter": 4000, "max_torque_density": 1000.0,
+    "null_input_weight": 1.0, "observation_filter_gain": 1.0, "polish": False,
+    "recondense_every": 10, "solver": "osqp", "terminal_weight_factor": 1.0,
+    "tip_input_weight": 0.0001, "tracking_weight": 1.0, "warm_start": True,
+}  # fmt: skip
+
+
+def test_flat_settings_build_the_sections_and_record_as_before() -> None:
+    flat = MPCSettings(horizon=10, eps_abs=1e-4, polish=True, adaptation_forgetting=0.95)
+    nested = MPCSettings(
+        cost=CostSettings(horizon=10),
+        solver=SolverSettings(options={"eps_abs": 1e-4, "polishing": True}),
+        adaptation=AdaptationSettings(forgetting=0.95),
+    )
+    assert flat == nested
+    assert (flat.horizon, flat.eps_abs, flat.polish, flat.max_iter) == (10, 1e-4, True, 4000)
+    # another solver by name starts from its own options (OSQP's do not carry over)
+    assert flat.with_overrides(solver="proxsuite").solver == SolverSettings(name="proxsuite")
+    # robustness cells recorded the flat names: an agent at its defaults matches them
+    resolved = MPCSettings(max_torque_density=1000.0).with_overrides(
+        disturbance_gain=0.0, observation_filter_gain=1.0, max_action_delay_steps=0
+    )
+    assert resolved.to_flat() == PUBLISHED_CELL_SETTINGS
+    assert MPCSettings.from_dict(PUBLISHED_CELL_SETTINGS).to_flat() == PUBLISHED_CELL_SETTINGS
+    assert MPCSettings.from_dict(resolved.to_dict()) == resolved
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['horizn'\]"):
+        MPCSettings(horizn=10)  # type: ignore[call-arg]
+    with pytest.raises(ValueError, match="adaptation_forgetting must be in"):
+        AdaptationSettings(forgetting=0.0)
+    with pytest.raises(ValueError, match="polish must be a bool"):
+        MPCSettings(polish=1)
+
+
+def _bounded_problem(model: KoopmanModel, plant: Any) -> tuple[CondensedMPC, np.ndarray]:
+    problem = _problem(model, SHAPE_OUTPUTS, **TIGHT)
+    z0 = _state(model, plant)
+    reference = plant.y_rest[list(SHAPE_OUTPUTS)] + np.tile([0.15, -0.1, 0.0], 5)
+    return problem, problem.linear_term(z0, reference, np.zeros(10))
+
+
+def test_proxsuite_solves_the_bounded_qp_like_osqp(arm_model: KoopmanModel, arm_plant: Any) -> None:
+    pytest.importorskip("proxsuite")
+    problem, q = _bounded_problem(arm_model, arm_plant)
+    tight = SolverSettings(name="proxsuite", options={"eps_abs": 1e-10, "max_iter": 100000})
+    solver = make_solver(problem, tight)
+    assert isinstance(solver, ProxsuiteSolver)
+    cold = solver.solve(q)
+    reference = OSQPSolver(problem, _solver(**TIGHT)).solve(q)
+    assert cold.success and cold.x is not None and reference.x is not None
+    assert np.sum(np.abs(cold.x) > 1 - 1e-6) >= 10  # active bounds
+    np.testing.assert_allclose(cold.x, reference.x, atol=1e-5)
+    # from the exact solution (primal and bound multipliers) it needs no iteration
+    exact = make_solver(problem, replace(tight, options={**tight.options, "max_iter": 1}))
+    warm = exact.solve(q, WarmStart(cold.x, cold.dual))
+    assert warm.success and warm.iterations <= 1
+    np.testing.assert_allclose(warm.x, cold.x, atol=1e-8)
+    with pytest.raises(ValueError, match="proxsuite has no setting 'eps_abz'"):
+        make_solver(problem, SolverSettings(name="proxsuite", options={"eps_abz": 1.0}))
+
+
+class _RecordingSolver:
+    """OSQP that records the warm start each solve receives."""
+
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
+        self.inner = OSQPSolver(problem, settings)
+        self.received: list[WarmStart | None] = []
+
+    def solve(self, q: np.ndarray, warm_start: WarmStart | None = None) -> QPResult:
+        self.received.append(warm_start)
+        return self.inner.solve(q, warm_start)
+
+
+def test_the_controller_hands_a_rebuilt_solver_the_last_solution(
+    arm_model: KoopmanModel, arm_plant: Any
+) -> None:
+    problem, q = _bounded_problem(arm_model, arm_plant)
+    first = _RecordingSolver(problem, SolverSettings())
+    controller = MPCController(problem, first)
+    z0 = _state(arm_model, arm_plant)
+    reference = arm_plant.y_rest[list(SHAPE_OUTPUTS)] + 0.01
+    controller.step(z0, reference, np.zeros(10))
+    controller.step(z0, reference, np.zeros(10))
+    assert first.received[0] is None
+    assert first.received[1] is not None
+    plan = controller.last_plan
+    assert plan is not None
+    second = _RecordingSolver(problem, SolverSettings())
+    controller.rebuild(problem, second)
+    controller.step(z0, reference, np.zeros(10))
+    [start] = second.received
+    assert start is not None and start.dual is not None
+    np.testing.assert_array_equal(start.primal, shifted_plan(plan, 10))
+    cold = MPCController(problem, _RecordingSolver(problem, SolverSettings()), warm_start=False)
+    cold.step(z0, reference, np.zeros(10))
+    cold.step(z0, reference, np.zeros(10))
+    assert cold.solver.received == [None, None]  # type: ignore[attr-defined]

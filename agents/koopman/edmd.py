@@ -168,51 +168,22 @@ class KoopmanModel:
         if len(trajectories) == 0:
             raise ValueError("fit needs at least one trajectory")
         obs = self.observable
-        lifted_now, lifted_next, inputs_now = [], [], []
-        n_samples = 0
-        for item in trajectories:
-            outputs, inputs, extras = _unpack(item)
-            z = obs.lift_trajectory(outputs, inputs, extras)
-            k0 = obs.first_index
-            lifted_now.append(z[:-1])
-            lifted_next.append(z[1:])
-            inputs_now.append(inputs[k0:])
-            n_samples += z.shape[0] - 1
-        z_now = np.concatenate(lifted_now)
-        z_next = np.concatenate(lifted_next)
-        u_now = np.concatenate(inputs_now)
+        z_now, z_next, u_now = _snapshot_pairs(obs, trajectories)
         nb, m = obs.n_features, obs.n_inputs
         if z_now.shape[0] < nb + m:
             raise ValueError(
                 f"{z_now.shape[0]} snapshot pairs cannot determine {nb + m} coefficients per row"
             )
-
         shifts = obs.shifts
         regressed = np.array([i for i, s in enumerate(shifts) if s is None], dtype=int)
-        A = np.zeros((nb, nb))
-        B = np.zeros((nb, m))
-        for i, shift in enumerate(shifts):
-            if shift is None:
-                continue
-            if shift.kind == "state":
-                A[i, shift.source] = 1.0
-            else:
-                B[i, shift.source] = 1.0
-
+        A, B = _shift_rows(shifts, nb, m)
         regressors = np.concatenate([z_now, u_now], axis=1)
         targets = z_next[:, regressed]
         coef = _standardised_lstsq(regressors, targets, ridge, _constant_columns(shifts))
         A[regressed] = coef[:, :nb]
         B[regressed] = coef[:, nb:]
-
         residual = targets - regressors @ coef.T
-        out_idx = obs.output_indices
-        if out_idx is None:
-            raise ValueError("the observable must contain the current outputs y_k (Eq. 7)")
-        C = np.zeros((obs.n_outputs, nb))
-        C[np.arange(obs.n_outputs), list(out_idx)] = 1.0
-
-        self.A_, self.B_, self.C_ = A, B, C
+        self.A_, self.B_, self.C_ = A, B, _output_map(obs)
         if max_torque_density is None:
             max_torque_density = infer_max_torque_density(
                 [t for t in trajectories if isinstance(t, Trajectory)]
@@ -225,7 +196,7 @@ class KoopmanModel:
             "max_torque_density_n_m_per_m": max_torque_density,
             "ridge": float(ridge),
             "n_trajectories": len(trajectories),
-            "n_snapshot_pairs": int(n_samples),
+            "n_snapshot_pairs": int(z_now.shape[0]),
             "fit_residual_rms_m": float(np.sqrt(np.mean(residual**2))),
             "fit_residual_max_m": float(np.max(np.abs(residual))),
             # without the constant feature, whose eigenvalue is exactly 1
@@ -419,6 +390,44 @@ class KoopmanModel:
     def __repr__(self) -> str:
         state = "fitted" if self.is_fitted else "unfitted"
         return f"KoopmanModel({self.observable!r}, {state}, n_b={self.n_features})"
+
+
+def _snapshot_pairs(
+    obs: Observable, trajectories: Sequence[TrainingData]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Lifted snapshot pairs of every trajectory, stacked: ``z_k``, ``z_{k+1}``, ``u_k``."""
+    lifted_now, lifted_next, inputs_now = [], [], []
+    for item in trajectories:
+        outputs, inputs, extras = _unpack(item)
+        z = obs.lift_trajectory(outputs, inputs, extras)
+        lifted_now.append(z[:-1])
+        lifted_next.append(z[1:])
+        inputs_now.append(inputs[obs.first_index :])
+    return np.concatenate(lifted_now), np.concatenate(lifted_next), np.concatenate(inputs_now)
+
+
+def _shift_rows(shifts: Sequence[Any], nb: int, m: int) -> tuple[FloatArray, FloatArray]:
+    """``A`` and ``B`` with the exact shift rows set and the regressed rows zero."""
+    A = np.zeros((nb, nb))
+    B = np.zeros((nb, m))
+    for i, shift in enumerate(shifts):
+        if shift is None:
+            continue
+        if shift.kind == "state":
+            A[i, shift.source] = 1.0
+        else:
+            B[i, shift.source] = 1.0
+    return A, B
+
+
+def _output_map(obs: Observable) -> FloatArray:
+    """``C`` of Eq. 7: it selects y_k, which the observable must contain."""
+    out_idx = obs.output_indices
+    if out_idx is None:
+        raise ValueError("the observable must contain the current outputs y_k (Eq. 7)")
+    C = np.zeros((obs.n_outputs, obs.n_features))
+    C[np.arange(obs.n_outputs), list(out_idx)] = 1.0
+    return C
 
 
 def _constant_columns(shifts: Sequence[Any]) -> list[int]:

@@ -9,7 +9,17 @@ from agents.koopman.lifting import (
     Shift,
     register_feature_function,
 )
-from agents.koopman.lifts import LIFTS, Lift, get_lift, lift_of, register_lift
+from agents.koopman.lifts import (
+    LIFTS,
+    OUTPUTS,
+    Lift,
+    Output,
+    OutputLayout,
+    get_lift,
+    lift_of,
+    register_lift,
+    register_output,
+)
 
 __all__ = [
     "ConcatObservable",
@@ -17,6 +27,9 @@ __all__ = [
     "FeatureObservable",
     "LIFTS",
     "Lift",
+    "OUTPUTS",
+    "Output",
+    "OutputLayout",
     "KoopmanModel",
     "ModelFileError",
     "NotFittedError",
@@ -26,4 +39,5 @@ __all__ = [
     "lift_of",
     "register_feature_function",
     "register_lift",
+    "register_output",
 ]

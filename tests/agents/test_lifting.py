@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from agents.koopman.edmd import KoopmanModel
 from agents.koopman.lifting import (
     ConcatObservable,
     DelayLift,
@@ -13,6 +16,7 @@ from agents.koopman.lifting import (
     observable_from_config,
     register_feature_function,
 )
+from agents.koopman.lifts import LIFTS, Lift, Output, OutputLayout, register_lift, register_output
 
 
 def _trajectory(n_steps: int = 7, n_y: int = 18, n_u: int = 10) -> tuple[np.ndarray, np.ndarray]:
@@ -135,3 +139,52 @@ def test_delay_config_round_trip() -> None:
     assert rebuilt.names == lift.names and rebuilt.shifts == lift.shifts
     with pytest.raises(ValueError, match="unknown observable"):
         observable_from_config({"type": "rbf"})
+
+
+# ------------------------------------------------------------- the lift registry
+
+
+def _random_model(n_outputs: int, lift: str | None = None) -> KoopmanModel:
+    rng = np.random.default_rng(0)
+    data = [(rng.normal(size=(120, n_outputs)), rng.normal(size=(119, 10)))]
+    model = KoopmanModel(DelayLift(n_outputs=n_outputs)).fit(data, max_torque_density=1000.0)
+    if lift is not None:
+        model.metadata["lift"] = lift
+    return model
+
+
+def test_output_layout_is_read_from_the_model_file_or_inferred_for_older_files(
+    tmp_path: Path,
+) -> None:
+    strain = _random_model(33, "strain")
+    strain.metadata["outputs"] = LIFTS["strain"].layout.to_metadata()
+    strain.save(tmp_path / "strain.npz")
+    layout = OutputLayout.of_model(KoopmanModel.load(tmp_path / "strain.npz"))
+    assert layout.blocks == (("positions", 18), ("strains", 15))
+    assert layout.rows("strains") == tuple(range(18, 33))
+    # files from before the layout was recorded: by their lift, or 18 outputs = positions
+    legacy = _random_model(33, "strain")
+    assert OutputLayout.of_model(legacy).blocks == layout.blocks
+    assert OutputLayout.of_model(_random_model(18)).blocks == (("positions", 18),)
+    with pytest.raises(ValueError, match=r"records no output layout; refit it with `softarm"):
+        OutputLayout.of_model(_random_model(7))
+    wrong = _random_model(18)
+    wrong.metadata["outputs"] = LIFTS["strain"].layout.to_metadata()
+    with pytest.raises(ValueError, match="has 33 rows, its lift 18"):
+        OutputLayout.of_model(wrong)
+    with pytest.raises(ValueError, match="no 'strains' outputs; its outputs: \\['positions'\\]"):
+        OutputLayout.of_model(_random_model(18)).rows("strains")
+
+
+def test_a_lift_builds_its_observable_and_checks_it_against_its_outputs() -> None:
+    paper, strain = LIFTS["paper"], LIFTS["strain"]
+    assert paper.build_observable(2).n_features == 3 * 18 + 2 * 10 + 1  # d = d_u = 2
+    assert strain.n_outputs == 33 and strain.build_observable().n_features == 77
+    odd = Lift("odd", "", ("positions",), observable=lambda n, d: DelayLift(n_outputs=n + 1))
+    with pytest.raises(ValueError, match="its observable takes 19 outputs"):
+        odd.build_observable()
+    with pytest.raises(ValueError, match=r"unknown outputs \['curvature'\]; registered"):
+        register_lift(Lift("curvy", "", ("positions", "curvature")))
+    assert "curvy" not in LIFTS
+    with pytest.raises(ValueError, match="already registered"):
+        register_output(Output("positions", 18, lambda a: a["positions"], "m"))

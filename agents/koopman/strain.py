@@ -16,12 +16,8 @@ computed on them) and the paper's lift is the special case without strains.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from numpy.typing import NDArray
-
-from soft_shape_envs.dataset import Trajectory
 
 FloatArray = NDArray[np.float64]
 N_POSITION_OUTPUTS = 18
@@ -67,12 +63,3 @@ def strain_outputs(positions: FloatArray, orientations: FloatArray) -> FloatArra
     positions = np.asarray(positions, dtype=np.float64)
     flat = positions.reshape(*positions.shape[:-2], -1)
     return np.concatenate([flat, segment_strains(orientations)], axis=-1)
-
-
-def strain_training_data(
-    trajectories: Sequence[Trajectory],
-) -> list[tuple[FloatArray, FloatArray]]:
-    """``(Y (T + 1, 33), U (T, 10) [N*m/m])`` per trajectory for ``KoopmanModel.fit``."""
-    return [
-        (strain_outputs(t.positions_m, t.orientations), t.torques_n_m_per_m) for t in trajectories
-    ]

@@ -630,3 +630,25 @@ def test_the_controller_hands_a_rebuilt_solver_the_last_solution(
     cold.step(z0, reference, np.zeros(10))
     cold.step(z0, reference, np.zeros(10))
     assert cold.solver.received == [None, None]  # type: ignore[attr-defined]
+
+
+def test_bench_mpc_runs_every_solver_on_the_same_episodes(
+    tmp_path: Path, small_arm_paper_model: KoopmanModel
+) -> None:
+    pytest.importorskip("proxsuite")
+    from agents.experiments.bench import bench_mpc, format_mpc_table
+
+    path = tmp_path / "paper.npz"
+    small_arm_paper_model.save(path)
+    document = bench_mpc(path, ("osqp", "proxsuite"), tasks=("C", "tip"), steps=5, n_elements=20)
+    rows = document["rows"]
+    assert [(r["task"], r["solver"]) for r in rows] == [
+        ("C", "osqp"), ("C", "proxsuite"), ("tip", "osqp"), ("tip", "proxsuite"),
+    ]  # fmt: skip
+    assert all(r["failures"] == 0 and r["solve_ms_p95"] >= r["solve_ms_median"] > 0 for r in rows)
+    assert rows[0]["ratio_to_first"] == 1.0
+    # the same QPs to the solvers' tolerances: the same closed loop within 1 mm
+    assert abs(rows[0]["final_error_m"] - rows[1]["final_error_m"]) < 1e-3
+    assert "| C | proxsuite |" in format_mpc_table(document)
+    with pytest.raises(ValueError, match="unknown QP solver 'nope'"):
+        bench_mpc(path, ("osqp", "nope"), steps=1)

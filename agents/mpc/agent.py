@@ -60,9 +60,12 @@ class _History:
 class KoopmanMPCAgent:
     """Receding-horizon control of the soft arm with a fitted Koopman model.
 
-    Each call lifts the current observation with the model's observable (delay
-    coordinates kept per env), solves the condensed QP of :mod:`agents.mpc.qp` in
-    normalised action units and returns the first action.
+    Each call computes the model's outputs from the observation in the layout its
+    model file records (:class:`~agents.koopman.lifts.OutputLayout`), lifts them with
+    the model's observable (delay coordinates kept per env), solves the condensed QP
+    of :mod:`agents.mpc.qp` in normalised action units and returns the first action.
+    It tracks the ``positions`` block of the outputs, so it controls with a model of
+    any lift that has one.
 
     Args:
         model: fitted :class:`~agents.koopman.edmd.KoopmanModel` (inputs in N*m/m).
@@ -74,6 +77,7 @@ class KoopmanMPCAgent:
             :attr:`agent_defaults` (what a result records as this agent's settings).
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
         disturbance_gain: the offset-free filter gain in use (see ``MPCSettings``).
+        outputs: the model's output layout (from its file).
     """
 
     required_outputs: tuple[str, ...] = ("positions",)

@@ -652,3 +652,27 @@ def test_bench_mpc_runs_every_solver_on_the_same_episodes(
     assert "| C | proxsuite |" in format_mpc_table(document)
     with pytest.raises(ValueError, match="unknown QP solver 'nope'"):
         bench_mpc(path, ("osqp", "nope"), steps=1)
+
+
+def test_mpc_solver_reaches_the_agents_that_evaluate_leaderboard_and_robustness_build(
+    tmp_path: Path, arm_model: KoopmanModel, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import gymnasium as gym
+
+    from agents.cli import main
+    from agents.experiments.robustness import AgentEntry, _build_agent
+    from agents.registry import make_agent
+
+    path = tmp_path / "m.npz"
+    arm_model.save(path)
+    agent = make_agent("koopman-mpc-adaptive", path, SCALE, mpc_solver="proxsuite")
+    assert agent.settings.solver.name == "proxsuite"  # type: ignore[attr-defined]
+    assert make_agent("koopman-mpc", path, SCALE).settings.solver.name == "osqp"  # type: ignore[attr-defined]
+    env = gym.make("SoftArmShape-v0", n_elements=5, max_torque_density=SCALE)
+    built = _build_agent(AgentEntry("koopman-mpc", str(path), mpc_solver="proxsuite"), "C", env)
+    env.close()
+    assert built.settings.solver.name == "proxsuite"
+    board = ["leaderboard", "--out", str(tmp_path / "board"), "--tasks", "C"]
+    assert main([*board, "--mpc-solver", "no-such-solver"]) == 2  # before any evaluation
+    assert "unknown QP solver 'no-such-solver'" in capsys.readouterr().err
+    assert not (tmp_path / "board").exists()

@@ -371,7 +371,7 @@ class ProxsuiteSolver:
     The bounds are dense inequalities, not proxsuite's box constraints, because its
     explicit warm start takes the multipliers of inequalities only. An explicit warm
     start (``InitialGuess.WARM_START``) refactorises the KKT system on every solve
-    (about 1.5 ms at Nh = 25, m = 10 on this machine, against 0.2 ms without); so with
+    (1.5 ms per solve at Nh = 25, m = 10 on this machine, against 0.4 ms without); so with
     ``warm_start_with_previous_result`` (default) a solver that solved its previous QP
     starts from that result with its factorisation kept (proxsuite's
     ``WARM_START_WITH_PREVIOUS_RESULT``, unshifted), and the warm start it is handed

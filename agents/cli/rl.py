@@ -18,6 +18,7 @@ from typing import Any
 
 from agents.cli.choices import add_agent_options
 from agents.cli.env import add_executor_options
+from agents.cli.model import add_mpc_solver_option, mpc_solver
 from agents.registry import AgentChoice
 from agents.rl.run import VECTOR_MODES
 from soft_shape_envs.tasks import HELDOUT_TASK, leaderboard_task_names, task_names
@@ -196,6 +197,7 @@ def _rank(
         executor=executor,
         run_seeds=args.run_seeds,
         progress=True,
+        mpc_solver=mpc_solver(args),
     )
     for row in document["rows"]:
         print(
@@ -311,5 +313,6 @@ def register(sub: Any) -> None:
     )
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
     add_executor_options(board)
+    add_mpc_solver_option(board)
     _add_training_options(board)
     board.set_defaults(func=cmd_leaderboard)

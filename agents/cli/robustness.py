@@ -8,6 +8,7 @@ from typing import Any
 
 from agents.cli.choices import add_agent_options, agent_choices
 from agents.cli.env import add_executor_options
+from agents.cli.model import add_mpc_solver_option, mpc_solver
 
 
 def cmd_robustness(args: argparse.Namespace) -> int:
@@ -27,7 +28,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         if unknown:
             raise ValueError(f"unknown perturbations {unknown}; known: {list(PERTURBATIONS)}")
         perturbations = {name: PERTURBATIONS[name] for name in names}
-    agents = grid_entries(agent_choices(args), list(grid_tasks(args.heldout)), args.run_seeds)
+    agents = grid_entries(
+        agent_choices(args), list(grid_tasks(args.heldout)), args.run_seeds, mpc_solver(args)
+    )
     env_kwargs: dict[str, Any] = {}
     if args.n_elements:
         env_kwargs["n_elements"] = args.n_elements
@@ -64,4 +67,5 @@ def register(sub: Any) -> None:
     rob.add_argument("--n-elements", type=int, help="rod elements (default 50)")
     rob.add_argument("--max-steps", type=int, help="episode length (default 300)")
     add_executor_options(rob)
+    add_mpc_solver_option(rob)
     rob.set_defaults(func=cmd_robustness)

@@ -128,6 +128,7 @@ def _evaluate_task(
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
     random_seed: int,
+    mpc_solver: str | None = None,
 ) -> list[AgentRun]:
     """Every entry of one task on one env (a job of the leaderboard's grid)."""
     import gymnasium as gym
@@ -146,7 +147,7 @@ def _evaluate_task(
         env = gym.make(ENV_ID, target=task, **env_kwargs)
     try:
         return [
-            _evaluate_entry(name, source, task, env, seeds, env_kwargs, random_seed)
+            _evaluate_entry(name, source, task, env, seeds, env_kwargs, random_seed, mpc_solver)
             for name, source in entries
         ]
     finally:
@@ -161,12 +162,13 @@ def _evaluate_entry(
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
     random_seed: int,
+    mpc_solver: str | None = None,
 ) -> AgentRun:
     """One agent on one task, with what its row reports of its training: an RL run's
     ``run.json``, a Koopman model's identification data, nothing for a fixed baseline,
     "not recorded" for any other agent."""
     max_torque = float(env.unwrapped.max_torque_density)
-    agent = make_agent(name, source, max_torque, seed=random_seed)
+    agent = make_agent(name, source, max_torque, seed=random_seed, mpc_solver=mpc_solver)
     if source is None:
         return AgentRun(
             agent=name,
@@ -390,6 +392,7 @@ def run_leaderboard(
     executor: Executor | None = None,
     run_seeds: Sequence[int] | None = None,
     progress: bool = False,
+    mpc_solver: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate every chosen agent on every task and write the leaderboard files.
 
@@ -414,6 +417,7 @@ def run_leaderboard(
             document is the same either way but for wall-clock fields.
         run_seeds: the training seeds of run-folder agents to rank (None: all).
         progress: a progress bar over the tasks on stderr.
+        mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
 
     Returns:
         The ``leaderboard.json`` document.
@@ -429,7 +433,7 @@ def run_leaderboard(
          for a, by_task in rl_dirs.items()}
     )  # fmt: skip
     start = time.perf_counter()
-    jobs = [(task, plan[task], seeds, env_kwargs, random_seed) for task in tasks]
+    jobs = [(task, plan[task], seeds, env_kwargs, random_seed, mpc_solver) for task in tasks]
     per_task = run_jobs(
         _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="tasks"
     )

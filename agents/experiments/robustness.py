@@ -77,11 +77,13 @@ class AgentEntry:
             goal-conditioned ``random`` run).
         seed: the training seed of a run-folder agent's runs; None for one run folder
             and for the other agents.
+        mpc_solver: the QP solver of an MPC agent (``--mpc-solver``; None: its default).
     """
 
     name: str
     source: str | None = None
     seed: int | None = None
+    mpc_solver: str | None = None
 
     @property
     def needs(self) -> str:
@@ -132,12 +134,16 @@ class AgentEntry:
 
 
 def grid_entries(
-    choices: Sequence[Any], tasks: Sequence[str], run_seeds: Sequence[int] | None = None
+    choices: Sequence[Any],
+    tasks: Sequence[str],
+    run_seeds: Sequence[int] | None = None,
+    mpc_solver: str | None = None,
 ) -> list[AgentEntry]:
     """The grid's agents from chosen ones (:class:`agents.registry.AgentChoice`): a
     Koopman model under its lift's agent name, a run-folder agent once per training
     seed that has a finished run of any task (:func:`agents.registry.find_runs`, the
-    leaderboard's convention), any other agent once."""
+    leaderboard's convention), any other agent once; ``mpc_solver`` is every entry's
+    QP solver (None: each agent's default)."""
     from agents.registry import find_runs, run_seed
 
     entries: list[AgentEntry] = []
@@ -146,14 +152,14 @@ def grid_entries(
         choice = choice.resolved()
         source = None if choice.source is None else str(choice.source)
         if spec.needs != "run folder":
-            entries.append(AgentEntry(choice.name, source))
+            entries.append(AgentEntry(choice.name, source, mpc_solver=mpc_solver))
             continue
         assert source is not None  # checked: a run-folder agent has a source
         runs = [run for task in tasks for run in find_runs(source, choice.name, task, run_seeds)]
         seeds = sorted({run_seed(run) for run in runs} - {None})  # type: ignore[type-var]
         if any(run_seed(run) is None for run in runs):  # SOURCE is one run folder
-            entries.append(AgentEntry(choice.name, source))
-        entries += [AgentEntry(choice.name, source, seed) for seed in seeds]
+            entries.append(AgentEntry(choice.name, source, mpc_solver=mpc_solver))
+        entries += [AgentEntry(choice.name, source, seed, mpc_solver) for seed in seeds]
     return entries
 
 
@@ -185,7 +191,9 @@ def agent_settings(predictor: Any) -> dict[str, Any]:
     settings = getattr(predictor, "settings", None)
     if not dataclasses.is_dataclass(settings) or isinstance(settings, type):
         return {}
-    document: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(settings)))
+    # MPCSettings under its flat names, as cells recorded them before it was split
+    flat = settings.to_flat() if hasattr(settings, "to_flat") else dataclasses.asdict(settings)
+    document: dict[str, Any] = json.loads(json.dumps(flat))
     return document
 
 
@@ -244,7 +252,7 @@ def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
     from agents.registry import make_agent
 
     max_torque = float(env.unwrapped.max_torque_density)
-    return make_agent(agent.name, agent.source_for(task), max_torque)
+    return make_agent(agent.name, agent.source_for(task), max_torque, mpc_solver=agent.mpc_solver)
 
 
 def _current_settings(agent: AgentEntry, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:

@@ -11,11 +11,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agents.koopman.edmd import KoopmanModel
-from agents.koopman.lifts import lift_of
+from agents.koopman.lifts import OutputLayout, lift_of
 from agents.mpc.latency import ActuationDelay, smith_prediction
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
-from soft_shape_envs.layout import ACTION_DIM, N_TRACKING_POINTS, OBSERVATION_LAYOUT
+from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.targets import SHAPE_TRACKED_POINTS, TIP_TRACKED_POINTS, check_tracked_points
 from soft_shape_envs.tasks import get_task
 
@@ -66,9 +66,12 @@ class _History:
 class KoopmanMPCAgent:
     """Receding-horizon control of the soft arm with a fitted Koopman model.
 
-    Each call lifts the current observation with the model's observable (delay
-    coordinates kept per env), solves the condensed QP of :mod:`agents.mpc.qp` in
-    normalised action units and returns the first action.
+    Each call computes the model's outputs from the observation in the layout its
+    model file records (:class:`~agents.koopman.lifts.OutputLayout`), lifts them with
+    the model's observable (delay coordinates kept per env), solves the condensed QP
+    of :mod:`agents.mpc.qp` in normalised action units and returns the first action.
+    It tracks the ``positions`` block of the outputs, so it controls with a model of
+    any lift that has one.
 
     Args:
         model: fitted :class:`~agents.koopman.edmd.KoopmanModel` (inputs in N*m/m).
@@ -84,10 +87,12 @@ class KoopmanMPCAgent:
             holds, as the env declares them (``env.unwrapped.tracked_points``); set it
             with :meth:`set_task` (``agents.evaluation`` does, before each episode).
             Default: points 1..5, every shape task's.
+        outputs: the model's output layout (from its file).
     """
 
-    n_model_outputs = 3 * N_TRACKING_POINTS
-    """Outputs y the model must have (the tracking-point positions)."""
+    required_outputs: tuple[str, ...] = ("positions",)
+    """Output blocks the model must have (:class:`~agents.koopman.lifts.OutputLayout`):
+    the tracked tracking-point positions, wherever the lift puts them."""
     agent_defaults: Mapping[str, Any] = {
         "disturbance_gain": 0.0,
         "observation_filter_gain": 1.0,
@@ -99,18 +104,24 @@ class KoopmanMPCAgent:
     def __init__(self, model: KoopmanModel, settings: MPCSettings | None = None) -> None:
         if not model.is_fitted:
             raise ValueError("model is not fitted: call fit() or KoopmanModel.load()")
-        if model.n_inputs != ACTION_DIM or model.n_outputs != self.n_model_outputs:
+        if model.n_inputs != ACTION_DIM:
+            raise ValueError(f"model has {model.n_inputs} inputs; the arm has {ACTION_DIM}")
+        self.outputs = OutputLayout.of_model(model)
+        missing = [name for name in self.required_outputs if name not in self.outputs.names]
+        if missing:
             raise ValueError(
-                f"model has {model.n_outputs} outputs and {model.n_inputs} inputs; "
-                f"{type(self).__name__} needs {self.n_model_outputs} and {ACTION_DIM}"
+                f"{type(self).__name__} needs a model with {list(self.required_outputs)} "
+                f"outputs; this one has {self.outputs.blocks} ({model.n_outputs} outputs)"
             )
+        self._position_rows = self.outputs.rows("positions")
+        self._tip_rows = tracked_outputs(TIP_TRACKED_POINTS, self._position_rows)
         self.model = model
         settings = MPCSettings() if settings is None else settings
         defaults: dict[str, Any] = {}
         for klass in reversed(type(self).__mro__):  # a subclass overrides what it names
             defaults.update(vars(klass).get("agent_defaults", {}))
-        resolved = {k: v for k, v in defaults.items() if getattr(settings, k) is None}
-        self.settings = replace(settings, **resolved)
+        resolved = {k: v for k, v in defaults.items() if settings.flat_value(k) is None}
+        self.settings = settings.with_overrides(**resolved)
         scale = self.settings.max_torque_density
         if scale is None:
             scale = model.max_torque_density
@@ -120,15 +131,17 @@ class KoopmanMPCAgent:
                 "equal to the env's max_torque_density [N*m/m]"
             )
         self.max_torque_density = float(scale)
-        assert self.settings.disturbance_gain is not None
-        self.disturbance_gain = float(self.settings.disturbance_gain)
+        estimator = self.settings.estimator
+        assert estimator.disturbance_gain is not None
+        self.disturbance_gain = float(estimator.disturbance_gain)
         self._problems: dict[tuple[int, ...], CondensedMPC] = {}
         self._controllers: dict[int, MPCController] = {}
         self._histories: dict[int, _History] = {}
         self._filter_states: dict[int, FloatArray] = {}
-        assert self.settings.max_action_delay_steps is not None
+        delay = self.settings.delay
+        assert delay.max_action_delay_steps is not None
         self._delay = ActuationDelay(
-            self.settings.action_delay_steps, self.settings.max_action_delay_steps, ACTION_DIM
+            delay.action_delay_steps, delay.max_action_delay_steps, ACTION_DIM
         )
         self._retired_times: list[float] = []
         self._retired_counts = [0, 0]
@@ -179,7 +192,7 @@ class KoopmanMPCAgent:
         """The observation estimator (``MPCSettings.observation_filter_gain`` g < 1):
         ``x_hat <- x_hat + g (x - x_hat)`` per env on everything but the previous action
         (the agent's own command), restarted at the observation on episode start."""
-        gain = self.settings.observation_filter_gain
+        gain = self.settings.estimator.observation_filter_gain
         assert gain is not None  # resolved from agent_defaults
         if gain == 1.0:
             return flat
@@ -298,13 +311,22 @@ class KoopmanMPCAgent:
         return self._delay.delay(env_index)
 
     def _outputs(self, flat: FloatArray) -> FloatArray:
-        """Model outputs y_k from observations: (n_envs, 118) -> (n_envs, n_y)."""
-        return OBSERVATION_LAYOUT.positions(flat).reshape(flat.shape[0], -1)
+        """Model outputs y_k from observations: (n_envs, 118) -> (n_envs, n_y), in the
+        model file's output layout."""
+        layout = OBSERVATION_LAYOUT
+        arrays = {
+            "positions": layout.positions(flat),
+            "orientations": layout.orientations(flat),
+            "velocities": flat[..., layout.slices["velocities"]].reshape(
+                *flat.shape[:-1], layout.n_points, 3
+            ),
+        }
+        return self.outputs.compute(arrays)
 
     def _tracking(self, goal: FloatArray) -> tuple[tuple[int, ...], FloatArray]:
         """Tracked rows of y and their reference for one env's ``desired_goal`` (which
         holds the :attr:`tracked_points`' xyz)."""
-        return tracked_outputs(self.tracked_points), goal
+        return tracked_outputs(self.tracked_points, self._position_rows), goal
 
     def _update_history(
         self, env_index: int, y: FloatArray, previous_action: FloatArray, start: bool
@@ -375,10 +397,10 @@ class KoopmanMPCAgent:
         weight when only the tip is tracked)."""
         C = self.model.C_
         assert C is not None
-        settings = self.settings
-        if tracked == TIP_OUTPUTS:
-            settings = replace(settings, input_weight=settings.tip_input_weight)
-        return CondensedMPC(A, B, C, tracked, settings, self.max_torque_density)
+        cost = self.settings.cost
+        if tracked == self._tip_rows:
+            cost = replace(cost, input_weight=cost.tip_input_weight)
+        return CondensedMPC(A, B, C, tracked, cost, self.max_torque_density)
 
     def _problem(self, env_index: int, tracked: tuple[int, ...]) -> CondensedMPC:
         """The QP env ``env_index`` solves: one per tracked outputs, shared by the envs."""
@@ -405,14 +427,14 @@ class KoopmanMPCAgent:
             assert controller is not None
             return controller
         problem = self._problem(env_index, tracked)
-        solver = make_solver(problem, self.settings)
+        solver = make_solver(problem, self.settings.solver)
         if same_task:  # the model changed: the new QP keeps the warm start and the stats
             assert controller is not None
             controller.rebuild(problem, solver)
             return controller
         if controller is not None:  # the task changed for this env: keep its stats
             self._retire(controller)
-        controller = MPCController(problem, solver)
+        controller = MPCController(problem, solver, self.settings.solver.warm_start)
         self._controllers[env_index] = controller
         return controller
 

@@ -6,6 +6,7 @@ import copy
 import subprocess
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,13 +20,15 @@ from agents.mpc.qp import (
     CondensedMPC,
     MPCController,
     OSQPSolver,
+    ProxsuiteSolver,
     QPResult,
     QpsolversSolver,
+    WarmStart,
     make_solver,
     register_solver,
     shifted_plan,
 )
-from agents.mpc.settings import MPCSettings
+from agents.mpc.settings import AdaptationSettings, CostSettings, MPCSettings, SolverSettings
 
 SCALE = 200.0  # conftest.MAX_TORQUE
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True, "max_iter": 200000}
@@ -35,6 +38,11 @@ def _problem(model: KoopmanModel, tracked: tuple[int, ...], **kwargs: Any) -> Co
     settings = MPCSettings(max_torque_density=SCALE, **kwargs)
     assert model.A_ is not None and model.B_ is not None and model.C_ is not None
     return CondensedMPC(model.A_, model.B_, model.C_, tracked, settings, SCALE)
+
+
+def _solver(**kwargs: Any) -> SolverSettings:
+    """The solver settings that ``MPCSettings(**kwargs)`` gives (flat names)."""
+    return MPCSettings(**kwargs).solver
 
 
 def _state(model: KoopmanModel, plant: Any) -> np.ndarray:
@@ -196,7 +204,7 @@ def test_osqp_equals_unconstrained_solution_when_bounds_inactive(
     q = problem.linear_term(z0, reference, np.zeros(10))
     unconstrained = problem.unconstrained_solution(q)
     assert 0.05 < np.abs(unconstrained).max() < 0.9  # informative and inside the box
-    result = OSQPSolver(problem, problem.settings).solve(q)
+    result = OSQPSolver(problem, _solver(**TIGHT)).solve(q)
     assert result.success and result.x is not None
     np.testing.assert_allclose(result.x, unconstrained, atol=1e-6)
 
@@ -210,7 +218,7 @@ def test_osqp_respects_active_bounds_and_beats_clipping(
     q = problem.linear_term(z0, reference, np.zeros(10))
     unconstrained = problem.unconstrained_solution(q)
     assert np.abs(unconstrained).max() > 1.5  # bounds matter
-    result = OSQPSolver(problem, problem.settings).solve(q)
+    result = OSQPSolver(problem, _solver(**TIGHT)).solve(q)
     assert result.success and result.x is not None
     x = result.x
     assert np.all(np.abs(x) <= 1 + 1e-7)
@@ -240,13 +248,13 @@ def test_qpsolvers_backend_matches_osqp(arm_model: KoopmanModel, arm_plant: Any)
     problem = _problem(arm_model, TIP_OUTPUTS, horizon=10)
     z0 = _state(arm_model, arm_plant)
     q = problem.linear_term(z0, arm_plant.y_rest[15:] + [0.1, 0.0, -0.02], np.zeros(10))
-    result = QpsolversSolver(problem, problem.settings).solve(q)
-    direct = OSQPSolver(problem, problem.settings).solve(q)
+    result = QpsolversSolver(problem, SolverSettings()).solve(q)
+    direct = OSQPSolver(problem, SolverSettings()).solve(q)
     assert result.success and result.x is not None and direct.x is not None
     assert problem.objective(result.x, q) == pytest.approx(
         problem.objective(direct.x, q), rel=1e-3, abs=1e-6
     )
-    with pytest.raises(ValueError, match="not installed"):
+    with pytest.raises(ValueError, match="'no-such-solver' is neither registered"):
         make_solver(problem, MPCSettings(solver="no-such-solver"))
 
 
@@ -257,7 +265,7 @@ class _FailingSolver:
     def __init__(self, error: bool) -> None:
         self.error = error
 
-    def solve(self, q: np.ndarray) -> QPResult:
+    def solve(self, q: np.ndarray, warm_start: WarmStart | None = None) -> QPResult:
         if self.error:
             raise RuntimeError("backend crashed")
         return QPResult(x=None, success=False, status="primal infeasible", iterations=3)
@@ -278,7 +286,9 @@ def test_controller_falls_back_to_previous_input(
 
 def test_max_iter_one_counts_as_failure(arm_model: KoopmanModel, arm_plant: Any) -> None:
     problem = _problem(arm_model, TIP_OUTPUTS, max_iter=1, check_termination=1)
-    controller = MPCController(problem, make_solver(problem, problem.settings))
+    controller = MPCController(
+        problem, make_solver(problem, _solver(max_iter=1, check_termination=1))
+    )
     v_last = np.full(10, 0.25)
     action = controller.step(_state(arm_model, arm_plant), arm_plant.y_rest[15:] + 0.1, v_last)
     np.testing.assert_array_equal(action, v_last)
@@ -290,9 +300,9 @@ def test_qpsolvers_backend_honours_max_iter(arm_model: KoopmanModel, arm_plant: 
     problem = _problem(arm_model, TIP_OUTPUTS, max_iter=1, check_termination=1)
     z0 = _state(arm_model, arm_plant)
     q = problem.linear_term(z0, arm_plant.y_rest[15:] + 0.1, np.zeros(10))
-    assert not QpsolversSolver(problem, problem.settings).solve(q).success
+    assert not QpsolversSolver(problem, _solver(max_iter=1, check_termination=1)).solve(q).success
     relaxed = _problem(arm_model, TIP_OUTPUTS, max_iter=4000)
-    assert QpsolversSolver(relaxed, relaxed.settings).solve(q).success
+    assert QpsolversSolver(relaxed, _solver(max_iter=4000)).solve(q).success
 
 
 def test_shifted_plan_drops_the_first_input_and_repeats_the_last() -> None:
@@ -303,10 +313,10 @@ def test_shifted_plan_drops_the_first_input_and_repeats_the_last() -> None:
 class _UnconstrainedClipped:
     """A registered test solver: the unconstrained minimiser, clipped to the box."""
 
-    def __init__(self, problem: CondensedMPC, settings: MPCSettings) -> None:
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
         self.problem = problem
 
-    def solve(self, q: np.ndarray) -> QPResult:
+    def solve(self, q: np.ndarray, warm_start: WarmStart | None = None) -> QPResult:
         x = np.clip(self.problem.unconstrained_solution(q), -1.0, 1.0)
         return QPResult(x=x, success=True, status="solved", iterations=0)
 
@@ -316,7 +326,7 @@ def test_a_registered_solver_is_selected_by_name(
 ) -> None:
     monkeypatch.setitem(QP_SOLVERS, "clipped-test", _UnconstrainedClipped)
     problem = _problem(arm_model, SHAPE_OUTPUTS, solver="clipped-test")
-    solver = make_solver(problem, problem.settings)
+    solver = make_solver(problem, _solver(solver="clipped-test"))
     assert isinstance(solver, _UnconstrainedClipped)
     z0 = _state(arm_model, arm_plant)
     q = problem.linear_term(z0, arm_plant.y_rest[3:] + 0.001, np.zeros(10))
@@ -517,3 +527,156 @@ def test_observation_filter_is_a_first_order_estimator_restarted_each_episode(
     np.testing.assert_array_equal(agent._filter_states[0], obs["observation"][:sensed])
     with pytest.raises(ValueError, match="observation_filter_gain"):
         MPCSettings(observation_filter_gain=0.0)
+
+
+# --------------------------------------------------- settings by concern, solvers
+
+
+PUBLISHED_CELL_SETTINGS = {
+    # agent_settings of a koopman-mpc row in results/robustness/robustness.json (27fbab2)
+    "action_delay_steps": 0, "adaptation_dead_zone": 0.0, "adaptation_forgetting": 0.99,
+    "adaptation_max_trace": 10.0, "adaptation_prior_variance": 10000.0,
+    "check_termination": 5, "disturbance_gain": 0.0, "eps_abs": 0.001, "eps_rel": 0.001,
+    "horizon": 25, "input_rate_weight": 0.1, "input_weight": 1e-06,
+    "max_action_delay_steps": 0, "max_iter": 4000, "max_torque_density": 1000.0,
+    "null_input_weight": 1.0, "observation_filter_gain": 1.0, "polish": False,
+    "recondense_every": 10, "solver": "osqp", "terminal_weight_factor": 1.0,
+    "tip_input_weight": 0.0001, "tracking_weight": 1.0, "warm_start": True,
+}  # fmt: skip
+
+
+def test_flat_settings_build_the_sections_and_record_as_before() -> None:
+    flat = MPCSettings(horizon=10, eps_abs=1e-4, polish=True, adaptation_forgetting=0.95)
+    nested = MPCSettings(
+        cost=CostSettings(horizon=10),
+        solver=SolverSettings(options={"eps_abs": 1e-4, "polishing": True}),
+        adaptation=AdaptationSettings(forgetting=0.95),
+    )
+    assert flat == nested
+    assert (flat.horizon, flat.eps_abs, flat.polish, flat.max_iter) == (10, 1e-4, True, 4000)
+    # another solver by name starts from its own options (OSQP's do not carry over)
+    assert flat.with_overrides(solver="proxsuite").solver == SolverSettings(name="proxsuite")
+    # robustness cells recorded the flat names: an agent at its defaults matches them
+    resolved = MPCSettings(max_torque_density=1000.0).with_overrides(
+        disturbance_gain=0.0, observation_filter_gain=1.0, max_action_delay_steps=0
+    )
+    assert resolved.to_flat() == PUBLISHED_CELL_SETTINGS
+    assert MPCSettings.from_dict(PUBLISHED_CELL_SETTINGS).to_flat() == PUBLISHED_CELL_SETTINGS
+    assert MPCSettings.from_dict(resolved.to_dict()) == resolved
+    with pytest.raises(TypeError, match=r"unexpected keyword arguments \['horizn'\]"):
+        MPCSettings(horizn=10)  # type: ignore[call-arg]
+    with pytest.raises(ValueError, match="adaptation_forgetting must be in"):
+        AdaptationSettings(forgetting=0.0)
+    with pytest.raises(ValueError, match="polish must be a bool"):
+        MPCSettings(polish=1)
+
+
+def _bounded_problem(model: KoopmanModel, plant: Any) -> tuple[CondensedMPC, np.ndarray]:
+    problem = _problem(model, SHAPE_OUTPUTS, **TIGHT)
+    z0 = _state(model, plant)
+    reference = plant.y_rest[list(SHAPE_OUTPUTS)] + np.tile([0.15, -0.1, 0.0], 5)
+    return problem, problem.linear_term(z0, reference, np.zeros(10))
+
+
+def test_proxsuite_solves_the_bounded_qp_like_osqp(arm_model: KoopmanModel, arm_plant: Any) -> None:
+    pytest.importorskip("proxsuite")
+    problem, q = _bounded_problem(arm_model, arm_plant)
+    tight = SolverSettings(name="proxsuite", options={"eps_abs": 1e-10, "max_iter": 100000})
+    solver = make_solver(problem, tight)
+    assert isinstance(solver, ProxsuiteSolver)
+    cold = solver.solve(q)
+    reference = OSQPSolver(problem, _solver(**TIGHT)).solve(q)
+    assert cold.success and cold.x is not None and reference.x is not None
+    assert np.sum(np.abs(cold.x) > 1 - 1e-6) >= 10  # active bounds
+    np.testing.assert_allclose(cold.x, reference.x, atol=1e-5)
+    # from the exact solution (primal and bound multipliers) it needs no iteration
+    exact = make_solver(problem, replace(tight, options={**tight.options, "max_iter": 1}))
+    warm = exact.solve(q, WarmStart(cold.x, cold.dual))
+    assert warm.success and warm.iterations <= 1
+    np.testing.assert_allclose(warm.x, cold.x, atol=1e-8)
+    with pytest.raises(ValueError, match="proxsuite has no setting 'eps_abz'"):
+        make_solver(problem, SolverSettings(name="proxsuite", options={"eps_abz": 1.0}))
+
+
+class _RecordingSolver:
+    """OSQP that records the warm start each solve receives."""
+
+    def __init__(self, problem: CondensedMPC, settings: SolverSettings) -> None:
+        self.inner = OSQPSolver(problem, settings)
+        self.received: list[WarmStart | None] = []
+
+    def solve(self, q: np.ndarray, warm_start: WarmStart | None = None) -> QPResult:
+        self.received.append(warm_start)
+        return self.inner.solve(q, warm_start)
+
+
+def test_the_controller_hands_a_rebuilt_solver_the_last_solution(
+    arm_model: KoopmanModel, arm_plant: Any
+) -> None:
+    problem, q = _bounded_problem(arm_model, arm_plant)
+    first = _RecordingSolver(problem, SolverSettings())
+    controller = MPCController(problem, first)
+    z0 = _state(arm_model, arm_plant)
+    reference = arm_plant.y_rest[list(SHAPE_OUTPUTS)] + 0.01
+    controller.step(z0, reference, np.zeros(10))
+    controller.step(z0, reference, np.zeros(10))
+    assert first.received[0] is None
+    assert first.received[1] is not None
+    plan = controller.last_plan
+    assert plan is not None
+    second = _RecordingSolver(problem, SolverSettings())
+    controller.rebuild(problem, second)
+    controller.step(z0, reference, np.zeros(10))
+    [start] = second.received
+    assert start is not None and start.dual is not None
+    np.testing.assert_array_equal(start.primal, shifted_plan(plan, 10))
+    cold = MPCController(problem, _RecordingSolver(problem, SolverSettings()), warm_start=False)
+    cold.step(z0, reference, np.zeros(10))
+    cold.step(z0, reference, np.zeros(10))
+    assert cold.solver.received == [None, None]  # type: ignore[attr-defined]
+
+
+def test_bench_mpc_runs_every_solver_on_the_same_episodes(
+    tmp_path: Path, small_arm_paper_model: KoopmanModel
+) -> None:
+    pytest.importorskip("proxsuite")
+    from agents.experiments.bench import bench_mpc, format_mpc_table
+
+    path = tmp_path / "paper.npz"
+    small_arm_paper_model.save(path)
+    document = bench_mpc(path, ("osqp", "proxsuite"), tasks=("C", "tip"), steps=5, n_elements=20)
+    rows = document["rows"]
+    assert [(r["task"], r["solver"]) for r in rows] == [
+        ("C", "osqp"), ("C", "proxsuite"), ("tip", "osqp"), ("tip", "proxsuite"),
+    ]  # fmt: skip
+    assert all(r["failures"] == 0 and r["solve_ms_p95"] >= r["solve_ms_median"] > 0 for r in rows)
+    assert rows[0]["ratio_to_first"] == 1.0
+    # the same QPs to the solvers' tolerances: the same closed loop within 1 mm
+    assert abs(rows[0]["final_error_m"] - rows[1]["final_error_m"]) < 1e-3
+    assert "| C | proxsuite |" in format_mpc_table(document)
+    with pytest.raises(ValueError, match="unknown QP solver 'nope'"):
+        bench_mpc(path, ("osqp", "nope"), steps=1)
+
+
+def test_mpc_solver_reaches_the_agents_that_evaluate_leaderboard_and_robustness_build(
+    tmp_path: Path, arm_model: KoopmanModel, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import gymnasium as gym
+
+    from agents.cli import main
+    from agents.experiments.robustness import AgentEntry, _build_agent
+    from agents.registry import make_agent
+
+    path = tmp_path / "m.npz"
+    arm_model.save(path)
+    agent = make_agent("koopman-mpc-adaptive", path, SCALE, mpc_solver="proxsuite")
+    assert agent.settings.solver.name == "proxsuite"  # type: ignore[attr-defined]
+    assert make_agent("koopman-mpc", path, SCALE).settings.solver.name == "osqp"  # type: ignore[attr-defined]
+    env = gym.make("SoftArmShape-v0", n_elements=5, max_torque_density=SCALE)
+    built = _build_agent(AgentEntry("koopman-mpc", str(path), mpc_solver="proxsuite"), "C", env)
+    env.close()
+    assert built.settings.solver.name == "proxsuite"
+    board = ["leaderboard", "--out", str(tmp_path / "board"), "--tasks", "C"]
+    assert main([*board, "--mpc-solver", "no-such-solver"]) == 2  # before any evaluation
+    assert "unknown QP solver 'no-such-solver'" in capsys.readouterr().err
+    assert not (tmp_path / "board").exists()

@@ -146,6 +146,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     from soft_shape_envs.executors import make_executor
 
     tasks = parse_tasks(args.tasks)
+    mpc_solver(args)  # an unknown solver name fails before anything else is checked
     choices = agent_choices(args)
     if args.timesteps and args.algo not in {choice.name for choice in choices}:
         raise ValueError(f"--algo {args.algo} trains runs that the chosen agents leave out")

@@ -204,6 +204,9 @@ def bench_mpc(
 
 def _closed_loop_error(agent: Any, env: Any, steps: int) -> float:
     """Run one episode of ``steps`` steps from reset seed 0; the final tracking error [m]."""
+    from agents.evaluation import tell_task
+
+    tell_task(agent, env)
     obs, info = env.reset(seed=0)
     for k in range(steps):
         action, _ = agent.predict(obs, episode_start=np.array([k == 0]))

@@ -36,6 +36,7 @@ CASES: dict[str, tuple[str, type[Any], str, int]] = {
 
 def _actions(agent: Any, target: str, steps: int) -> np.ndarray:
     env = gym.make("SoftArmShape-v0", target=target, n_elements=20, max_episode_steps=steps)
+    agent.set_task(env.unwrapped.tracked_points)  # what agents.evaluation tells it
     obs, _ = env.reset(seed=0)
     actions = []
     for k in range(steps):

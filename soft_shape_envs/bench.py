@@ -15,10 +15,12 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from soft_shape_envs.arm_shape_v0 import SoftArmShapeEnv
 from soft_shape_envs.config import PHYSICS_BACKENDS, PhysicsBackend, RodConfig
 from soft_shape_envs.physics import bare_pyelastica_loop
+from soft_shape_envs.tables import markdown_table
 
 
 def bench_env(
@@ -75,23 +77,30 @@ def bench_env(
 
 
 def format_env_table(rows: list[dict[str, float]]) -> str:
-    lines = [
-        "| elements | fused env steps/s | fused env us/substep (spread) | reference env "
-        "us/substep (spread) | bare PyElastica us/substep (spread) | fused speed-up | "
-        "reference env overhead |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for row in rows:
-        cells = [
-            f"{row[f'{name}_us_per_substep']:.1f} ({row[f'{name}_us_spread']:.1f})"
-            for name in ("fused", "pyelastica", "bare")
+    """The Markdown table of :func:`bench_env`'s rows."""
+    headers = (
+        "elements",
+        "fused env steps/s",
+        "fused env us/substep (spread)",
+        "reference env us/substep (spread)",
+        "bare PyElastica us/substep (spread)",
+        "fused speed-up",
+        "reference env overhead",
+    )
+    table = [
+        [
+            f"{row['n_elements']:.0f}",
+            f"{row['fused_env_steps_per_s']:.0f}",
+            *(
+                f"{row[f'{name}_us_per_substep']:.1f} ({row[f'{name}_us_spread']:.1f})"
+                for name in ("fused", "pyelastica", "bare")
+            ),
+            f"{row['fused_speedup']:.2f}x",
+            f"{row['reference_overhead_pct']:+.1f} %",
         ]
-        lines.append(
-            f"| {row['n_elements']:.0f} | {row['fused_env_steps_per_s']:.0f} | "
-            + " | ".join(cells)
-            + f" | {row['fused_speedup']:.2f}x | {row['reference_overhead_pct']:+.1f} % |"
-        )
-    return "\n".join(lines)
+        for row in rows
+    ]
+    return markdown_table(headers, table, ["right"] * len(headers))
 
 
 def time_physics_substeps(
@@ -147,73 +156,85 @@ def bench_vector(
         repeats) of each, and the median per-repeat ratios native fused / native
         reference, native / sync and native / async (native = fused).
     """
+    rows: list[dict[str, float | None]] = []
+    for n_elements in element_counts:
+        for k in num_envs:
+            envs = _vector_envs(k, n_elements, async_max_envs)
+            actions = np.random.default_rng(0).uniform(-0.05, 0.05, (k, 10)).astype(np.float32)
+            try:
+                rates = _interleaved_rates(envs, actions, max(2, env_steps // k), repeats)
+            finally:
+                for env in envs.values():
+                    env.close()
+            rows.append(_vector_row(n_elements, k, rates))
+    return rows
+
+
+def _vector_envs(k: int, n_elements: int, async_max_envs: int) -> dict[str, Any]:
+    """:func:`bench_vector`'s vector envs of ``k`` arms, built by ``gym.make_vec``."""
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode
 
     import soft_shape_envs  # noqa: F401  (registers the env id)
 
-    rows: list[dict[str, float | None]] = []
-    for n_elements in element_counts:
-        for k in num_envs:
-            kwargs: dict[str, Any] = {"n_elements": n_elements, "target": "tip"}
-            same_step: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}
-            envs: dict[str, Any] = {
-                "native": gym.make_vec(
-                    "SoftArmShape-v0", k, vectorization_mode="vector_entry_point", **kwargs
-                ),
-                "reference": gym.make_vec(
-                    "SoftArmShape-v0",
-                    k,
-                    vectorization_mode="vector_entry_point",
-                    physics_backend="pyelastica",
-                    **kwargs,
-                ),
-                "sync": gym.make_vec(
-                    "SoftArmShape-v0",
-                    k,
-                    vectorization_mode="sync",
-                    vector_kwargs=same_step,
-                    **kwargs,
-                ),
-            }
-            if k <= async_max_envs:
-                envs["async"] = gym.make_vec(
-                    "SoftArmShape-v0",
-                    k,
-                    vectorization_mode="async",
-                    vector_kwargs={**same_step, "shared_memory": True},
-                    **kwargs,
-                )
-            actions = np.random.default_rng(0).uniform(-0.05, 0.05, (k, 10)).astype(np.float32)
-            steps = max(2, env_steps // k)
-            for env in envs.values():
-                env.reset(seed=0)
-                env.step(actions)  # warm up
-            rates: dict[str, list[float]] = {name: [] for name in envs}
-            for _ in range(repeats):
-                for name, env in envs.items():
-                    start = time.perf_counter()
-                    for _ in range(steps):
-                        env.step(actions)
-                    rates[name].append(steps * k / (time.perf_counter() - start))
-            for env in envs.values():
-                env.close()
-            row: dict[str, float | None] = {"n_elements": n_elements, "num_envs": k}
-            for name in ("native", "reference", "sync", "async"):
-                if name in rates:
-                    values = np.array(rates[name])
-                    row[f"{name}_steps_per_s"] = float(np.median(values))
-                    row[f"{name}_spread"] = float(values.max() - values.min())
-                else:
-                    row[f"{name}_steps_per_s"] = row[f"{name}_spread"] = None
-            native = np.array(rates["native"])
-            row["fused_over_reference"] = float(np.median(native / np.array(rates["reference"])))
-            row["native_over_sync"] = float(np.median(native / np.array(rates["sync"])))
-            row["native_over_async"] = (
-                float(np.median(native / np.array(rates["async"]))) if "async" in rates else None
-            )
-            rows.append(row)
-    return rows
+    kwargs: dict[str, Any] = {"n_elements": n_elements, "target": "tip"}
+    same_step: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP}
+    native: dict[str, Any] = {"vectorization_mode": "vector_entry_point"}
+    envs: dict[str, Any] = {
+        "native": gym.make_vec("SoftArmShape-v0", k, **native, **kwargs),
+        "reference": gym.make_vec(
+            "SoftArmShape-v0", k, **native, physics_backend="pyelastica", **kwargs
+        ),
+        "sync": gym.make_vec(
+            "SoftArmShape-v0", k, vectorization_mode="sync", vector_kwargs=same_step, **kwargs
+        ),
+    }
+    if k <= async_max_envs:
+        envs["async"] = gym.make_vec(
+            "SoftArmShape-v0",
+            k,
+            vectorization_mode="async",
+            vector_kwargs={**same_step, "shared_memory": True},
+            **kwargs,
+        )
+    return envs
+
+
+def _interleaved_rates(
+    envs: dict[str, Any], actions: NDArray[np.float32], steps: int, repeats: int
+) -> dict[str, list[float]]:
+    """Env steps per second of each vector env, ``repeats`` times, timed in turn."""
+    k = len(actions)
+    for env in envs.values():
+        env.reset(seed=0)
+        env.step(actions)  # warm up
+    rates: dict[str, list[float]] = {name: [] for name in envs}
+    for _ in range(repeats):
+        for name, env in envs.items():
+            start = time.perf_counter()
+            for _ in range(steps):
+                env.step(actions)
+            rates[name].append(steps * k / (time.perf_counter() - start))
+    return rates
+
+
+def _vector_row(n_elements: int, k: int, rates: dict[str, list[float]]) -> dict[str, float | None]:
+    """One row of :func:`bench_vector`: medians, spreads and median per-repeat ratios."""
+    row: dict[str, float | None] = {"n_elements": n_elements, "num_envs": k}
+    for name in ("native", "reference", "sync", "async"):
+        if name in rates:
+            values = np.array(rates[name])
+            row[f"{name}_steps_per_s"] = float(np.median(values))
+            row[f"{name}_spread"] = float(values.max() - values.min())
+        else:
+            row[f"{name}_steps_per_s"] = row[f"{name}_spread"] = None
+    native = np.array(rates["native"])
+    row["fused_over_reference"] = float(np.median(native / np.array(rates["reference"])))
+    row["native_over_sync"] = float(np.median(native / np.array(rates["sync"])))
+    row["native_over_async"] = (
+        float(np.median(native / np.array(rates["async"]))) if "async" in rates else None
+    )
+    return row
 
 
 def format_vector_table(rows: list[dict[str, float | None]]) -> str:
@@ -224,19 +245,29 @@ def format_vector_table(rows: list[dict[str, float | None]]) -> str:
     def ratio(value: float | None) -> str:
         return "-" if value is None else f"{value:.2f}x"
 
-    lines = [
-        "| elements | K | native fused steps/s (spread) | native reference | SyncVectorEnv | "
-        "AsyncVectorEnv | fused / reference | native / sync | native / async |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    headers = (
+        "elements",
+        "K",
+        "native fused steps/s (spread)",
+        "native reference",
+        "SyncVectorEnv",
+        "AsyncVectorEnv",
+        "fused / reference",
+        "native / sync",
+        "native / async",
+    )
+    table = [
+        [
+            f"{row['n_elements']:.0f}",
+            f"{row['num_envs']:.0f}",
+            *(rate(row, name) for name in ("native", "reference", "sync", "async")),
+            ratio(row["fused_over_reference"]),
+            ratio(row["native_over_sync"]),
+            ratio(row["native_over_async"]),
+        ]
+        for row in rows
     ]
-    for row in rows:
-        lines.append(
-            f"| {row['n_elements']:.0f} | {row['num_envs']:.0f} | {rate(row, 'native')} | "
-            f"{rate(row, 'reference')} | {rate(row, 'sync')} | {rate(row, 'async')} | "
-            f"{ratio(row['fused_over_reference'])} | {ratio(row['native_over_sync'])} | "
-            f"{ratio(row['native_over_async'])} |"
-        )
-    return "\n".join(lines)
+    return markdown_table(headers, table, ["right"] * len(headers))
 
 
 # -- softarm bench vector --threads -------------------------------------------------------
@@ -344,20 +375,31 @@ def _thread_rows(
 
 
 def format_threads_table(rows: list[dict[str, float]]) -> str:
-    lines = [
-        "| elements | K | threads | env steps/s (spread) | physics us per rod-substep "
-        "(spread) | env speed-up | physics speed-up | parallel efficiency |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    """The Markdown table of :func:`bench_threads`' rows."""
+    headers = (
+        "elements",
+        "K",
+        "threads",
+        "env steps/s (spread)",
+        "physics us per rod-substep (spread)",
+        "env speed-up",
+        "physics speed-up",
+        "parallel efficiency",
+    )
+    table = [
+        [
+            f"{row['n_elements']:.0f}",
+            f"{row['num_envs']:.0f}",
+            f"{row['threads']:.0f}",
+            f"{row['env_steps_per_s']:.0f} ({row['env_spread']:.0f})",
+            f"{row['physics_us_per_rod_substep']:.2f} ({row['physics_us_spread']:.2f})",
+            f"{row['env_speedup']:.2f}x",
+            f"{row['physics_speedup']:.2f}x",
+            f"{row['physics_efficiency'] * 100:.0f} %",
+        ]
+        for row in rows
     ]
-    for row in rows:
-        lines.append(
-            f"| {row['n_elements']:.0f} | {row['num_envs']:.0f} | {row['threads']:.0f} | "
-            f"{row['env_steps_per_s']:.0f} ({row['env_spread']:.0f}) | "
-            f"{row['physics_us_per_rod_substep']:.2f} ({row['physics_us_spread']:.2f}) | "
-            f"{row['env_speedup']:.2f}x | {row['physics_speedup']:.2f}x | "
-            f"{row['physics_efficiency'] * 100:.0f} % |"
-        )
-    return "\n".join(lines)
+    return markdown_table(headers, table, ["right"] * len(headers))
 
 
 # -- softarm bench compile -----------------------------------------------------------------
@@ -415,12 +457,10 @@ def bench_compile(repeats: int = 1) -> list[dict[str, float | str]]:
 
 
 def format_compile_table(rows: list[dict[str, float | str]]) -> str:
-    lines = [
-        "| backend | first env step, empty numba cache [s] | first env step, warm cache [s] |",
-        "|---|---:|---:|",
+    """The Markdown table of the first-step compile times."""
+    headers = ("backend", "first env step, empty numba cache [s]", "first env step, warm cache [s]")
+    table = [
+        [row["backend"], f"{row['empty_cache_s']:.1f}", f"{row['warm_cache_s']:.1f}"]
+        for row in rows
     ]
-    for row in rows:
-        lines.append(
-            f"| {row['backend']} | {row['empty_cache_s']:.1f} | {row['warm_cache_s']:.1f} |"
-        )
-    return "\n".join(lines)
+    return markdown_table(headers, table, ["left", "right", "right"])

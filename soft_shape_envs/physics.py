@@ -668,6 +668,28 @@ class ArmSimulator:
         if self.backend == "fused":
             _check_fused_version()
         n = config.n_elements
+        block, starts, stride = self._build_block()
+        self._attach_operators(block, starts, stride)
+
+        self._stepper = ea.PositionVerlet()
+        self._dt = np.float64(config.time_step_s)
+        self._time = np.float64(0.0)
+        self._fused_arguments = self._fused_argument_tuple() if self.backend == "fused" else ()
+        self._substeps_since_reset = np.zeros(n_arms, dtype=np.int64)
+        # arm clocks as PyElastica's stepper accumulates them (two half steps per
+        # substep), so that times match to the last bit
+        self._clock = np.zeros(1)
+        self._initial = tuple(array.copy() for array in self._state_arrays())
+        nodes = np.array(config.tracking_nodes())
+        self._tracking_nodes = starts[:, None] + nodes[None, :]
+        self._tracking_elements = starts[:, None] + np.maximum(nodes - 1, 0)[None, :]
+        self._all_nodes = starts[:, None] + np.arange(n + 1)[None, :]
+        self._all_elements = starts[:, None] + np.arange(n)[None, :]
+
+    def _build_block(self) -> tuple[Any, NDArray[np.int64], int]:
+        """The rods in one finalized collection: their memory block, each rod's first
+        node (and element) in it, and the stride between rods (layout checked)."""
+        config, n_arms, n = self.config, self.n_arms, self.config.n_elements
         self._collection = _ArmCollection()
         self.rods = [_straight_rod(config) for _ in range(n_arms)]
         for rod in self.rods:
@@ -699,7 +721,12 @@ class ArmSimulator:
             )
         self._node_slices = [slice(s, s + n + 1) for s in starts]
         self._element_slices = [slice(s, s + n) for s in starts]
+        return block, starts, stride
 
+    def _attach_operators(self, block: Any, starts: NDArray[np.int64], stride: int) -> None:
+        """The block's loads, clamp and damper (and the tip payload), registered as
+        ONE operator each on the collection, and their values applied at t = 0."""
+        config, n_arms, n = self.config, self.n_arms, self.config.n_elements
         # Loads: a (3, K * stride) buffer whose first n_elems columns are block-shaped;
         # element_torques is a (K, 3, n) view of its non-ghost columns.
         torque_buffer = np.zeros((3, n_arms * stride))
@@ -735,21 +762,6 @@ class ArmSimulator:
         # as Constraints._finalize_constraints does at t = 0
         collection.constrain_values(np.float64(0.0))
         collection.constrain_rates(np.float64(0.0))
-
-        self._stepper = ea.PositionVerlet()
-        self._dt = np.float64(config.time_step_s)
-        self._time = np.float64(0.0)
-        self._fused_arguments = self._fused_argument_tuple() if self.backend == "fused" else ()
-        self._substeps_since_reset = np.zeros(n_arms, dtype=np.int64)
-        # arm clocks as PyElastica's stepper accumulates them (two half steps per
-        # substep), so that times match to the last bit
-        self._clock = np.zeros(1)
-        self._initial = tuple(array.copy() for array in self._state_arrays())
-        nodes = np.array(config.tracking_nodes())
-        self._tracking_nodes = starts[:, None] + nodes[None, :]
-        self._tracking_elements = starts[:, None] + np.maximum(nodes - 1, 0)[None, :]
-        self._all_nodes = starts[:, None] + np.arange(n + 1)[None, :]
-        self._all_elements = starts[:, None] + np.arange(n)[None, :]
 
     def _fused_argument_tuple(self) -> tuple[Any, ...]:
         """The arguments of ``_fused_serial`` after ``n_substeps, dt`` (the block's

@@ -202,6 +202,23 @@ def _completed(
         yield index[future], future.result()
 
 
+def progress_bar_callback(label: str) -> ProgressCallback:
+    """A ``progress(done, total, eta_s)`` callback drawing a tqdm bar on stderr, for
+    loops that report their own progress (the tuner's trials); it closes at ``total``."""
+    bar: Any = None
+
+    def report(done: int, total: int, eta_s: float) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = _progress_bar(True, label, total, 0)
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return report
+
+
 def _progress_bar(progress: bool | ProgressCallback, label: str, total: int, done: int) -> Any:
     """A tqdm bar over ``total`` jobs of which ``done`` finished before (None unless
     ``progress`` is True)."""

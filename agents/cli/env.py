@@ -3,22 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-
-def progress_printer(label: str) -> Callable[[int, int, float], None]:
-    """A ``progress(done, total, eta_s)`` callback printing one updating line to stderr."""
-
-    def report(done: int, total: int, eta_s: float) -> None:
-        print(f"\r{label}: {done}/{total}  ETA {eta_s:6.0f} s", end="", file=sys.stderr)
-        if done == total:
-            print(file=sys.stderr)
-
-    return report
 
 
 def positive_int_list(text: str) -> tuple[int, ...]:

@@ -100,8 +100,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run (or continue) an Optuna search and print its table's location and best trial."""
-    from agents.cli.env import progress_printer
     from agents.experiments.tuning import TABLE_FILE, tune
+    from soft_shape_envs.executors import progress_bar_callback
 
     chosen = hyperparams_arguments(args.hyperparams)
     result = tune(
@@ -117,7 +117,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         env_kwargs=_env_kwargs(args),
         eval_freq=args.eval_freq,
         vector=args.vector,
-        progress=progress_printer(f"tune {args.algo} {args.target}: trials"),
+        progress=progress_bar_callback(f"tune {args.algo} {args.target}: trials"),
     )
     if result.best is None:
         print(f"no trial completed -> {result.out}")

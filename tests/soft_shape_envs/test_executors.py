@@ -109,3 +109,15 @@ def test_run_jobs_raises_the_first_failure_and_draws_a_tqdm_bar(
     run_jobs(_square_to_file, [(str(tmp_path), 4)], InlineExecutor(), progress=True, label="grid")
     err = capsys.readouterr().err
     assert "grid: 100%" in err and "1/1" in err  # tqdm's line: label, share, count, ETA
+
+
+def test_progress_bar_callback_draws_a_tqdm_bar_that_closes_at_the_total(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from soft_shape_envs.executors import progress_bar_callback
+
+    report = progress_bar_callback("trials")
+    for done in (1, 2, 3):
+        report(done, 3, 10.0 * (3 - done))
+    err = capsys.readouterr().err
+    assert "trials" in err and "3/3" in err and "100%" in err

@@ -1,0 +1,72 @@
+"""The paper's tip target on strain models identified from independently seeded data.
+
+The adaptive strain agent's settings were tuned on the published identification
+dataset (seeds 3 and 4). This script evaluates a registered agent on the tip target for
+``--seconds`` on each model file given (fitted by the README's strain protocol, each
+from its own seeds) and prints a Markdown table: when the tip first comes within 1 cm,
+when it stays within 1 cm to the end, the final error and the largest error after the
+first arrival. The models are made by, for identification seed ``s``::
+
+    softarm collect --out data/s$s/piecewise_a600 --protocol piecewise --amplitude 600 \\
+        --duration 10 --n-train 10 --n-val 2 --seed $((10*s+3)) --arms-per-worker 6
+    softarm collect --out data/s$s/piecewise_a1000 --protocol piecewise --amplitude 1000 \\
+        --duration 10 --n-train 10 --n-val 2 --seed $((10*s+4)) --arms-per-worker 6
+    softarm fit data/s$s/piecewise_a600 data/s$s/piecewise_a1000 --lift strain \\
+        --out models/strain_s$s.npz
+
+(``s = 0`` uses seeds 3 and 4: the published model). Then::
+
+    python examples/tip_hold_seeds.py models/strain_s*.npz > results/tip_hold_seeds.md
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+
+import soft_shape_envs
+from agents.evaluation import run_episode
+from agents.experiments.limit import arrival_times
+from agents.registry import make_agent
+from soft_shape_envs.provenance import git_commit
+from soft_shape_envs.tables import markdown_table
+
+THRESHOLD_M = 0.01
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("models", nargs="+", help="strain-lift model files")
+    parser.add_argument("--agent", default="koopman-mpc-strain-adaptive")
+    parser.add_argument("--seconds", type=float, default=10.0)
+    args = parser.parse_args()
+    steps = round(args.seconds / 0.01)
+    rows = []
+    for path in args.models:
+        env = gym.make(soft_shape_envs.ENV_ID, target="tip", max_episode_steps=steps)
+        agent = make_agent(args.agent, path, float(env.unwrapped.max_torque_density))  # type: ignore[attr-defined]
+        record = run_episode(agent, env, seed=0)
+        env.close()
+        errors = np.asarray(record.errors_m[1:])
+        times = arrival_times(errors, 0.01, THRESHOLD_M, hold_steps=1)
+        stays = next((k for k in range(len(errors)) if (errors[k:] < THRESHOLD_M).all()), None)
+        after = None if times.reach_s is None else errors[round(times.reach_s / 0.01) - 1 :].max()
+        rows.append(
+            [
+                path,
+                "never" if times.reach_s is None else f"{times.reach_s:.2f} s",
+                "never" if stays is None else f"{(stays + 1) * 0.01:.2f} s",
+                f"{100 * errors[-1]:.2f} cm",
+                "-" if after is None else f"{100 * after:.2f} cm",
+            ]
+        )
+    headers = ("model", "first within 1 cm", "within 1 cm to the end", "final", "worst after first")
+    print(f"# {args.agent} on the tip target [0.1, 0.2, 0.3] m, {args.seconds:g} s\n")
+    print(f"Made by `python examples/tip_hold_seeds.py` at {git_commit()}.\n")
+    print(markdown_table(headers, rows, ["left", "right", "right", "right", "right"]))
+
+
+if __name__ == "__main__":
+    main()

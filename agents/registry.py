@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 
 from agents.base import Predictor
+from agents.rl.run import MODEL_FILE as RL_MODEL_FILE  # a finished SB3 run's file (no torch)
 from soft_shape_envs.tasks import training_task
 
 AgentNeeds = Literal["nothing", "model file", "run folder"]
@@ -290,10 +291,6 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
     return build
 
 
-RL_RUN_FILE = "model.zip"
-"""The file of a finished SB3 run folder (``agents.rl.run.MODEL_FILE``, written last)."""
-
-
 def _koopman_variant(adaptive: bool) -> Callable[[Path], str]:
     def name(source: Path) -> str:
         from agents.koopman.edmd import KoopmanModel
@@ -374,7 +371,7 @@ register_agent(
         "run folder",
         "tab:orange",
         "rl",
-        run_file=RL_RUN_FILE,
+        run_file=RL_MODEL_FILE,
     )
 )
 register_agent(
@@ -385,7 +382,7 @@ register_agent(
         "run folder",
         "tab:purple",
         "rl",
-        run_file=RL_RUN_FILE,
+        run_file=RL_MODEL_FILE,
     )
 )
 register_agent(
@@ -396,7 +393,7 @@ register_agent(
         "run folder",
         "tab:brown",
         "rl",
-        run_file=RL_RUN_FILE,
+        run_file=RL_MODEL_FILE,
     )
 )
 register_agent(

@@ -171,6 +171,7 @@ class SoftArmShapeEnv(gym.Env[dict[str, NDArray[np.float32]], NDArray[np.float32
 
     def __init__(
         self,
+        *,
         settings: EnvSettings | None = None,
         render_mode: RenderMode | None = None,
         **kwargs: Any,

@@ -18,8 +18,7 @@ written to its own file atomically: an interrupted run resumes where it stopped.
 from __future__ import annotations
 
 import json
-import os
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -254,18 +253,6 @@ def _dataset_identity(manifest: dict[str, Any]) -> dict[str, Any]:
     return identity
 
 
-def _physics_threads_per_job(executor: Executor | None, n_jobs: int) -> int | None:
-    """A process pool runs ``min(cores, n_jobs)`` jobs at once: each job's block gets its
-    share of the cores as physics threads. Other executors (Ray): None, the simulator's
-    default in the worker (which follows the task's ``OMP_NUM_THREADS``)."""
-    from soft_shape_envs.physics import physics_thread_limit
-
-    if executor is not None and not isinstance(executor, ProcessPoolExecutor):
-        return None
-    cores = min(os.cpu_count() or 1, physics_thread_limit())
-    return max(1, cores // max(1, min(cores, n_jobs)))
-
-
 Job = tuple[dict[str, Any], dict[str, Any], int, list[tuple[str, int, str]], float, int | None]
 
 
@@ -315,8 +302,9 @@ def collect(
             (:func:`soft_shape_envs.executors.run_jobs`).
         arms_per_worker: trajectories simulated together in one native vector env
             (one PyElastica memory block) per job; 1 simulates each alone. The files
-            are bit-identical either way. In a process pool each job's block runs on
-            ``cores // min(cores, jobs)`` physics threads.
+            are bit-identical either way. A pooled job's block runs on one physics
+            thread (the pool spreads the jobs over the cores, and numba's OpenMP
+            threads are not safe in a forked worker).
 
     Returns:
         The manifest.
@@ -356,7 +344,6 @@ def collect(
         # atomic writes: an existing file is complete
         if not (out_dir / split / f"traj_{index:05d}.npz").exists()
     ]
-    threads = _physics_threads_per_job(executor, -(-len(missing) // arms_per_worker))
     jobs: list[Job] = [
         (
             config.to_dict(),
@@ -364,7 +351,7 @@ def collect(
             seed,
             missing[i : i + arms_per_worker],
             max_torque_density,
-            threads,
+            None,  # the simulator's default: one thread in a pool worker
         )
         for i in range(0, len(missing), arms_per_worker)
     ]

@@ -574,8 +574,8 @@ def default_physics_threads(n_arms: int) -> int:
     ``NUMBA_NUM_THREADS`` or ``numba.set_num_threads`` says less) and
     ``OMP_NUM_THREADS`` if it is set (Ray sets it to a task's CPUs). Inside a worker
     process of ``multiprocessing`` (a process pool, ``SubprocVecEnv``), where the pool
-    already spreads work over the cores, it is 1; callers that know their worker count
-    pass ``cores // workers`` themselves. SB3 steps the envs and updates the networks
+    already spreads work over the cores (and numba's OpenMP threads are not safe in a
+    forked child), it is 1. SB3 steps the envs and updates the networks
     in turn, not at once, so a training process gives the physics every core while
     torch waits.
 

@@ -100,6 +100,7 @@ class SoftArmShapeVectorEnv(VectorEnv[Obs, NDArray[np.float32], NDArray[Any]]):
     def __init__(
         self,
         num_envs: int = 1,
+        *,
         settings: EnvSettings | None = None,
         render_mode: str | None = None,
         max_episode_steps: int = MAX_EPISODE_STEPS,

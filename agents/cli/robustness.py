@@ -21,6 +21,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     )
     from soft_shape_envs.executors import make_executor
 
+    solver = mpc_solver(args)  # an unknown solver name fails before anything else
     perturbations = PERTURBATIONS
     if args.perturbations:
         names = args.perturbations.split(",")
@@ -29,7 +30,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             raise ValueError(f"unknown perturbations {unknown}; known: {list(PERTURBATIONS)}")
         perturbations = {name: PERTURBATIONS[name] for name in names}
     agents = grid_entries(
-        agent_choices(args), list(grid_tasks(args.heldout)), args.run_seeds, mpc_solver(args)
+        agent_choices(args), list(grid_tasks(args.heldout)), args.run_seeds, solver
     )
     env_kwargs: dict[str, Any] = {}
     if args.n_elements:

@@ -57,9 +57,8 @@ from agents.experiments.statistics import (
     koopman_training_samples,
     learning_curve_plateau,
 )
-from agents.koopman.lifts import lift_of
 from agents.registry import AgentChoice, find_runs, get_agent_spec, make_agent
-from agents.rl.hyperparams import ALGORITHMS, hyperparams_digest
+from agents.rl.hyperparams import hyperparams_digest
 from agents.rl.run import RUN_FILE, read_run, run_algo, run_configuration
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.executors import InlineExecutor, run_jobs
@@ -70,12 +69,6 @@ LEADERBOARD_FORMAT = "softarm-leaderboard"
 LEADERBOARD_FORMAT_VERSION = 1
 
 
-def koopman_agent_name(metadata: Mapping[str, Any], adaptive: bool = False) -> str:
-    """Leaderboard name of a Koopman-MPC row: one per lift and variant (the lift
-    registry's)."""
-    return lift_of(metadata).registry_name(adaptive)
-
-
 def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
     dataset = metadata.get("dataset") or {}
     for source in (metadata, dataset):
@@ -83,11 +76,6 @@ def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
             if source.get(key) is not None:
                 return float(source[key])
     return None
-
-
-RL_ALGORITHMS = ALGORITHMS
-"""The RL agents the leaderboard can rank (registry names of SB3 run folders): the
-algorithms ``softarm train`` trains."""
 
 
 Entry = tuple[str, str | None]
@@ -445,7 +433,9 @@ def run_leaderboard(
             group = [r for r in runs if r.task == task and r.agent == agent]
             if group:
                 rows.append(aggregate(group, n_bootstrap))
-    document = _document(plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap)
+    document = _document(
+        plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
+    )
     document["evaluation_wall_clock_s"] = time.perf_counter() - start
     write_leaderboard(Path(out_dir), document, runs, plots)
     return document
@@ -475,6 +465,7 @@ def _document(
     env_kwargs: Mapping[str, Any],
     random_seed: int,
     n_bootstrap: int,
+    mpc_solver: str | None = None,
 ) -> dict[str, Any]:
     """The ``leaderboard.json`` document of evaluated runs and their rows."""
     tasks = list(plan)
@@ -510,6 +501,7 @@ def _document(
             },
             "random_seed": random_seed,
             "n_bootstrap": n_bootstrap,
+            "mpc_solver": mpc_solver or "osqp",
         },
         "budget": {
             "rl_env_steps_per_run": {algo: sample_counts(algo) for algo in rl_dirs},
@@ -553,10 +545,8 @@ def write_leaderboard(
 
 __all__ = [
     "GENERATED_HEADER",
-    "RL_ALGORITHMS",
     "LEADERBOARD_FORMAT",
     "ROW_FIELDS",
-    "koopman_agent_name",
     "plan_board",
     "write_leaderboard",
     "run_leaderboard",

@@ -212,7 +212,8 @@ class ShootingProblem:
         for i, candidate in enumerate(candidates):
             knots = np.reshape(candidate, (self.n_knots, ACTION_DIM))
             actions[i] = control_sequence(knots, settings.knot_times_s, self.n_steps, self.period_s)
-        self._env.reset(seed=0)
+        # every rod the same episode: one target, also for tasks that draw one per reset
+        self._env.reset(seed=[0] * population)  # type: ignore[arg-type]
         errors = np.empty((population, self.n_steps))
         diverged = np.zeros(population, dtype=bool)
         for k in range(self.n_steps):
@@ -403,7 +404,12 @@ def steady_action(target: str, env_kwargs: dict[str, Any]) -> NDArray[np.float64
         goal = base.target
         if goal.action is not None:
             return np.asarray(goal.action, dtype=np.float64)
-        action, _ = fit_target_action(base.rod_config, goal.goal, base.max_torque_density)
+        action, _ = fit_target_action(
+            base.rod_config,
+            goal.goal,
+            base.max_torque_density,
+            tracked_points=tuple(base.tracked_points),
+        )
         return np.asarray(action, dtype=np.float64)
     finally:
         env.close()

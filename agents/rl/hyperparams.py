@@ -180,11 +180,11 @@ def _file_entries(path: Path, task: str) -> list[tuple[str, Any]]:
     env_id = task_env_id(task)
     legacy = [key for key in document if key != DEFAULT_ENTRY and not _is_env_id(key)]
     if legacy:
-        unknown = sorted(set(map(str, legacy)) - set(TASKS))
+        unknown = sorted(set(map(str, legacy)) - set(task_names()))
         if unknown:
             raise ValueError(
                 f"{path}: unknown task entries {unknown}; an RL Zoo file is keyed by env "
-                f"id (e.g. {env_id}) or default, the earlier format by task {TASKS}"
+                f"id (e.g. {env_id}) or default, the earlier format by task {task_names()}"
             )
         if any(_is_env_id(key) for key in document):
             raise ValueError(f"{path}: mixes env id entries and task name entries")

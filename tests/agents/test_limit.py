@@ -108,3 +108,18 @@ def test_shooting_finds_an_admissible_arrival_and_resumes(tmp_path: Path) -> Non
     other = LimitSettings(**{**settings.__dict__, "threshold_m": 0.5})
     with pytest.raises(ValueError, match="other settings"):
         find_limit(other, tmp_path)
+
+
+def test_every_candidate_of_a_random_task_chases_the_same_target() -> None:
+    settings = LimitSettings(
+        target="random", horizon_s=0.05, knot_times_s=(0.0,), population=4, env_kwargs=SMALL
+    )
+    problem = ShootingProblem(settings)
+    try:
+        traces = problem.rollout(np.zeros((4, 10)))
+    finally:
+        problem.close()
+    # the same actions on the same target give the same error, rod for rod
+    assert traces.shape == (4, 5)
+    np.testing.assert_array_equal(traces, np.broadcast_to(traces[0], traces.shape))
+    assert traces[0, 0] > 0.0

@@ -51,13 +51,13 @@ def main() -> None:
         env.close()
         errors = np.asarray(record.errors_m[1:])
         times = arrival_times(errors, 0.01, THRESHOLD_M, hold_steps=1)
-        stays = next((k for k in range(len(errors)) if (errors[k:] < THRESHOLD_M).all()), None)
+        stays = record.time_to_1cm_s  # the evaluator's: from then on within 1 cm
         after = None if times.reach_s is None else errors[round(times.reach_s / 0.01) - 1 :].max()
         rows.append(
             [
                 path,
                 "never" if times.reach_s is None else f"{times.reach_s:.2f} s",
-                "never" if stays is None else f"{(stays + 1) * 0.01:.2f} s",
+                "never" if stays is None else f"{stays:.2f} s",
                 f"{100 * errors[-1]:.2f} cm",
                 "-" if after is None else f"{100 * after:.2f} cm",
             ]

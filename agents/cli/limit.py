@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 
 def cmd_limit(args: argparse.Namespace) -> int:
     """Search (or resume) the fastest reach or hold of ``--target`` and print the result."""
+    from agents.experiments.evaluate import parse_env_overrides
     from agents.experiments.limit import LimitSettings, find_limit, steady_action, write_limit
 
-    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
-    if not isinstance(env_kwargs, dict):
-        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    env_kwargs = parse_env_overrides(args.env)
     if args.n_elements:
         env_kwargs["n_elements"] = args.n_elements
     settings = LimitSettings(
@@ -60,6 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     limit.add_argument("--restarts", type=int, default=3)
     limit.add_argument("--sigma", type=float, default=0.3, help="initial CMA-ES step size")
     limit.add_argument("--n-elements", type=int)
-    limit.add_argument("--env-kwargs", help="more env keywords as JSON, e.g. '{\"gravity\": true}'")
+    limit.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any env argument, repeatable, as softarm evaluate takes it (e.g. --env gravity=true)",
+    )
     limit.add_argument("--no-progress", action="store_true")
     limit.set_defaults(func=cmd_limit)

@@ -309,6 +309,7 @@ class LimitResult:
         best_knots: (n_knots, 10) its spline knots.
         errors_m: (n_steps,) its error trace, re-simulated [m].
         evaluations: rollouts spent in all.
+        period_s: the env's control period [s] (one sample of ``errors_m``).
         budget_curve: ``(evaluations, best time [s] or None)`` after each restart.
         wall_clock_s: search time of the restarts run in this call and before.
     """
@@ -318,6 +319,7 @@ class LimitResult:
     best_knots: NDArray[np.float64]
     errors_m: NDArray[np.float64]
     evaluations: int
+    period_s: float
     budget_curve: list[tuple[int, float | None]]
     wall_clock_s: float
 
@@ -381,6 +383,7 @@ def _best_of(problem: ShootingProblem, restarts: list[dict[str, Any]]) -> LimitR
         best_knots=knots,
         errors_m=errors,
         evaluations=spent,
+        period_s=problem.period_s,
         budget_curve=curve,
         wall_clock_s=float(sum(document.get("wall_clock_s", 0.0) for document in restarts)),
     )
@@ -442,7 +445,7 @@ def write_limit(result: LimitResult, out_dir: Path) -> tuple[Path, Path]:
     json_path, figure_path = out_dir / "limit.json", out_dir / "limit.png"
     atomic_write_text(json_path, json.dumps(result_document(result), indent=1))
     settings = result.settings
-    period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
+    period_s = result.period_s
     n_steps = len(result.errors_m)
     times = (np.arange(n_steps) + 1) * period_s
     actions = control_sequence(result.best_knots, settings.knot_times_s, n_steps, period_s)

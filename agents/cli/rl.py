@@ -273,11 +273,47 @@ def _add_train_commands(sub: Any, algorithms: Sequence[str]) -> None:
         train.set_defaults(func=cmd_train)
 
 
+def cmd_export_policy(args: argparse.Namespace) -> int:
+    """Export complete RL run folders without their training state and print the sizes."""
+    from agents.rl.export import export_run
+
+    if len(args.runs) > 1 and args.root is None:
+        raise SystemExit("export-policy: several runs need --root (their paths below it are kept)")
+    for run in map(Path, args.runs):
+        out = (
+            Path(args.out) / run.resolve().relative_to(Path(args.root).resolve())
+            if args.root
+            else Path(args.out)
+        )
+        export_run(run, out, overwrite=args.overwrite)
+        size = sum(path.stat().st_size for path in out.iterdir() if path.is_file())
+        print(f"{run} -> {out} ({size / 1e6:.2f} MB)")
+    return 0
+
+
+def _add_export_command(sub: Any) -> None:
+    export = sub.add_parser(
+        "export-policy",
+        help="publish RL runs: policy and normalisation without optimizer state or replay buffer",
+    )
+    export.add_argument("runs", nargs="+", help="complete run folders (softarm train --out)")
+    export.add_argument(
+        "--out", required=True, help="the exported run folder (or tree, with --root)"
+    )
+    export.add_argument(
+        "--root",
+        help="keep each run's path below ROOT under --out (runs/ppo/C/seed_0 -> OUT/ppo/C/seed_0)",
+    )
+    export.add_argument("--overwrite", action="store_true", help="replace an earlier export")
+    export.set_defaults(func=cmd_export_policy)
+
+
 def register(sub: Any) -> None:
-    """Add train, train-ppo, tune and leaderboard to the ``softarm`` parser."""
+    """Add train, train-ppo, tune, leaderboard and export-policy to the ``softarm`` parser."""
     from agents.rl.hyperparams import ALGORITHMS
 
     _add_train_commands(sub, ALGORITHMS)
+    _add_export_command(sub)
 
     tuner = sub.add_parser(
         "tune", help="a small Optuna search over one algorithm's hyperparameters on one task"

@@ -1,8 +1,10 @@
 """``softarm``: the suite's command line, thin argparse shims over the library.
 
 Subcommands: demo, shapes, collect, bench (``agents.cli.env``); fit, validate,
-evaluate, reproduce (``agents.cli.model``); train, train-ppo, tune, leaderboard (``agents.cli.rl``);
-robustness (``agents.cli.robustness``); limit (``agents.cli.limit``).
+evaluate, reproduce (``agents.cli.model``); train, train-ppo, tune, leaderboard, export-policy
+(``agents.cli.rl``);
+robustness (``agents.cli.robustness``); limit (``agents.cli.limit``); export-minari
+(``agents.cli.data``).
 Each only parses its arguments, calls a library function and prints; heavy imports
 happen inside the command so ``softarm --help`` is instant.
 
@@ -18,7 +20,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from agents.cli import env, limit, model, rl, robustness
+from agents.cli import data, env, limit, model, rl, robustness
 from soft_shape_envs.plugins import PluginError, load_plugins
 
 
@@ -35,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the group soft_shape_envs.plugins are always imported)",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (env, model, rl, robustness, limit):
+    for module in (env, model, rl, robustness, limit, data):
         module.register(sub)
     names = list(sub.choices)
     for name, subparser in sub.choices.items():

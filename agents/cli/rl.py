@@ -278,7 +278,7 @@ def cmd_export_policy(args: argparse.Namespace) -> int:
     from agents.rl.export import export_run
 
     if len(args.runs) > 1 and args.root is None:
-        raise SystemExit("export-policy: several runs need --root (their paths below it are kept)")
+        raise ValueError("several runs need --root (their paths below it are kept)")
     for run in map(Path, args.runs):
         out = (
             Path(args.out) / run.resolve().relative_to(Path(args.root).resolve())

@@ -66,6 +66,11 @@ def strip_optimizer_state(source: Path, destination: Path) -> None:
     atomic_write_bytes(destination, lambda handle: handle.write(buffer.getvalue()))
 
 
+def _copy(source: Path, destination: Path) -> None:
+    data = source.read_bytes()
+    atomic_write_bytes(destination, lambda handle: handle.write(data))
+
+
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -103,8 +108,7 @@ def export_run(run: Path | str, out: Path | str, overwrite: bool = False) -> Pat
         [EVALUATIONS_FILE] if (run / EVALUATIONS_FILE).is_file() else []
     )
     for name in copied:
-        data = (run / name).read_bytes()
-        atomic_write_bytes(out / name, lambda handle, data=data: handle.write(data))
+        _copy(run / name, out / name)
     files = [MODEL_FILE, *copied]
     record["export"] = {
         "format_version": EXPORT_FORMAT_VERSION,

@@ -109,5 +109,5 @@ def test_export_policy_cli_keeps_the_leaderboard_layout_below_root(
     assert main(["export-policy", str(trained), "--root", str(root), "--out", str(tmp_path)]) == 0
     assert (tmp_path / trained.name / "model.zip").is_file()
     assert "MB)" in capsys.readouterr().out
-    with pytest.raises(SystemExit, match="--root"):
-        main(["export-policy", str(trained), str(trained), "--out", str(tmp_path / "x")])
+    assert main(["export-policy", str(trained), str(trained), "--out", str(tmp_path / "x")]) == 2
+    assert "need --root" in capsys.readouterr().err

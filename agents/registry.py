@@ -309,6 +309,14 @@ def _rl_run(context: AgentContext) -> Predictor:
     return RLAgent.load(context.source)
 
 
+def _distilled(context: AgentContext) -> Predictor:
+    """A student file of ``softarm distill`` (numpy inference, no torch)."""
+    from agents.imitation import DistilledAgent
+
+    assert context.source is not None
+    return DistilledAgent.load(context.source)
+
+
 def _zero(context: AgentContext) -> Predictor:
     from agents.evaluation import ConstantAgent
 
@@ -394,6 +402,15 @@ register_agent(
         "tab:brown",
         "rl",
         run_file=RL_MODEL_FILE,
+    )
+)
+register_agent(
+    AgentSpec(
+        "distilled",
+        "an MLP distilled from an expert controller by DAgger (softarm distill)",
+        _distilled,
+        "model file",
+        "tab:pink",
     )
 )
 register_agent(

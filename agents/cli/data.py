@@ -1,5 +1,6 @@
-"""``softarm export-minari``: the identification data and controllers' episodes as
-Minari datasets (``agents.experiments.minari_export``)."""
+"""``softarm export-minari`` (the identification data and controllers' episodes as
+Minari datasets, ``agents.experiments.minari_export``) and ``softarm distill`` (a
+policy distilled from an expert, ``agents.imitation``)."""
 
 from __future__ import annotations
 
@@ -49,8 +50,44 @@ def cmd_export_minari(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_distill(args: argparse.Namespace) -> int:
+    """Distill an expert agent into an MLP by DAgger, print each iteration, save it."""
+    import gymnasium as gym
+
+    from agents.experiments.evaluate import parse_env_overrides
+    from agents.imitation import DistillConfig, distill
+    from agents.registry import make_agent
+    from soft_shape_envs import ENV_ID
+
+    env_kwargs = parse_env_overrides(args.env)
+    probe = gym.make(ENV_ID, **env_kwargs)
+    max_torque = float(probe.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+    probe.close()
+    expert = make_agent(args.expert, args.model, max_torque, mpc_solver=args.mpc_solver)
+    config = DistillConfig(
+        episodes=args.episodes,
+        iterations=args.iterations,
+        hidden=tuple(int(v) for v in args.hidden.split(",")),
+        epochs=args.epochs,
+        seed=args.seed,
+    )
+
+    def report(iteration: int, record: dict[str, Any]) -> None:
+        print(
+            f"iteration {iteration} ({record['actor']} acting): rollout final error median "
+            f"{record['rollout_final_error_m_median'] * 100:.2f} cm, "
+            f"{record['expert_samples']} expert labels, {record['wall_clock_s']:.0f} s"
+        )
+
+    policy = distill(expert, config, env_kwargs=env_kwargs, on_iteration=report)
+    policy.metadata.update({"expert": args.expert, "expert_model": args.model})
+    policy.save(args.out)
+    print(f"-> {args.out}")
+    return 0
+
+
 def register(sub: Any) -> None:
-    """Add export-minari to the ``softarm`` parser."""
+    """Add export-minari and distill to the ``softarm`` parser."""
     parser = sub.add_parser(
         "export-minari",
         help="write the identification data or a controller's episodes as a Minari dataset",
@@ -81,3 +118,26 @@ def register(sub: Any) -> None:
     parser.add_argument("--author-email", help="the dataset's contact")
     add_mpc_solver_option(parser)
     parser.set_defaults(func=cmd_export_minari)
+
+    student = sub.add_parser(
+        "distill", help="distill an expert (Koopman-MPC) into an MLP policy by DAgger"
+    )
+    student.add_argument("--expert", choices=sorted(AGENTS), default="koopman-mpc-strain")
+    student.add_argument("--model", help="the expert's model file or run folder")
+    student.add_argument("--out", required=True, help="the student file (.npz)")
+    student.add_argument("--episodes", type=int, default=32, help="arms (episodes) per iteration")
+    student.add_argument(
+        "--iterations", type=int, default=4, help="DAgger iterations after the expert's rollouts"
+    )
+    student.add_argument("--hidden", default="256,256", help="hidden layer widths")
+    student.add_argument("--epochs", type=int, default=30, help="training passes per iteration")
+    student.add_argument("--seed", type=int, default=0, help="torch seed and first reset seed")
+    student.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env arguments (default: target=random, its training split)",
+    )
+    add_mpc_solver_option(student)
+    student.set_defaults(func=cmd_distill)

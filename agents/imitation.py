@@ -254,13 +254,19 @@ def distill(
     kwargs: dict[str, Any] = {"target": "random", **(env_kwargs or {})}
     if kwargs["target"] == "random":
         kwargs.setdefault("random_target_split", "train")
-    envs = gym.make_vec(
-        ENV_ID, num_envs=config.episodes, vectorization_mode="vector_entry_point", **kwargs
-    )
-    n_steps = int(envs.unwrapped.max_episode_steps)  # type: ignore[attr-defined]
     single = gym.make(ENV_ID, **kwargs)
     tell_task(expert, single)
+    assert single.spec is not None and single.spec.max_episode_steps is not None
+    n_steps = int(single.spec.max_episode_steps)
     single.close()
+    # one step longer than the episodes: the vector env resets an arm in the step that
+    # ends its episode, and the rollouts stop before that
+    envs = gym.make_vec(
+        ENV_ID,
+        num_envs=config.episodes,
+        vectorization_mode="vector_entry_point",
+        **{**kwargs, "max_episode_steps": n_steps + 1},
+    )
     started = time.perf_counter()
     inputs: list[FloatArray] = []
     labels: list[FloatArray] = []

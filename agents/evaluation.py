@@ -18,6 +18,9 @@ import numpy as np
 from agents.base import Predictor
 
 SETTLE_THRESHOLD_M = 0.01
+"""[m]: ``time_to_1cm_s`` is the first time after which the error stays below this."""
+EARLY_ERROR_TIME_S = 0.5
+"""[s]: ``error_at_0p5s_m`` is the error this long after reset."""
 
 
 class ConstantAgent:
@@ -146,7 +149,7 @@ def run_episode(
             break
     achieved = np.asarray(obs["achieved_goal"], np.float64).reshape(-1, 3)
     desired = np.asarray(obs["desired_goal"], np.float64).reshape(-1, 3)
-    index_0p5 = min(round(0.5 / dt_s), len(errors) - 1)
+    index_0p5 = min(round(EARLY_ERROR_TIME_S / dt_s), len(errors) - 1)
     control_ms = np.array(control_s) * 1e3
     return EpisodeRecord(
         seed=seed,

@@ -36,6 +36,11 @@ from soft_shape_envs.tasks import training_task
 AgentNeeds = Literal["nothing", "model file", "run folder"]
 AGENT_NEEDS: tuple[str, ...] = ("nothing", "model file", "run folder")
 """What an agent is built from: nothing (a fixed baseline), a model file, a run folder."""
+AgentFamily = Literal["koopman", "rl", "baseline", "other"]
+AGENT_FAMILIES: tuple[str, ...] = ("koopman", "rl", "baseline", "other")
+"""The kinds of agent the leaderboard's rows and result files are filtered by:
+Koopman-MPC, reinforcement learning, a fixed baseline, anything else (a plugin's
+default)."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,8 @@ class AgentSpec:
         variant_of: for an agent whose source picks a more specific registered agent
             (``koopman-mpc`` on a strain-lift model is ``koopman-mpc-strain``), the name
             of that agent given the source; None: the agent is itself.
+        family: its kind (:data:`AGENT_FAMILIES`): ``"koopman"``, ``"rl"``,
+            ``"baseline"`` or ``"other"`` (the default, e.g. a plugin's agent).
     """
 
     name: str
@@ -82,6 +89,7 @@ class AgentSpec:
     extra: str | None = None
     run_file: str = "run.json"
     variant_of: Callable[[Path], str] | None = None
+    family: AgentFamily = "other"
 
     def __post_init__(self) -> None:
         if self.needs is None:
@@ -89,6 +97,10 @@ class AgentSpec:
         if self.needs not in AGENT_NEEDS:
             raise ValueError(
                 f"agent {self.name!r}: needs must be one of {AGENT_NEEDS}, got {self.needs!r}"
+            )
+        if self.family not in AGENT_FAMILIES:
+            raise ValueError(
+                f"agent {self.name!r}: family must be one of {AGENT_FAMILIES}, got {self.family!r}"
             )
 
     @property
@@ -330,6 +342,7 @@ register_agent(
         "tab:blue",
         "mpc",
         variant_of=_koopman_variant(adaptive=False),
+        family="koopman",
     )
 )
 register_agent(
@@ -340,6 +353,7 @@ register_agent(
         "model file",
         "tab:green",
         "mpc",
+        family="koopman",
     )
 )
 register_agent(
@@ -351,6 +365,7 @@ register_agent(
         "tab:cyan",
         "mpc",
         variant_of=_koopman_variant(adaptive=True),
+        family="koopman",
     )
 )
 register_agent(
@@ -361,6 +376,7 @@ register_agent(
         "model file",
         "tab:olive",
         "mpc",
+        family="koopman",
     )
 )
 register_agent(
@@ -372,6 +388,7 @@ register_agent(
         "tab:orange",
         "rl",
         run_file=RL_MODEL_FILE,
+        family="rl",
     )
 )
 register_agent(
@@ -383,6 +400,7 @@ register_agent(
         "tab:purple",
         "rl",
         run_file=RL_MODEL_FILE,
+        family="rl",
     )
 )
 register_agent(
@@ -394,11 +412,26 @@ register_agent(
         "tab:brown",
         "rl",
         run_file=RL_MODEL_FILE,
+        family="rl",
     )
 )
 register_agent(
-    AgentSpec("zero", "zero action: the arm stays straight", _zero, "nothing", "tab:gray")
+    AgentSpec(
+        "zero",
+        "zero action: the arm stays straight",
+        _zero,
+        "nothing",
+        "tab:gray",
+        family="baseline",
+    )
 )
 register_agent(
-    AgentSpec("random", "uniform random actions (seeded)", _random, "nothing", "tab:red")
+    AgentSpec(
+        "random",
+        "uniform random actions (seeded)",
+        _random,
+        "nothing",
+        "tab:red",
+        family="baseline",
+    )
 )

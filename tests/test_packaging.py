@@ -20,7 +20,9 @@ from agents.rl.hyperparams import (
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_the_wheel_ships_the_hyperparameters_and_the_letters(tmp_path: Path) -> None:
+def test_the_wheel_ships_the_hyperparameters_the_letters_and_the_result_schema(
+    tmp_path: Path,
+) -> None:
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q"]
         + [str(ROOT), "-w", str(tmp_path)],
@@ -32,6 +34,7 @@ def test_the_wheel_ships_the_hyperparameters_and_the_letters(tmp_path: Path) -> 
     for algo in ("ppo", "sac", "td3", "ppo_native8"):
         assert f"agents/rl/hyperparams/{algo}.yml" in names
     assert "soft_shape_envs/data/letters.json" in names
+    assert "agents/experiments/result.schema.json" in names
 
 
 def test_a_shipped_name_or_a_path_selects_the_hyperparameter_file(tmp_path: Path) -> None:

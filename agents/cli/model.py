@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from agents.cli.choices import parse_run_seeds
 from agents.koopman.lifts import LIFTS
 from agents.registry import AGENTS
 from soft_shape_envs.tasks import get_task, task_names
@@ -74,8 +75,14 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def tip_target(args: argparse.Namespace) -> list[float] | None:
+    """``--tip-target x,y,z`` [m] (None if not given)."""
+    return [float(v) for v in args.tip_target.split(",")] if args.tip_target else None
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    """Evaluate a registered agent on a task and print one summary line."""
+    """Evaluate a registered agent on a task and print one summary line (with
+    ``--benchmark``: write its result files and print their paths)."""
     from agents.experiments.evaluate import (
         evaluate_agent,
         format_summary,
@@ -84,22 +91,58 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     from soft_shape_envs.provenance import write_json
 
+    if args.benchmark:
+        return _benchmark(args)
+    if args.tasks is not None:
+        raise ValueError("--tasks goes with --benchmark; evaluate one task with --target")
+    if len(args.model or []) > 1:
+        raise ValueError(f"--model takes one file or folder without --benchmark, got {args.model}")
     document = evaluate_agent(
         args.agent,
-        parse_target(args.target),
-        model=args.model,
-        tip_target=[float(v) for v in args.tip_target.split(",")] if args.tip_target else None,
+        parse_target(args.target or "tip"),
+        model=args.model[0] if args.model else None,
+        tip_target=tip_target(args),
         episodes=args.episodes,
         seed=args.seed,
         n_elements=args.n_elements,
         max_steps=args.max_steps,
-        task=args.target,
+        task=args.target or "tip",
         env_kwargs=parse_env_overrides(args.env),
         mpc_solver=mpc_solver(args),
     )
     if args.json:
         write_json(Path(args.json), document)
     print(format_summary(document))
+    return 0
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    """``softarm evaluate --benchmark OUT``: one result file per task and run."""
+    from agents.cli.rl import parse_tasks
+    from agents.experiments.benchmark import run_benchmark
+    from agents.experiments.evaluate import env_arguments, parse_env_overrides
+    from agents.registry import AgentChoice
+
+    if args.target is not None:
+        raise ValueError("--benchmark evaluates the tasks of --tasks, not --target")
+    env_kwargs = env_arguments(
+        tip_target(args), args.n_elements, args.max_steps, parse_env_overrides(args.env)
+    )
+    sources = [Path(m) for m in args.model] if args.model else [None]
+    paths = run_benchmark(
+        Path(args.benchmark),
+        [AgentChoice(args.agent, source) for source in sources],
+        tasks=parse_tasks(args.tasks) if args.tasks else None,
+        seeds=[args.seed + i for i in range(args.episodes)],
+        env_kwargs=env_kwargs,
+        random_seed=args.seed,
+        mpc_solver=mpc_solver(args),
+        run_seeds=args.run_seeds,
+        progress=True,
+    )
+    for path in paths:
+        print(path)
+    print(f"{len(paths)} result files -> {args.benchmark}")
     return 0
 
 
@@ -148,11 +191,15 @@ def register(sub: Any) -> None:
         choices=list(AGENTS),
         help="; ".join(f"{name}: {spec.description}" for name, spec in AGENTS.items()),
     )
-    ev.add_argument("--model", help="the agent's model file (Koopman-MPC) or RL run folder")
+    ev.add_argument(
+        "--model",
+        nargs="+",
+        help="the agent's model file (Koopman-MPC) or RL run folder; with --benchmark "
+        "any number of model files, or a folder of seed_<n> runs or a runs root",
+    )
     ev.add_argument(
         "--target",
-        default="tip",
-        help="a registered task ("
+        help="a registered task (default tip; "
         + "; ".join(f"{name}: {get_task(name).description}" for name in task_names())
         + ") or PATH.npy of (5, 3) tracking points [m]",
     )
@@ -171,6 +218,23 @@ def register(sub: Any) -> None:
         "--env action_delay_steps=1 (values read as JSON where they parse)",
     )
     ev.add_argument("--json")
+    ev.add_argument(
+        "--benchmark",
+        metavar="OUT",
+        help="write the result files of the leaderboard's protocol instead: "
+        "OUT/<agent>/<task>/<run>.json per task of --tasks and run of --model, for "
+        "softarm leaderboard --results (docs/protocol.md)",
+    )
+    ev.add_argument(
+        "--tasks",
+        help="--benchmark's tasks, comma-separated (default: the leaderboard's, "
+        "heldout included: its 20 held-out targets)",
+    )
+    ev.add_argument(
+        "--run-seeds",
+        type=parse_run_seeds,
+        help="--benchmark: the training seeds of a run-folder agent (default: every seed)",
+    )
     add_mpc_solver_option(ev)
     ev.set_defaults(func=cmd_evaluate)
 

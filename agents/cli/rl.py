@@ -199,6 +199,7 @@ def _rank(
         run_seeds=args.run_seeds,
         progress=True,
         mpc_solver=mpc_solver(args),
+        results=[Path(folder) for folder in args.results],
     )
     for row in document["rows"]:
         print(
@@ -313,6 +314,15 @@ def register(sub: Any) -> None:
         help="the algorithm --timesteps trains",
     )
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
+    board.add_argument(
+        "--results",
+        nargs="+",
+        default=[],
+        metavar="DIR",
+        help="folders of submitted result files (softarm evaluate --benchmark), each "
+        "checked against this board's protocol and ranked beside its rows "
+        "(docs/protocol.md)",
+    )
     add_executor_options(board)
     add_mpc_solver_option(board)
     _add_training_options(board)

@@ -61,6 +61,31 @@ def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
     return overrides
 
 
+def env_arguments(
+    tip_target: Sequence[float] | None = None,
+    n_elements: int | None = None,
+    max_steps: int | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The ``gym.make`` arguments of ``softarm evaluate``'s options: ``tip_target`` [m],
+    ``n_elements``, ``max_episode_steps`` and any others (``--env KEY=VALUE``).
+
+    Raises:
+        ValueError: ``env_kwargs`` repeats one that has its own option.
+    """
+    kwargs: dict[str, Any] = {}
+    if tip_target is not None:
+        kwargs["tip_target"] = tuple(float(v) for v in tip_target)
+    if n_elements:
+        kwargs["n_elements"] = n_elements
+    if max_steps:
+        kwargs["max_episode_steps"] = max_steps
+    clashes = sorted(set(env_kwargs or {}) & set(kwargs))
+    if clashes:
+        raise ValueError(f"env_kwargs repeat {clashes}, which have their own arguments")
+    return {**kwargs, **(env_kwargs or {})}
+
+
 def evaluate_agent(
     agent: str,
     target: TargetSpec,
@@ -100,17 +125,7 @@ def evaluate_agent(
 
     import soft_shape_envs  # noqa: F401  (registers the env)
 
-    kwargs: dict[str, Any] = {"target": target}
-    if tip_target is not None:
-        kwargs["tip_target"] = tuple(float(v) for v in tip_target)
-    if n_elements:
-        kwargs["n_elements"] = n_elements
-    if max_steps:
-        kwargs["max_episode_steps"] = max_steps
-    clashes = sorted(set(env_kwargs or {}) & set(kwargs))
-    if clashes:
-        raise ValueError(f"env_kwargs repeat {clashes}, which have their own arguments")
-    kwargs.update(env_kwargs or {})
+    kwargs = {"target": target, **env_arguments(tip_target, n_elements, max_steps, env_kwargs)}
     env = gym.make(ENV_ID, **kwargs)
     try:
         max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]

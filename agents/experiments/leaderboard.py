@@ -49,6 +49,7 @@ from agents.experiments.report import (
     plot_learning_curves,
     registry_order,
 )
+from agents.experiments.result_files import board_env_kwargs, evaluation_seeds, submitted_runs
 from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
@@ -63,7 +64,7 @@ from agents.rl.run import RUN_FILE, read_run, run_algo, run_configuration
 from soft_shape_envs import ENV_ID
 from soft_shape_envs.executors import InlineExecutor, run_jobs
 from soft_shape_envs.provenance import atomic_write_text, git_commit, package_versions, write_json
-from soft_shape_envs.tasks import HELDOUT_TASK, leaderboard_task_names, training_task
+from soft_shape_envs.tasks import leaderboard_task_names, training_task
 
 LEADERBOARD_FORMAT = "softarm-leaderboard"
 LEADERBOARD_FORMAT_VERSION = 1
@@ -126,13 +127,8 @@ def _evaluate_task(
 
     load_plugins()  # a fresh worker (Ray) registers the installed plugins' agents too
 
-    if task == HELDOUT_TASK:
-        from soft_shape_envs.targets import N_HELDOUT_TARGETS
-
-        env = gym.make(ENV_ID, target="random", random_target_split="heldout", **env_kwargs)
-        seeds = list(range(N_HELDOUT_TARGETS))  # one episode per held-out target
-    else:
-        env = gym.make(ENV_ID, target=task, **env_kwargs)
+    env = gym.make(ENV_ID, **board_env_kwargs(task, env_kwargs))
+    seeds = evaluation_seeds(task, seeds)  # the held-out task: one episode per target
     try:
         return [
             _evaluate_entry(name, source, task, env, seeds, env_kwargs, random_seed, mpc_solver)
@@ -264,6 +260,15 @@ def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> 
                 )
 
 
+def check_trained_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path]]]) -> None:
+    """:func:`check_rl_runs` on the run folders of ``softarm train`` among ``rl_dirs``
+    (``{agent: {task: run folders}}``): those whose ``run.json`` records the run."""
+    check_rl_runs(
+        {a: {t: [d for d in ds if (d / RUN_FILE).is_file()] for t, ds in by_task.items()}
+         for a, by_task in rl_dirs.items()}
+    )  # fmt: skip
+
+
 def _configuration(hyperparams: Mapping[str, Any], n_envs: int | None, timesteps: Any) -> str:
     """A run's configuration in messages: its hyperparameters' hash, arms and budget."""
     return f"{hyperparams_digest(hyperparams)[:12]} x {n_envs} arms x {timesteps} timesteps"
@@ -381,6 +386,7 @@ def run_leaderboard(
     run_seeds: Sequence[int] | None = None,
     progress: bool = False,
     mpc_solver: str | None = None,
+    results: Sequence[Path | str] = (),
 ) -> dict[str, Any]:
     """Evaluate every chosen agent on every task and write the leaderboard files.
 
@@ -406,6 +412,10 @@ def run_leaderboard(
         run_seeds: the training seeds of run-folder agents to rank (None: all).
         progress: a progress bar over the tasks on stderr.
         mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
+        results: folders (or files) of submitted result files
+            (:mod:`agents.experiments.result_files`); each is checked against this
+            board's protocol before anything is evaluated, and its run joins the runs of
+            its (task, agent) row like one the board evaluated.
 
     Returns:
         The ``leaderboard.json`` document.
@@ -416,29 +426,59 @@ def run_leaderboard(
         raise ValueError("seeds must name at least one evaluation episode")
     plan = plan_board(agents, tasks, run_seeds)
     rl_dirs = _run_folders(plan)
-    check_rl_runs(  # the run folders of `softarm train`: its run.json records the run
-        {a: {t: [d for d in ds if (d / RUN_FILE).is_file()] for t, ds in by_task.items()}
-         for a, by_task in rl_dirs.items()}
-    )  # fmt: skip
+    check_trained_runs(rl_dirs)
+    submitted = _submitted(results, plan, tasks, seeds, env_kwargs)
     start = time.perf_counter()
     jobs = [(task, plan[task], seeds, env_kwargs, random_seed, mpc_solver) for task in tasks]
     per_task = run_jobs(
         _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="tasks"
     )
-    runs = [run for task_runs in per_task for run in task_runs]
+    runs = [run for task_runs in per_task for run in task_runs] + [r for _, r in submitted]
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:
         for agent in order:
             group = [r for r in runs if r.task == task and r.agent == agent]
             if group:
-                rows.append(aggregate(group, n_bootstrap))
+                rows.append(
+                    {**aggregate(group, n_bootstrap), "family": get_agent_spec(agent).family}
+                )
     document = _document(
         plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
     )
+    files = {id(run): str(path) for path, run in submitted}
+    for run, entry in zip(runs, document["runs"], strict=True):
+        entry["result_file"] = files.get(id(run))  # None: evaluated by this board
+    document["config"]["results"] = [str(folder) for folder in results]
     document["evaluation_wall_clock_s"] = time.perf_counter() - start
     write_leaderboard(Path(out_dir), document, runs, plots)
     return document
+
+
+def _submitted(
+    results: Sequence[Path | str],
+    plan: Mapping[str, Sequence[Entry]],
+    tasks: Sequence[str],
+    seeds: Sequence[int],
+    env_kwargs: Mapping[str, Any],
+) -> list[tuple[Path, AgentRun]]:
+    """The submitted result files' runs, checked against this board's protocol and
+    refused where the board evaluates the same run itself."""
+    if not results:
+        return []
+    submitted = submitted_runs(results, tasks, seeds, env_kwargs)
+    own = {
+        (name, task, name if source is None else Path(source).name)
+        for task, entries in plan.items()
+        for name, source in entries
+    }
+    for path, run in submitted:
+        if (run.agent, run.task, run.run) in own:
+            raise ValueError(
+                f"{path}: the board evaluates run {run.run!r} of {run.agent} on {run.task} "
+                "itself; rank the file on a board without that agent, or rename its run"
+            )
+    return submitted
 
 
 def _run_folders(plan: Mapping[str, Sequence[Entry]]) -> dict[str, dict[str, list[Path]]]:

@@ -1,0 +1,286 @@
+"""Result files: an agent from outside the repository enters the leaderboard through
+``softarm evaluate --benchmark`` and ``softarm leaderboard --results``; a file of
+another protocol or a malformed one is refused, naming what differs. Real physics on a
+5-element arm, 10-step episodes."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+import sys
+import textwrap
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.cli import main
+from agents.evaluation import ConstantAgent, evaluate, summarise
+from agents.experiments.result_files import (
+    RESULT_FORMAT_VERSION,
+    ResultFileError,
+    agent_run,
+    board_env_kwargs,
+    check_protocol,
+    read_result,
+    result_document,
+    task_protocol,
+    validate_result,
+    write_result,
+)
+from agents.experiments.statistics import AgentRun
+from agents.registry import AGENTS, AgentSpec, get_agent_spec
+
+PLUGIN = '''
+"""A user's agents: a fixed hold action, and a "policy" trained elsewhere whose run
+folder holds policy.json (one constant action per training seed)."""
+import json
+from pathlib import Path
+
+import numpy as np
+
+from agents.evaluation import ConstantAgent
+from agents.registry import AgentSpec, register_agent
+
+
+def hold(context):
+    return ConstantAgent(np.full(10, 0.05, np.float32))
+
+
+def policy(context):
+    action = json.loads((Path(context.source) / "policy.json").read_text())["action"]
+    return ConstantAgent(np.asarray(action, np.float32))
+
+
+register_agent(AgentSpec("ext-hold", "a fixed action", hold, "nothing", "tab:pink"))
+register_agent(
+    AgentSpec("ext-policy", "a run folder with policy.json", policy, "run folder",
+              "tab:olive", run_file="policy.json", family="rl")
+)
+'''
+
+SMALL = ["--n-elements", "5", "--max-steps", "10"]
+ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
+
+
+@pytest.fixture
+def plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """The plugin module in ``tmp_path`` on the path, its runs
+    ``runs/ext-policy/C/seed_<n>`` (seed 0: the zero action, seed 1: 0.2 everywhere);
+    the agent registry is restored afterwards."""
+    (tmp_path / "ext_result_agents.py").write_text(textwrap.dedent(PLUGIN))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.chdir(tmp_path)  # the leaderboard's default --rl-root "runs" is ours
+    for seed, value in ((0, 0.0), (1, 0.2)):
+        run = tmp_path / "runs" / "ext-policy" / "C" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        (run / "policy.json").write_text(json.dumps({"action": [value] * 10}))
+    before = dict(AGENTS)
+    yield tmp_path
+    AGENTS.clear()
+    AGENTS.update(before)
+    sys.modules.pop("ext_result_agents", None)
+
+
+def _zero_run(task: str = "C", env_kwargs: dict | None = None) -> AgentRun:
+    """The zero agent on ``task`` by the board's protocol, evaluated here."""
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401
+
+    env = gym.make("SoftArmShape-v0", **board_env_kwargs(task, env_kwargs or ENV_KWARGS))
+    try:
+        records = evaluate(ConstantAgent(np.zeros(10, np.float32)), env, [0])
+    finally:
+        env.close()
+    return AgentRun("zero", task, "zero", records, training_samples=0, training_samples_kind="none")
+
+
+def _zero_document(task: str = "C") -> dict:
+    spec = get_agent_spec("zero")
+    protocol = task_protocol(task, [0], ENV_KWARGS)
+    return result_document(_zero_run(task), protocol, spec.family, spec.description)
+
+
+def test_an_outside_agent_gets_its_row_from_its_result_files(plugin: Path) -> None:
+    files = plugin / "submitted"
+    bench = ["--plugin", "ext_result_agents", "evaluate", "--benchmark", str(files), *SMALL]
+    runs = str(plugin / "runs")
+    assert main([*bench, "--agent", "ext-policy", "--model", runs, "--tasks", "C"]) == 0
+    assert main([*bench, "--agent", "ext-hold", "--tasks", "C,tip"]) == 0
+    written = sorted(p.relative_to(files).as_posix() for p in files.rglob("*.json"))
+    assert written == [
+        "ext-hold/C/ext-hold.json",
+        "ext-hold/tip/ext-hold.json",
+        "ext-policy/C/seed_0.json",
+        "ext-policy/C/seed_1.json",
+    ]
+    seed_1 = read_result(files / "ext-policy" / "C" / "seed_1.json")
+    assert seed_1["agent"] == {
+        "name": "ext-policy",
+        "family": "rl",
+        "description": "a run folder with policy.json",
+    }
+    assert seed_1["run"]["seeds"] == [1] and seed_1["run"]["seed_kind"] == "training"
+    assert seed_1["protocol"]["env_kwargs"]["n_elements"] == 5
+    assert seed_1["protocol"]["env_kwargs"]["max_episode_steps"] == 10
+    assert seed_1["protocol"]["evaluation_seeds"] == [0]
+    assert [e["steps"] for e in seed_1["episodes"]] == [10]
+    assert read_result(files / "ext-hold" / "tip" / "ext-hold.json")["protocol"]["task"][
+        "tracked_points"
+    ] == [5]
+
+    out = plugin / "board"
+    board = ["--plugin", "ext_result_agents", "leaderboard", "--out", str(out), "--agent", "zero"]
+    assert main([*board, "--tasks", "C,tip", *SMALL, "--results", str(files)]) == 0
+    document = json.loads((out / "leaderboard.json").read_text())
+    rows = {(r["task"], r["agent"]): r for r in document["rows"]}
+    assert sorted(rows) == [
+        ("C", "ext-hold"),
+        ("C", "ext-policy"),
+        ("C", "zero"),
+        ("tip", "ext-hold"),
+        ("tip", "zero"),
+    ]
+    policy = rows["C", "ext-policy"]
+    assert policy["runs"] == 2 and policy["family"] == "rl"
+    finals = [
+        read_result(files / "ext-policy" / "C" / f"seed_{s}.json")["summary"]["final_error_m"]
+        for s in (0, 1)
+    ]
+    assert policy["final_error_m"] == pytest.approx(np.mean(finals), rel=1e-12)
+    hold = read_result(files / "ext-hold" / "C" / "ext-hold.json")["summary"]["final_error_m"]
+    assert rows["C", "ext-hold"]["final_error_m"] == hold
+    assert rows["C", "ext-hold"]["family"] == "other"  # a plugin's default
+    assert rows["C", "zero"]["family"] == "baseline"
+    # like for like: the submitted seed 0 (the zero action) is the board's own zero row
+    assert finals[0] == rows["C", "zero"]["final_error_m"]
+    assert finals[1] != pytest.approx(finals[0], abs=1e-4)
+    sources = {(r["agent"], r["run"]): r["result_file"] for r in document["runs"]}
+    assert sources["ext-policy", "seed_1"] == str(files / "ext-policy" / "C" / "seed_1.json")
+    assert sources["zero", "zero"] is None  # evaluated by the board
+    assert document["config"]["results"] == [str(files)]
+    assert "| C | ext-policy |" in (out / "leaderboard.md").read_text()
+
+
+def test_a_file_of_another_protocol_is_refused_naming_the_field(
+    plugin: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    files = plugin / "submitted"
+    command = ["--plugin", "ext_result_agents", "evaluate", "--agent", "ext-hold", "--tasks", "C"]
+    assert (
+        main([*command, "--benchmark", str(files), "--n-elements", "10", "--max-steps", "10"]) == 0
+    )
+    path = files / "ext-hold" / "C" / "ext-hold.json"
+    out = plugin / "board"
+    board = ["--plugin", "ext_result_agents", "leaderboard", "--out", str(out), "--agent", "zero"]
+    assert main([*board, "--tasks", "C", *SMALL, "--results", str(files)]) == 2
+    error = capsys.readouterr().err
+    assert f"env_kwargs.n_elements: the board uses 5, {path} has 10" in error
+    assert not out.exists()  # refused before the board evaluated anything
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda d: d["protocol"].update(evaluation_seeds=[0, 1]),
+            "evaluation_seeds: the board uses [0], x.json has [0, 1]",
+        ),
+        (
+            lambda d: d["protocol"]["env_kwargs"].update(observation_noise_std=0.001),
+            "env_kwargs.observation_noise_std: the board uses 0.0, x.json has 0.001",
+        ),
+        (
+            lambda d: d["protocol"]["metrics"]["time_to_1cm_s"]["parameters"].update(
+                threshold_m=0.02
+            ),
+            "metrics.time_to_1cm_s.parameters.threshold_m: the board uses 0.01, x.json has 0.02",
+        ),
+        (
+            lambda d: d["episodes"][0]["desired_m"][0].__setitem__(0, 0.5),
+            "episodes.targets_m[0][0][0]: the board uses",
+        ),
+        (
+            lambda d: d["protocol"].update(env_id="SoftArmShape-v1"),
+            'env_id: the board uses "SoftArmShape-v0", x.json has "SoftArmShape-v1"',
+        ),
+    ],
+)
+def test_every_protocol_field_is_compared(edit, message: str) -> None:
+    document = _zero_document()
+    expected = task_protocol("C", [0], ENV_KWARGS)
+    check_protocol(document, expected, "x.json")  # the same protocol passes
+    how_stepped = copy.deepcopy(document)
+    how_stepped["protocol"]["env_kwargs"]["physics_backend"] = "pyelastica"
+    check_protocol(how_stepped, expected, "x.json")  # not part of the protocol
+    edit(document)
+    with pytest.raises(ResultFileError, match="^" + re.escape(message)):
+        check_protocol(document, expected, "x.json")
+
+
+def test_the_schema_refuses_a_malformed_file_with_its_path(tmp_path: Path) -> None:
+    document = _zero_document()
+    del document["episodes"][0]["final_error_m"]
+    with pytest.raises(
+        ResultFileError, match=r"x.json: episodes\[0\]: 'final_error_m' is a required"
+    ):
+        validate_result(document, "x.json")
+
+    document = _zero_document()
+    document["protocol"]["env_kwargs"]["n_elements"] = "five"
+    with pytest.raises(
+        ResultFileError, match="protocol.env_kwargs.n_elements: 'five' is not of type"
+    ):
+        write_result(tmp_path / "bad.json", document)
+    assert not (tmp_path / "bad.json").exists()  # never written
+
+    document = _zero_document()
+    document["agent"]["family"] = "genetic"
+    with pytest.raises(ResultFileError, match="agent.family: 'genetic' is not one of"):
+        validate_result(document)
+
+    document = _zero_document()
+    document["format_version"] = RESULT_FORMAT_VERSION + 1
+    (tmp_path / "new.json").write_text(json.dumps(document))
+    with pytest.raises(
+        ResultFileError,
+        match="not a softarm-result file of format_version 1 "
+        r"\(format 'softarm-result', format_version 2\)",
+    ):
+        read_result(tmp_path / "new.json")
+    (tmp_path / "cut.json").write_text(json.dumps(document)[:100])
+    with pytest.raises(ResultFileError, match="cut.json: not JSON"):
+        read_result(tmp_path / "cut.json")
+
+
+def test_a_result_file_round_trips_to_the_same_run(tmp_path: Path) -> None:
+    run = _zero_run("heldout")
+    spec = get_agent_spec("zero")
+    protocol = task_protocol("heldout", [0], ENV_KWARGS)
+    assert protocol["evaluation_seeds"] == list(range(20))
+    assert len(protocol["task"]["targets_m"]) == 20
+    document = result_document(run, protocol, spec.family, spec.description)
+    write_result(tmp_path / "zero.json", document)
+    back = read_result(tmp_path / "zero.json")
+    assert back == json.loads(json.dumps(document))
+    again = agent_run(back)
+    assert again.records == run.records  # every episode's figures, bit for bit
+    assert summarise(again.records) == summarise(run.records)
+    assert (again.agent, again.task, again.run, again.training_samples) == (
+        "zero",
+        "heldout",
+        "zero",
+        0,
+    )
+
+
+def test_every_built_in_agent_has_its_family() -> None:
+    families = {name: spec.family for name, spec in AGENTS.items()}
+    assert families["koopman-mpc"] == families["koopman-mpc-strain-adaptive"] == "koopman"
+    assert families["ppo"] == families["sac"] == families["td3"] == "rl"
+    assert families["zero"] == families["random"] == "baseline"
+    with pytest.raises(ValueError, match="family must be one of"):
+        AgentSpec("x", "", lambda c: ConstantAgent(np.zeros(10)), "nothing", "k", family="evo")  # type: ignore[arg-type]

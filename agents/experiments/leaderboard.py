@@ -446,10 +446,7 @@ def run_leaderboard(
     document = _document(
         plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
     )
-    files = {id(run): str(path) for path, run in submitted}
-    for run, entry in zip(runs, document["runs"], strict=True):
-        entry["result_file"] = files.get(id(run))  # None: evaluated by this board
-    document["config"]["results"] = [str(folder) for folder in results]
+    _record_submissions(document, runs, submitted, results)
     document["evaluation_wall_clock_s"] = time.perf_counter() - start
     write_leaderboard(Path(out_dir), document, runs, plots)
     return document
@@ -479,6 +476,20 @@ def _submitted(
                 "itself; rank the file on a board without that agent, or rename its run"
             )
     return submitted
+
+
+def _record_submissions(
+    document: dict[str, Any],
+    runs: Sequence[AgentRun],
+    submitted: Sequence[tuple[Path, AgentRun]],
+    results: Sequence[Path | str],
+) -> None:
+    """Name the result file of each submitted run in ``document`` (``runs[].result_file``;
+    None: evaluated by this board) and the folders read (``config.results``)."""
+    files = {id(run): str(path) for path, run in submitted}
+    for run, entry in zip(runs, document["runs"], strict=True):
+        entry["result_file"] = files.get(id(run))
+    document["config"]["results"] = [str(folder) for folder in results]
 
 
 def _run_folders(plan: Mapping[str, Sequence[Entry]]) -> dict[str, dict[str, list[Path]]]:

@@ -284,3 +284,17 @@ def test_every_built_in_agent_has_its_family() -> None:
     assert families["zero"] == families["random"] == "baseline"
     with pytest.raises(ValueError, match="family must be one of"):
         AgentSpec("x", "", lambda c: ConstantAgent(np.zeros(10)), "nothing", "k", family="evo")  # type: ignore[arg-type]
+
+
+def test_the_protocol_page_defines_every_metric_a_result_file_records() -> None:
+    from dataclasses import fields
+
+    from agents.evaluation import EpisodeRecord
+    from agents.experiments.result_files import METRICS
+
+    page = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    table = page.split("## Metrics")[1].split("## Result files")[0]
+    recorded = {f.name for f in fields(EpisodeRecord)}
+    for name, metric in METRICS.items():
+        assert name in recorded  # a metric is a field of every episode record
+        assert f"`{name}`" in table and f"| {metric['unit']} |" in table

@@ -4,7 +4,7 @@ robustness``: ``--agent NAME[=SOURCE]`` (repeatable; without it the default set 
 baselines that need nothing), ``--koopman-model`` (each file's Koopman-MPC, either way),
 and ``--run-seeds`` for the training seeds of run-folder agents
 (``<rl-root>/<name>/<task>/seed_<n>/``, found by :func:`agents.registry.find_runs` for
-both commands)."""
+both commands); ``--tasks`` of the leaderboard and ``softarm evaluate --benchmark``."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from agents.registry import AGENTS, AgentChoice, default_choices, get_agent_spec, koopman_choices
+from soft_shape_envs.tasks import HELDOUT_TASK, task_names
 
 
 def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> None:
@@ -49,6 +50,16 @@ def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> N
         type=parse_run_seeds,
         help="comma-separated training seeds of run-folder agents (default: every seed)",
     )
+
+
+def parse_tasks(text: str) -> list[str]:
+    """A comma-separated subset of the task table's names and ``heldout``."""
+    names = (*task_names(), HELDOUT_TASK)
+    tasks = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in tasks if t not in names]
+    if bad or not tasks:
+        raise ValueError(f"--tasks must be a comma-separated subset of {names}, got {text!r}")
+    return tasks
 
 
 def parse_run_seeds(text: str) -> list[int]:

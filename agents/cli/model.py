@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.cli.choices import parse_run_seeds
+from agents.cli.choices import parse_run_seeds, parse_tasks
 from agents.koopman.lifts import LIFTS
 from agents.registry import AGENTS
 from soft_shape_envs.tasks import get_task, task_names
@@ -118,7 +118,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _benchmark(args: argparse.Namespace) -> int:
     """``softarm evaluate --benchmark OUT``: one result file per task and run."""
-    from agents.cli.rl import parse_tasks
     from agents.experiments.benchmark import run_benchmark
     from agents.experiments.evaluate import env_arguments, parse_env_overrides
     from agents.registry import AgentChoice

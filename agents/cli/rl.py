@@ -16,12 +16,12 @@ from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
-from agents.cli.choices import add_agent_options
+from agents.cli.choices import add_agent_options, parse_tasks
 from agents.cli.env import add_executor_options
 from agents.cli.model import add_mpc_solver_option, mpc_solver
 from agents.registry import AgentChoice
 from agents.rl.run import VECTOR_MODES
-from soft_shape_envs.tasks import HELDOUT_TASK, leaderboard_task_names, task_names
+from soft_shape_envs.tasks import leaderboard_task_names, task_names
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -127,16 +127,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
         f"-> {result.best_hyperparams_path} (table: {result.out / TABLE_FILE})"
     )
     return 0
-
-
-def parse_tasks(text: str) -> list[str]:
-    """A comma-separated subset of the task table's names and ``heldout``."""
-    names = (*task_names(), HELDOUT_TASK)
-    tasks = [t.strip() for t in text.split(",") if t.strip()]
-    bad = [t for t in tasks if t not in names]
-    if bad or not tasks:
-        raise ValueError(f"--tasks must be a comma-separated subset of {names}, got {text!r}")
-    return tasks
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:

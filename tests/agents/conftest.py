@@ -1,9 +1,13 @@
 """Synthetic plants and observations for the agents tests, and one small identified
-model of the real arm (session-scoped: its data collection runs PyElastica once)."""
+model of the real arm (session-scoped: its data collection runs PyElastica once), and
+a user's plugin module of agents written outside the repository."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import json
+import sys
+import textwrap
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +17,7 @@ from numpy.typing import NDArray
 
 from agents.identification import fit_model
 from agents.koopman.edmd import KoopmanModel
+from agents.registry import AGENTS
 from soft_shape_envs.collect import CollectionProtocol, collect
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import OBSERVATION_LAYOUT
@@ -180,3 +185,51 @@ def small_arm_paper_model(small_arm_datasets: list[Path]) -> KoopmanModel:
     """The paper's lift fitted on :func:`small_arm_datasets`."""
     model: KoopmanModel = fit_model(small_arm_datasets, "paper")
     return model
+
+
+PLUGIN = '''
+"""A user's agents: a fixed hold action, and a "policy" trained elsewhere whose run
+folder holds policy.json (one constant action per training seed)."""
+import json
+from pathlib import Path
+
+import numpy as np
+
+from agents.evaluation import ConstantAgent
+from agents.registry import AgentSpec, register_agent
+
+
+def hold(context):
+    return ConstantAgent(np.full(10, 0.05, np.float32))
+
+
+def policy(context):
+    action = json.loads((Path(context.source) / "policy.json").read_text())["action"]
+    return ConstantAgent(np.asarray(action, np.float32))
+
+
+register_agent(AgentSpec("plugin-hold", "a fixed action", hold, "nothing", "tab:pink"))
+register_agent(
+    AgentSpec("plugin-policy", "a run folder with policy.json", policy, "run folder",
+              "tab:olive", run_file="policy.json", family="rl")
+)
+'''
+
+
+@pytest.fixture
+def plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """The plugin module on the path and its runs ``runs/plugin-policy/C/seed_<n>``
+    (seed 0: the zero action, seed 1: 0.2 everywhere; seed 2 unfinished); the agent
+    registry is restored afterwards."""
+    (tmp_path / "plugin_board_agents.py").write_text(textwrap.dedent(PLUGIN))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for seed, value in ((0, 0.0), (1, 0.2)):
+        run = tmp_path / "runs" / "plugin-policy" / "C" / f"seed_{seed}"
+        run.mkdir(parents=True)
+        (run / "policy.json").write_text(json.dumps({"action": [value] * 10}))
+    (tmp_path / "runs" / "plugin-policy" / "C" / "seed_2").mkdir()  # still training
+    before = dict(AGENTS)
+    yield tmp_path
+    AGENTS.clear()
+    AGENTS.update(before)
+    sys.modules.pop("plugin_board_agents", None)

@@ -1,16 +1,14 @@
 """Result files: an agent from outside the repository enters the leaderboard through
 ``softarm evaluate --benchmark`` and ``softarm leaderboard --results``; a file of
 another protocol or a malformed one is refused, naming what differs. Real physics on a
-5-element arm, 10-step episodes."""
+5-element arm, 10-step episodes; the outside agents are the ``plugin`` fixture's
+(``conftest.py``)."""
 
 from __future__ import annotations
 
 import copy
 import json
 import re
-import sys
-import textwrap
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -33,55 +31,8 @@ from agents.experiments.result_files import (
 from agents.experiments.statistics import AgentRun
 from agents.registry import AGENTS, AgentSpec, get_agent_spec
 
-PLUGIN = '''
-"""A user's agents: a fixed hold action, and a "policy" trained elsewhere whose run
-folder holds policy.json (one constant action per training seed)."""
-import json
-from pathlib import Path
-
-import numpy as np
-
-from agents.evaluation import ConstantAgent
-from agents.registry import AgentSpec, register_agent
-
-
-def hold(context):
-    return ConstantAgent(np.full(10, 0.05, np.float32))
-
-
-def policy(context):
-    action = json.loads((Path(context.source) / "policy.json").read_text())["action"]
-    return ConstantAgent(np.asarray(action, np.float32))
-
-
-register_agent(AgentSpec("ext-hold", "a fixed action", hold, "nothing", "tab:pink"))
-register_agent(
-    AgentSpec("ext-policy", "a run folder with policy.json", policy, "run folder",
-              "tab:olive", run_file="policy.json", family="rl")
-)
-'''
-
 SMALL = ["--n-elements", "5", "--max-steps", "10"]
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
-
-
-@pytest.fixture
-def plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
-    """The plugin module in ``tmp_path`` on the path, its runs
-    ``runs/ext-policy/C/seed_<n>`` (seed 0: the zero action, seed 1: 0.2 everywhere);
-    the agent registry is restored afterwards."""
-    (tmp_path / "ext_result_agents.py").write_text(textwrap.dedent(PLUGIN))
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.chdir(tmp_path)  # the leaderboard's default --rl-root "runs" is ours
-    for seed, value in ((0, 0.0), (1, 0.2)):
-        run = tmp_path / "runs" / "ext-policy" / "C" / f"seed_{seed}"
-        run.mkdir(parents=True)
-        (run / "policy.json").write_text(json.dumps({"action": [value] * 10}))
-    before = dict(AGENTS)
-    yield tmp_path
-    AGENTS.clear()
-    AGENTS.update(before)
-    sys.modules.pop("ext_result_agents", None)
 
 
 def _zero_run(task: str = "C", env_kwargs: dict | None = None) -> AgentRun:
@@ -106,20 +57,20 @@ def _zero_document(task: str = "C") -> dict:
 
 def test_an_outside_agent_gets_its_row_from_its_result_files(plugin: Path) -> None:
     files = plugin / "submitted"
-    bench = ["--plugin", "ext_result_agents", "evaluate", "--benchmark", str(files), *SMALL]
+    bench = ["--plugin", "plugin_board_agents", "evaluate", "--benchmark", str(files), *SMALL]
     runs = str(plugin / "runs")
-    assert main([*bench, "--agent", "ext-policy", "--model", runs, "--tasks", "C"]) == 0
-    assert main([*bench, "--agent", "ext-hold", "--tasks", "C,tip"]) == 0
+    assert main([*bench, "--agent", "plugin-policy", "--model", runs, "--tasks", "C"]) == 0
+    assert main([*bench, "--agent", "plugin-hold", "--tasks", "C,tip"]) == 0
     written = sorted(p.relative_to(files).as_posix() for p in files.rglob("*.json"))
     assert written == [
-        "ext-hold/C/ext-hold.json",
-        "ext-hold/tip/ext-hold.json",
-        "ext-policy/C/seed_0.json",
-        "ext-policy/C/seed_1.json",
+        "plugin-hold/C/plugin-hold.json",
+        "plugin-hold/tip/plugin-hold.json",
+        "plugin-policy/C/seed_0.json",
+        "plugin-policy/C/seed_1.json",
     ]
-    seed_1 = read_result(files / "ext-policy" / "C" / "seed_1.json")
+    seed_1 = read_result(files / "plugin-policy" / "C" / "seed_1.json")
     assert seed_1["agent"] == {
-        "name": "ext-policy",
+        "name": "plugin-policy",
         "family": "rl",
         "description": "a run folder with policy.json",
     }
@@ -128,54 +79,62 @@ def test_an_outside_agent_gets_its_row_from_its_result_files(plugin: Path) -> No
     assert seed_1["protocol"]["env_kwargs"]["max_episode_steps"] == 10
     assert seed_1["protocol"]["evaluation_seeds"] == [0]
     assert [e["steps"] for e in seed_1["episodes"]] == [10]
-    assert read_result(files / "ext-hold" / "tip" / "ext-hold.json")["protocol"]["task"][
+    assert read_result(files / "plugin-hold" / "tip" / "plugin-hold.json")["protocol"]["task"][
         "tracked_points"
     ] == [5]
 
     out = plugin / "board"
-    board = ["--plugin", "ext_result_agents", "leaderboard", "--out", str(out), "--agent", "zero"]
+    board = ["--plugin", "plugin_board_agents", "leaderboard", "--out", str(out), "--agent", "zero"]
     assert main([*board, "--tasks", "C,tip", *SMALL, "--results", str(files)]) == 0
     document = json.loads((out / "leaderboard.json").read_text())
     rows = {(r["task"], r["agent"]): r for r in document["rows"]}
     assert sorted(rows) == [
-        ("C", "ext-hold"),
-        ("C", "ext-policy"),
+        ("C", "plugin-hold"),
+        ("C", "plugin-policy"),
         ("C", "zero"),
-        ("tip", "ext-hold"),
+        ("tip", "plugin-hold"),
         ("tip", "zero"),
     ]
-    policy = rows["C", "ext-policy"]
+    policy = rows["C", "plugin-policy"]
     assert policy["runs"] == 2 and policy["family"] == "rl"
     finals = [
-        read_result(files / "ext-policy" / "C" / f"seed_{s}.json")["summary"]["final_error_m"]
+        read_result(files / "plugin-policy" / "C" / f"seed_{s}.json")["summary"]["final_error_m"]
         for s in (0, 1)
     ]
     assert policy["final_error_m"] == pytest.approx(np.mean(finals), rel=1e-12)
-    hold = read_result(files / "ext-hold" / "C" / "ext-hold.json")["summary"]["final_error_m"]
-    assert rows["C", "ext-hold"]["final_error_m"] == hold
-    assert rows["C", "ext-hold"]["family"] == "other"  # a plugin's default
+    hold = read_result(files / "plugin-hold" / "C" / "plugin-hold.json")["summary"]["final_error_m"]
+    assert rows["C", "plugin-hold"]["final_error_m"] == hold
+    assert rows["C", "plugin-hold"]["family"] == "other"  # a plugin's default
     assert rows["C", "zero"]["family"] == "baseline"
     # like for like: the submitted seed 0 (the zero action) is the board's own zero row
     assert finals[0] == rows["C", "zero"]["final_error_m"]
     assert finals[1] != pytest.approx(finals[0], abs=1e-4)
     sources = {(r["agent"], r["run"]): r["result_file"] for r in document["runs"]}
-    assert sources["ext-policy", "seed_1"] == str(files / "ext-policy" / "C" / "seed_1.json")
+    assert sources["plugin-policy", "seed_1"] == str(files / "plugin-policy" / "C" / "seed_1.json")
     assert sources["zero", "zero"] is None  # evaluated by the board
     assert document["config"]["results"] == [str(files)]
-    assert "| C | ext-policy |" in (out / "leaderboard.md").read_text()
+    assert "| C | plugin-policy |" in (out / "leaderboard.md").read_text()
 
 
 def test_a_file_of_another_protocol_is_refused_naming_the_field(
     plugin: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     files = plugin / "submitted"
-    command = ["--plugin", "ext_result_agents", "evaluate", "--agent", "ext-hold", "--tasks", "C"]
+    command = [
+        "--plugin",
+        "plugin_board_agents",
+        "evaluate",
+        "--agent",
+        "plugin-hold",
+        "--tasks",
+        "C",
+    ]
     assert (
         main([*command, "--benchmark", str(files), "--n-elements", "10", "--max-steps", "10"]) == 0
     )
-    path = files / "ext-hold" / "C" / "ext-hold.json"
+    path = files / "plugin-hold" / "C" / "plugin-hold.json"
     out = plugin / "board"
-    board = ["--plugin", "ext_result_agents", "leaderboard", "--out", str(out), "--agent", "zero"]
+    board = ["--plugin", "plugin_board_agents", "leaderboard", "--out", str(out), "--agent", "zero"]
     assert main([*board, "--tasks", "C", *SMALL, "--results", str(files)]) == 2
     error = capsys.readouterr().err
     assert f"env_kwargs.n_elements: the board uses 5, {path} has 10" in error

@@ -257,3 +257,37 @@ def test_the_protocol_page_defines_every_metric_a_result_file_records() -> None:
     for name, metric in METRICS.items():
         assert name in recorded  # a metric is a field of every episode record
         assert f"`{name}`" in table and f"| {metric['unit']} |" in table
+
+
+def test_each_koopman_model_is_a_run_with_its_identification_seeds(
+    small_arm_datasets: list[Path], tmp_path: Path
+) -> None:
+    """Two models of the 20-element arm, each fitted on one dataset (collected with
+    seeds 3 and 4): two result files, one row of two runs."""
+    from agents.identification import fit_model
+
+    models = []
+    for dataset in small_arm_datasets:
+        path = tmp_path / f"{dataset.name}.npz"
+        fit_model([dataset], "paper").save(path)
+        models.append(str(path))
+    small = ["--n-elements", "20", "--max-steps", "10", "--tasks", "C"]
+    files = tmp_path / "submitted"
+    command = ["evaluate", "--agent", "koopman-mpc", "--model", *models, *small]
+    assert main([*command, "--benchmark", str(files)]) == 0
+    documents = [read_result(files / "koopman-mpc" / "C" / f"{Path(m).name}.json") for m in models]
+    assert [d["run"]["seeds"] for d in documents] == [[3], [4]]
+    assert {d["run"]["seed_kind"] for d in documents} == {"identification"}
+    assert [d["training"]["samples"] for d in documents] == [4 * 500] * 2  # 4 x 5 s at 0.01 s
+    assert {d["agent"]["family"] for d in documents} == {"koopman"}
+
+    out = tmp_path / "board"
+    assert (
+        main(["leaderboard", "--out", str(out), "--agent", "zero", *small, "--results", str(files)])
+        == 0
+    )
+    rows = {r["agent"]: r for r in json.loads((out / "leaderboard.json").read_text())["rows"]}
+    assert rows["koopman-mpc"]["runs"] == 2
+    finals = [d["summary"]["final_error_m"] for d in documents]
+    assert rows["koopman-mpc"]["final_error_m"] == pytest.approx(np.mean(finals), rel=1e-12)
+    assert rows["koopman-mpc"]["training_samples_kind"] == "identification samples"

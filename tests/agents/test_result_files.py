@@ -291,3 +291,50 @@ def test_each_koopman_model_is_a_run_with_its_identification_seeds(
     finals = [d["summary"]["final_error_m"] for d in documents]
     assert rows["koopman-mpc"]["final_error_m"] == pytest.approx(np.mean(finals), rel=1e-12)
     assert rows["koopman-mpc"]["training_samples_kind"] == "identification samples"
+
+
+def test_an_rl_runs_file_gives_the_number_the_board_gets_itself(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A tiny PPO run under ``runs/ppo/C/seed_0``: its result file records the training
+    (64 env steps, hyperparameters, learning curve), and the row the board makes of the
+    file equals the row it makes evaluating the run itself; both at once are refused."""
+    import torch
+
+    from agents.rl import train_ppo
+
+    torch.set_num_threads(1)
+    tiny = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
+    runs = tmp_path / "runs"
+    train_ppo("C", 64, 0, 1, runs / "ppo" / "C" / "seed_0", hyperparams=tiny,
+              env_kwargs=ENV_KWARGS, progress_bar=False, eval_freq=32)  # fmt: skip
+    files = tmp_path / "submitted"
+    small = [*SMALL, "--tasks", "C"]
+    assert (
+        main(
+            ["evaluate", "--agent", "ppo", "--model", str(runs), "--benchmark", str(files), *small]
+        )
+        == 0
+    )
+    document = read_result(files / "ppo" / "C" / "seed_0.json")
+    training = document["training"]
+    assert (training["samples"], training["samples_kind"], training["n_envs"]) == (
+        64,
+        "env steps",
+        1,
+    )
+    assert training["hyperparams"]["n_steps"] == 32 and training["learning_curve"]
+    assert document["run"]["seeds"] == [0] and document["agent"]["family"] == "rl"
+
+    board = ["leaderboard", "--agent", "zero", *small]
+    assert main([*board, "--out", str(tmp_path / "own"), "--agent", f"ppo={runs}"]) == 0
+    assert main([*board, "--out", str(tmp_path / "filed"), "--results", str(files)]) == 0
+    own, filed = (
+        {r["agent"]: r for r in json.loads((tmp_path / b / "leaderboard.json").read_text())["rows"]}
+        for b in ("own", "filed")
+    )
+    assert filed["ppo"]["final_error_m"] == own["ppo"]["final_error_m"]
+    assert filed["ppo"]["training_samples"] == own["ppo"]["training_samples"] == 64
+    both = [*board, "--out", str(tmp_path / "both"), "--agent", f"ppo={runs}"]
+    assert main([*both, "--results", str(files)]) == 2
+    assert "the board evaluates run 'seed_0' of ppo on C itself" in capsys.readouterr().err

@@ -23,7 +23,10 @@ Per (task, agent) the leaderboard reports:
   runs, and training wall-clock where known.
 
 The statistical unit is a run (RL: one per training seed); see
-:mod:`agents.experiments.statistics`.
+:mod:`agents.experiments.statistics`. Submitted result files (``results=``, ``softarm
+leaderboard --results``; :mod:`agents.experiments.result_files`) are checked against
+the board's protocol and their runs join the rows like the board's own; rows carry
+their agent's ``family``.
 
 Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
 ``leaderboard.json`` and the figures ``final_error.png``, ``learning_curves.png``,

@@ -122,8 +122,10 @@ def _benchmark(args: argparse.Namespace) -> int:
     from agents.experiments.evaluate import env_arguments, parse_env_overrides
     from agents.registry import AgentChoice
 
-    if args.target is not None:
-        raise ValueError("--benchmark evaluates the tasks of --tasks, not --target")
+    if args.target is not None or args.json:
+        raise ValueError(
+            "--benchmark evaluates the tasks of --tasks into OUT, not --target / --json"
+        )
     env_kwargs = env_arguments(
         tip_target(args), args.n_elements, args.max_steps, parse_env_overrides(args.env)
     )

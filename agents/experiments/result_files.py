@@ -157,6 +157,7 @@ def resolved_env_kwargs(env: Any) -> dict[str, Any]:
 
 @lru_cache(maxsize=32)
 def _task_protocol(task: str, seeds: tuple[int, ...], env_json: str) -> str:
+    """:func:`task_protocol` as JSON text (hashable arguments, an immutable result: cached)."""
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)

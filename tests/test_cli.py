@@ -19,6 +19,7 @@ SUBCOMMANDS = [
     "train-ppo",
     "tune",
     "leaderboard",
+    "board-page",
     "robustness",
     "limit",
 ]

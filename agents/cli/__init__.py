@@ -1,8 +1,9 @@
 """``softarm``: the suite's command line, thin argparse shims over the library.
 
 Subcommands: demo, shapes, collect, bench (``agents.cli.env``); fit, validate,
-evaluate, reproduce (``agents.cli.model``); train, train-ppo, tune, leaderboard (``agents.cli.rl``);
-robustness (``agents.cli.robustness``); limit (``agents.cli.limit``).
+evaluate, reproduce (``agents.cli.model``); train, train-ppo, tune, leaderboard,
+board-page (``agents.cli.rl``); robustness (``agents.cli.robustness``); limit
+(``agents.cli.limit``).
 Each only parses its arguments, calls a library function and prints; heavy imports
 happen inside the command so ``softarm --help`` is instant.
 

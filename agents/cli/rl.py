@@ -1,4 +1,5 @@
-"""``softarm`` subcommands of the RL baselines: train (train-ppo), tune and leaderboard.
+"""``softarm`` subcommands of the RL baselines: train (train-ppo), tune and leaderboard,
+and board-page (the leaderboard's HTML page rebuilt from its JSON).
 
 torch and SB3 are imported inside the commands, so ``softarm --help`` stays instant
 and works without the ``[rl]`` extra. RL run folders live at
@@ -199,6 +200,7 @@ def _rank(
         run_seeds=args.run_seeds,
         progress=True,
         mpc_solver=mpc_solver(args),
+        robustness=args.robustness,
     )
     for row in document["rows"]:
         print(
@@ -207,7 +209,35 @@ def _rank(
             f"{row['final_error_m_ci_high'] * 100:.2f}]  success {row['success_rate']:.2f}"
         )
     print(f"leaderboard -> {Path(args.out) / 'leaderboard.md'}")
+    print(f"page -> {Path(args.out) / 'leaderboard.html'}")
     return 0
+
+
+def cmd_board_page(args: argparse.Namespace) -> int:
+    """Rebuild the leaderboard page from its JSON (and a robustness grid's), optionally
+    with a headless-Chromium screenshot of it."""
+    from agents.experiments.board_page import read_page_input, screenshot_page, write_board_page
+    from agents.experiments.leaderboard import LEADERBOARD_FORMAT
+    from agents.experiments.robustness import ROBUSTNESS_FORMAT
+
+    board = read_page_input(args.json, LEADERBOARD_FORMAT)
+    grid = None if args.robustness is None else read_page_input(args.robustness, ROBUSTNESS_FORMAT)
+    out = Path(args.out) if args.out else Path(args.json).with_suffix(".html")
+    page = write_board_page(out, board, grid, embed_figures=args.embed_figures)
+    print(f"page -> {page}")
+    if args.screenshot:
+        width, height = args.window
+        shot = screenshot_page(page, args.screenshot, width, height, fragment=args.view)
+        print(f"screenshot -> {shot}")
+    return 0
+
+
+def window_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels, e.g. ``1600x2400``."""
+    width, _, height = text.lower().partition("x")
+    if not (width.isdigit() and height.isdigit() and int(width) > 0 and int(height) > 0):
+        raise argparse.ArgumentTypeError(f"window size must be WIDTHxHEIGHT, got {text!r}")
+    return int(width), int(height)
 
 
 def _add_training_options(
@@ -315,5 +345,38 @@ def register(sub: Any) -> None:
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
     add_executor_options(board)
     add_mpc_solver_option(board)
+    board.add_argument(
+        "--robustness",
+        metavar="JSON",
+        help="a robustness grid's robustness.json, shown under the board in leaderboard.html",
+    )
     _add_training_options(board)
     board.set_defaults(func=cmd_leaderboard)
+
+    page = sub.add_parser(
+        "board-page",
+        help="rebuild the leaderboard page (leaderboard.html) from an existing leaderboard.json",
+    )
+    page.add_argument("json", help="a leaderboard.json; its folder's PNGs are the figures")
+    page.add_argument("--robustness", metavar="JSON", help="a robustness grid's robustness.json")
+    page.add_argument("--out", help="the page (default: the JSON's path with .html)")
+    page.add_argument(
+        "--embed-figures", action="store_true", help="put the figures into the page (base64)"
+    )
+    page.add_argument(
+        "--screenshot", metavar="PNG", help="also screenshot the page (headless Chromium)"
+    )
+    page.add_argument(
+        "--window",
+        type=window_size,
+        default=(1600, 2400),
+        metavar="WxH",
+        help="the screenshot's size in pixels (default 1600x2400)",
+    )
+    page.add_argument(
+        "--view",
+        default="",
+        metavar="FRAGMENT",
+        help="the screenshot's view as the page's URL fragment, e.g. task=C&sort=runs&open=C:ppo",
+    )
+    page.set_defaults(func=cmd_board_page)

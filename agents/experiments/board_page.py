@@ -20,7 +20,8 @@ Every text taken from a document is HTML-escaped: an agent's name is a plugin's 
 A field a document lacks shows as ``n/a``; fields the page does not know are listed, not
 dropped. The view is also set by the URL fragment (or query), and the page writes its
 state back there, so a view can be linked: ``leaderboard.html#task=C&family=rl&
-sort=final_error_m_iqm&order=asc`` (the grid's sort: ``grid-sort``, ``grid-order``).
+sort=final_error_m_iqm&order=asc`` (the grid's sort: ``grid-sort``, ``grid-order``;
+``open=C:ppo,tip:sac`` opens those rows' runs).
 
 :func:`screenshot_page` and :func:`rendered_dom` run the page in headless Chromium.
 """
@@ -45,6 +46,9 @@ from agents.experiments.report import _cm, _count, _seconds
 from agents.experiments.robustness import PERTURBATIONS, summary_table
 from agents.registry import AGENTS
 from soft_shape_envs.provenance import atomic_write_bytes, atomic_write_text
+
+PAGE_NAME = "leaderboard.html"
+"""The page's file name beside ``leaderboard.md``."""
 
 FAMILIES = ("rl", "koopman", "baseline", "other")
 """The agent families the page filters by, in the order of its buttons."""
@@ -324,12 +328,12 @@ def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
         summary = _mapping(run.get("summary"))
         episodes = [e for e in run.get("episodes") or [] if isinstance(e, dict)]
         seeds = [e["seed"] for e in episodes if "seed" in e]
-        time_to = summary.get("time_to_1cm_s", "n/a")
+        time_to = summary.get("time_to_1cm_s", "n/a")  # None: never within 1 cm
         cells = (
             _general(run.get("run")),
             f"{_cm(summary.get('final_error_m'))} \u00b1 {_cm(summary.get('final_error_m_std'))}",
             _fixed(summary.get("success_rate")),
-            "never" if time_to is None else _general(time_to),
+            "never" if time_to is None else _fixed(time_to),
             _general(seeds) or "n/a",
             _count(run.get("training_samples")),
             _seconds(run.get("training_wall_clock_s")),
@@ -346,7 +350,8 @@ def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
 def _other_fields(row: Mapping[str, Any]) -> str:
     """The row's fields that no column shows, as a definition list."""
     items = [
-        f"<div><dt>{_escape(key)}</dt><dd>{_escape(_general(value))}</dd></div>"
+        f"<div><dt>{_escape(_record_header(key))}</dt>"
+        f"<dd>{_escape(_record_value(key, value)[0])}</dd></div>"
         for key, value in row.items()
         if key not in _SHOWN_FIELDS
     ]
@@ -991,8 +996,19 @@ PAGE_SCRIPT = """
     }
     sorts[table.id] = {key: key, order: order};
   }
+  function openRows(names) {
+    Array.prototype.forEach.call(document.querySelectorAll("tbody.entry"), function (body) {
+      var detail = body.querySelector("tr.detail"), toggle = body.querySelector("td.toggle button");
+      var name = body.getAttribute("data-task") + ":" + body.getAttribute("data-agent");
+      if (detail && names.indexOf(name) >= 0) {
+        detail.hidden = false;
+        if (toggle) { toggle.setAttribute("aria-expanded", "true"); }
+      }
+    });
+  }
   function apply() {
     var params = readParams();
+    if (params.open) { openRows(params.open.split(",")); }
     ["task", "family"].forEach(function (name) {
       var value = params[name];
       state[name] = value && choices(name).indexOf(value) >= 0 ? value : "all";

@@ -26,8 +26,9 @@ The statistical unit is a run (RL: one per training seed); see
 :mod:`agents.experiments.statistics`.
 
 Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
-``leaderboard.json`` and the figures ``final_error.png``, ``learning_curves.png``,
-``final_shapes.png``.
+``leaderboard.json``, the figures ``final_error.png``, ``learning_curves.png``,
+``final_shapes.png`` and the page ``leaderboard.html``
+(:mod:`agents.experiments.board_page`).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.evaluation import evaluate
+from agents.experiments.board_page import PAGE_NAME, PageInput, read_page_input, write_board_page
 from agents.experiments.report import (
     GENERATED_HEADER,
     format_csv,
@@ -49,6 +51,7 @@ from agents.experiments.report import (
     plot_learning_curves,
     registry_order,
 )
+from agents.experiments.robustness import ROBUSTNESS_FORMAT
 from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
@@ -381,6 +384,7 @@ def run_leaderboard(
     run_seeds: Sequence[int] | None = None,
     progress: bool = False,
     mpc_solver: str | None = None,
+    robustness: Path | str | None = None,
 ) -> dict[str, Any]:
     """Evaluate every chosen agent on every task and write the leaderboard files.
 
@@ -406,11 +410,14 @@ def run_leaderboard(
         run_seeds: the training seeds of run-folder agents to rank (None: all).
         progress: a progress bar over the tasks on stderr.
         mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
+        robustness: a robustness grid's ``robustness.json`` that the page shows below
+            the board (read first: a bad file fails before anything is evaluated).
 
     Returns:
         The ``leaderboard.json`` document.
     """
     env_kwargs = dict(env_kwargs or {})
+    grid = None if robustness is None else read_page_input(robustness, ROBUSTNESS_FORMAT)
     tasks = leaderboard_task_names() if tasks is None else tuple(tasks)
     if not seeds:
         raise ValueError("seeds must name at least one evaluation episode")
@@ -437,7 +444,7 @@ def run_leaderboard(
         plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
     )
     document["evaluation_wall_clock_s"] = time.perf_counter() - start
-    write_leaderboard(Path(out_dir), document, runs, plots)
+    write_leaderboard(Path(out_dir), document, runs, plots, grid)
     return document
 
 
@@ -522,25 +529,31 @@ def _document(
 
 
 def write_leaderboard(
-    out: Path, document: Mapping[str, Any], runs: Sequence[AgentRun], plots: bool = True
+    out: Path,
+    document: Mapping[str, Any],
+    runs: Sequence[AgentRun],
+    plots: bool = True,
+    grid: PageInput | None = None,
 ) -> None:
-    """Write ``leaderboard.{json,csv,md}`` and (``plots``) the figures into ``out``."""
+    """Write ``leaderboard.{json,csv,md}``, (``plots``) the figures and the page
+    ``leaderboard.html`` (with the robustness ``grid`` if given) into ``out``."""
     rows = document["rows"]
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "leaderboard.json", document, sort_keys=True)
     atomic_write_text(out / "leaderboard.csv", format_csv(rows))
     atomic_write_text(out / "leaderboard.md", format_markdown(document))
-    if not plots:
-        return
-    plot_final_errors(rows, runs, out / "final_error.png")
-    plot_learning_curves(runs, out / "learning_curves.png")
-    learners = list(dict.fromkeys(run.agent for run in runs if run.learning_curve))
-    for stale in out.glob("learning_curves_*.png"):  # an agent no longer ranked
-        if stale.stem.removeprefix("learning_curves_") not in learners:
-            stale.unlink()
-    for algo in learners:
-        plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
-    plot_final_shapes(runs, out / "final_shapes.png")
+    if plots:
+        plot_final_errors(rows, runs, out / "final_error.png")
+        plot_learning_curves(runs, out / "learning_curves.png")
+        learners = list(dict.fromkeys(run.agent for run in runs if run.learning_curve))
+        for stale in out.glob("learning_curves_*.png"):  # an agent no longer ranked
+            if stale.stem.removeprefix("learning_curves_") not in learners:
+                stale.unlink()
+        for algo in learners:
+            plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
+        plot_final_shapes(runs, out / "final_shapes.png")
+    # last: the page shows the figures beside it
+    write_board_page(out / PAGE_NAME, PageInput(document, out), grid)
 
 
 __all__ = [

@@ -746,10 +746,11 @@ def write_board_page(
     grid: PageInput | None = None,
     embed_figures: bool = False,
 ) -> Path:
-    """Write the page to ``path`` atomically (its screenshot ``<stem>.png`` beside it is
-    not a figure) and return ``path``."""
+    """Write the page to ``path`` atomically and return ``path``. A page's screenshot
+    (``<stem>.png`` beside it, ``leaderboard.png`` beside the JSON) is not a figure."""
     path = Path(path)
-    page = board_page(board, path.parent, grid, embed_figures, exclude=[path.with_suffix(".png")])
+    shots = [path.with_suffix(".png"), board.folder / Path(PAGE_NAME).with_suffix(".png")]
+    page = board_page(board, path.parent, grid, embed_figures, exclude=shots)
     atomic_write_text(path, page)
     return path
 

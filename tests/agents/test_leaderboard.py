@@ -248,6 +248,9 @@ def test_run_leaderboard_writes_tables_and_figures(
     assert "## At equal sample counts" in markdown and "| C | koopman-mpc | 60.0k |" in markdown
     for name in FIGURES:
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name
+    page = (out / "leaderboard.html").read_text()  # the page: every row, every figure
+    assert page.count('<tbody class="entry"') == 9
+    assert all(f'<img src="{name}"' in page for name in FIGURES)
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
 
 

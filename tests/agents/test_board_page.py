@@ -38,6 +38,21 @@ needs_chromium = pytest.mark.skipif(
 )
 
 
+CLICKS = """
+document.querySelector('[data-filter="task"][data-value="S"]').click();
+var sort = document.querySelector('#board th[data-key="final_error_m_iqm"] button');
+sort.click();
+sort.click();
+document.querySelector("#board tbody.entry:not([hidden]) tr.line td:nth-child(3)").click();
+var out = document.createElement("span");
+out.className = "count";
+out.id = "clicked";
+out.textContent = location.hash;
+document.body.appendChild(out);
+"""
+"""A user's clicks: the task S, the final-error header twice, the first visible line."""
+
+
 class Entries(HTMLParser):
     """The ``<tbody class="entry">`` s of each sortable table, in document order: their
     data attributes, whether hidden, their line's cell texts and their runs' text."""
@@ -260,6 +275,17 @@ def test_the_page_in_chromium_shows_every_row_filters_sorts_and_renders(tmp_path
     assert reached == sorted(reached) and times[len(reached) :] == ["never"] * (
         len(times) - len(reached)
     )
+
+    clicks = tmp_path / "clicked.html"  # the page, then a script that clicks as a user would
+    clicks.write_text(page.read_text().replace("</body>", f"<script>{CLICKS}</script></body>"))
+    parsed = parse(rendered_dom(clicks))
+    visible = [e for e in parsed.tables["board"] if not e["hidden"]]
+    iqms = [r["final_error_m_iqm"] for r in board["rows"] if r["task"] == "S"]
+    assert {e["data-task"] for e in visible} == {"S"} and len(visible) == len(iqms)
+    shown = [float(cells(e, parsed)["final_error_m_iqm"].split()[0]) for e in visible]
+    assert shown == sorted((round(v * 100, 2) for v in iqms), reverse=True)  # clicked twice
+    assert [e["detail_hidden"] for e in visible] == [False] + [True] * (len(visible) - 1)
+    assert parsed.counts["clicked"] == "#task=S&sort=final_error_m_iqm&order=desc"
 
     shot = screenshot_page(page, tmp_path / "shot.png", width=1200, height=900)
     from PIL import Image

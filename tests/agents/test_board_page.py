@@ -221,6 +221,21 @@ def test_board_page_command_rebuilds_the_page_from_the_json(tmp_path: Path, caps
     assert "expected 'softarm-leaderboard'" in capsys.readouterr().err
 
 
+def test_the_committed_page_is_the_one_the_committed_json_gives() -> None:
+    committed = BOARD_JSON.with_suffix(".html")
+    rebuilt = board_page(
+        read_page_input(BOARD_JSON, "softarm-leaderboard"),
+        committed.parent,
+        read_page_input(GRID_JSON, "softarm-robustness"),
+        exclude=[committed.with_suffix(".png")],
+    )
+    assert committed.read_text() == rebuilt, (
+        "results/leaderboard/leaderboard.html is stale; rebuild it with softarm board-page "
+        "results/leaderboard/leaderboard.json --robustness results/robustness/robustness.json"
+    )
+    assert BOARD_JSON.with_suffix(".png").read_bytes().startswith(PNG_MAGIC)  # its screenshot
+
+
 @needs_chromium
 def test_the_page_in_chromium_shows_every_row_filters_sorts_and_renders(tmp_path: Path) -> None:
     board = json.loads(BOARD_JSON.read_text())

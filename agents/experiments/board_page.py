@@ -45,6 +45,7 @@ from urllib.parse import quote
 from agents.experiments.report import _cm, _count, _seconds
 from agents.experiments.robustness import PERTURBATIONS, summary_table
 from agents.registry import AGENTS
+from agents.rl.hyperparams import ALGORITHMS
 from soft_shape_envs.provenance import atomic_write_bytes, atomic_write_text
 
 PAGE_NAME = "leaderboard.html"
@@ -53,7 +54,6 @@ PAGE_NAME = "leaderboard.html"
 FAMILIES = ("rl", "koopman", "baseline", "other")
 """The agent families the page filters by, in the order of its buttons."""
 
-RL_AGENTS = ("ppo", "sac", "td3")
 BASELINE_AGENTS = ("zero", "random")
 
 FIGURE_ORDER = (
@@ -83,13 +83,13 @@ CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 
 def agent_family(row: Mapping[str, Any]) -> str:
     """The family of a row's agent: its ``family`` field, else inferred from its name
-    (ppo, sac, td3 and their ``-`` variants: rl; ``koopman*``: koopman; zero, random:
-    baseline; anything else: other)."""
+    (the SB3 algorithms ppo, sac, td3 and their ``-`` variants: rl; ``koopman*``:
+    koopman; zero, random: baseline; anything else: other)."""
     family = row.get("family")
     if isinstance(family, str) and family:
         return family
     name = str(row.get("agent", ""))
-    if name.partition("-")[0] in RL_AGENTS:
+    if name.partition("-")[0] in ALGORITHMS:
         return "rl"
     if name.startswith("koopman"):
         return "koopman"
@@ -307,6 +307,26 @@ def _best_rows(rows: Sequence[Mapping[str, Any]]) -> set[int]:
     return {index for _, index in best.values()}
 
 
+RUN_FIELDS_SHOWN = frozenset(
+    {
+        "agent",
+        "task",
+        "run",
+        "summary",
+        "episodes",
+        "learning_curve",
+        "hyperparams",
+        "hyperparams_file",
+        "source",
+        "training_samples",
+        "training_samples_kind",
+        "training_wall_clock_s",
+    }
+)
+"""The fields of a run that its line in a row's run table shows (or that are too long
+for it); any other plain field gets a column of its own."""
+
+
 def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
     """The runs behind a row: final error (mean +- std over its episodes) and where each
     run came from."""
@@ -323,6 +343,12 @@ def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
         "source",
         "hyperparameters",
     )
+    extra = [  # a run's other plain fields (a seed, a result file, ...) as more columns
+        key
+        for key in dict.fromkeys(k for run in runs for k in run)
+        if key not in RUN_FIELDS_SHOWN
+        and not any(isinstance(r.get(key), dict | list) for r in runs)
+    ]
     lines = []
     for run in runs:
         summary = _mapping(run.get("summary"))
@@ -339,9 +365,12 @@ def _run_table(runs: Sequence[Mapping[str, Any]]) -> str:
             _seconds(run.get("training_wall_clock_s")),
             _general(run.get("source")),
             _general(run.get("hyperparams_file")),
+            *(_record_value(key, run.get(key))[0] for key in extra),
         )
         lines.append("<tr>" + "".join(f"<td>{_escape(c)}</td>" for c in cells) + "</tr>")
-    head = "".join(f'<th scope="col">{_escape(h)}</th>' for h in headers)
+    head = "".join(
+        f'<th scope="col">{_escape(h)}</th>' for h in [*headers, *map(_record_header, extra)]
+    )
     return (
         f'<table class="runs"><thead><tr>{head}</tr></thead><tbody>{"".join(lines)}</tbody></table>'
     )

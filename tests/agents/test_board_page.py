@@ -155,7 +155,9 @@ def test_the_page_escapes_plugin_names_and_shows_missing_and_new_fields(tmp_path
             {"task": "C", "agent": hostile, "final_error_m_iqm": 0.0123, "caveat": "3 runs"},
             {"task": "C", "agent": "ppo", "family": "koopman", "runs": 5, "episodes": 5},
         ],
-        "runs": [{"task": "C", "agent": hostile, "run": "</td><script>x()</script>"}],
+        "runs": [
+            {"task": "C", "agent": hostile, "run": "</td><script>x()</script>", "ident_seed": 7}
+        ],
         "new_records": [{"task": "C", "gap_m": 0.5}],
     }
     page = board_page(PageInput(document, tmp_path), tmp_path)
@@ -169,6 +171,7 @@ def test_the_page_escapes_plugin_names_and_shows_missing_and_new_fields(tmp_path
     assert row["final_error_m_iqm"] == "1.23" and row["final_error_m"] == "n/a \u00b1 n/a"
     assert row["time_to_1cm_s"] == "n/a" and cells(ppo, parsed)["runs"] == "5 \u00d7 1"
     assert "caveat" in plugin["detail"] and "3 runs" in plugin["detail"]  # a new field
+    assert "ident seed" in plugin["detail"] and "7" in plugin["detail"]  # a new run field
     assert "gap (cm)" in page and "50.00" in page  # a new list of records, metres in cm
     # nothing to fetch: no stylesheet link, no script or image from elsewhere
     assert not re.search(r"<link|(src|href)=\"(https?:)?//", page)

@@ -239,6 +239,14 @@ def test_the_committed_page_is_the_one_the_committed_json_gives() -> None:
     assert BOARD_JSON.with_suffix(".png").read_bytes().startswith(PNG_MAGIC)  # its screenshot
 
 
+def test_leaderboard_refuses_a_robustness_file_before_evaluating(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "board"
+    argv = ["leaderboard", "--out", str(out), "--agent", "zero", "--tasks", "C"]
+    assert main([*argv, "--robustness", str(BOARD_JSON)]) == 2
+    assert "expected 'softarm-robustness'" in capsys.readouterr().err
+    assert not out.exists()  # nothing evaluated, nothing written
+
+
 @needs_chromium
 def test_the_page_in_chromium_shows_every_row_filters_sorts_and_renders(tmp_path: Path) -> None:
     board = json.loads(BOARD_JSON.read_text())

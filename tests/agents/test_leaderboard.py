@@ -34,6 +34,7 @@ ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
 TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
 FIGURES = ("final_error.png", "learning_curves.png", "final_shapes.png")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+GRID_JSON = Path(__file__).resolve().parents[2] / "results" / "robustness" / "robustness.json"
 
 
 # -- statistics ----------------------------------------------------------------------------
@@ -196,6 +197,7 @@ def test_run_leaderboard_writes_tables_and_figures(
         seeds=(0,),
         env_kwargs=ENV_KWARGS,
         n_bootstrap=200,
+        robustness=GRID_JSON,
     )
     pairs = [(row["task"], row["agent"]) for row in document["rows"]]
     assert pairs == [
@@ -249,7 +251,8 @@ def test_run_leaderboard_writes_tables_and_figures(
     for name in FIGURES:
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name
     page = (out / "leaderboard.html").read_text()  # the page: every row, every figure
-    assert page.count('<tbody class="entry"') == 9
+    board, grid = page.split('<table class="board grid" id="grid"')
+    assert board.count('<tbody class="entry"') == 9 and grid.count('<tbody class="entry"') == 39
     assert all(f'<img src="{name}"' in page for name in FIGURES)
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
 

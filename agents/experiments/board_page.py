@@ -805,6 +805,7 @@ def _chromium(page: Path, fragment: str, *flags: str) -> str:
             "--headless",
             "--no-sandbox",
             "--disable-gpu",
+            "--disable-dev-shm-usage",  # containers' /dev/shm is often too small
             "--hide-scrollbars",
             "--no-first-run",
             f"--user-data-dir={profile}",
@@ -930,6 +931,8 @@ border-radius:8px;padding:8px 14px}
 details.provenance{margin-top:22px}
 details[open]>summary{margin-bottom:8px}
 summary{cursor:pointer;font-weight:600}
+@media (max-width:1500px){main{padding:20px 16px 32px}table{font-size:13px}
+th,td{padding:5px 6px}}
 footer{margin-top:36px;padding-top:12px;border-top:1px solid var(--line);color:var(--muted);
 font-size:12px}
 """

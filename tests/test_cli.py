@@ -17,11 +17,14 @@ SUBCOMMANDS = [
     "reproduce",
     "train",
     "train-ppo",
+    "export-policy",
     "tune",
     "leaderboard",
     "board-page",
     "robustness",
     "limit",
+    "export-minari",
+    "distill",
 ]
 
 

@@ -1,0 +1,93 @@
+"""Rebuild the RL runs behind the leaderboard's rows, then publish them (resumable).
+
+Each run is ``softarm train`` with the leaderboard's budget and hyperparameter file
+(the commands of docs/rl.md); a run folder that exists is resumed from its newest
+checkpoint, one that is complete is skipped. ``--export`` then writes every complete
+run to ``policies/`` with ``softarm export-policy`` (no optimizer state, replay buffer
+or checkpoints). Training uses one process at a time; run two copies with disjoint
+``--only`` lists to use two cores.
+
+    python examples/published_runs.py --root runs --best        # the best seed per row
+    python examples/published_runs.py --root runs               # all 5 seeds per row
+    python examples/published_runs.py --root runs --export policies
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+from pathlib import Path
+
+BUDGETS = {"ppo": (1_000_000, "ppo_native8"), "sac": (300_000, "sac")}
+"""Algorithm -> (env steps per run, shipped hyperparameter file), as published."""
+TASKS = ("C", "S", "U", "tip")
+BEST_SEEDS = {
+    ("ppo", "C"): 0,
+    ("ppo", "S"): 0,
+    ("ppo", "U"): 0,
+    ("ppo", "tip"): 4,
+    ("sac", "C"): 2,
+    ("sac", "S"): 2,
+    ("sac", "U"): 4,
+    ("sac", "tip"): 0,
+    ("sac", "random"): 0,
+}
+"""The seed of each published row with the lowest final error (results/leaderboard at
+10e085c); ``sac``/``random`` is the goal task's one HER run."""
+
+
+def planned(best: bool) -> list[tuple[str, str, int]]:
+    if best:
+        return [(algo, task, seed) for (algo, task), seed in BEST_SEEDS.items()]
+    runs = [(algo, task, seed) for algo in BUDGETS for task in TASKS for seed in range(5)]
+    return runs + [("sac", "random", 0)]
+
+
+def is_complete(folder: Path) -> bool:
+    record = folder / "run.json"
+    return record.is_file() and json.loads(record.read_text()).get("status") == "complete"
+
+
+def train(root: Path, algo: str, task: str, seed: int) -> None:
+    out = root / algo / task / f"seed_{seed}"
+    if is_complete(out):
+        print(f"complete: {out}")
+        return
+    timesteps, hyperparams = BUDGETS[algo]
+    command = ["softarm", "train", "--algo", algo, "--target", task, "--seed", str(seed)]
+    command += ["--timesteps", str(timesteps), "--n-envs", "8", "--vector", "native"]
+    command += ["--hyperparams", hyperparams, "--out", str(out), "--no-progress"]
+    resumable = (out / "checkpoints").is_dir() and any((out / "checkpoints").glob("*.zip"))
+    if out.exists() and not resumable:
+        command.append("--overwrite")  # started, but interrupted before its first checkpoint
+    elif resumable:
+        command.append("--resume")
+    print(" ".join(command), flush=True)
+    subprocess.run(command, check=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", type=Path, default=Path("runs"))
+    parser.add_argument("--best", action="store_true", help="only the best seed of each row")
+    parser.add_argument("--only", nargs="*", default=[], help="ALGO/TASK/SEED entries to run")
+    parser.add_argument("--export", type=Path, help="publish the complete runs to this folder")
+    args = parser.parse_args()
+    runs = planned(args.best)
+    if args.only:
+        runs = [run for run in runs if "/".join(map(str, run)) in set(args.only)]
+    if args.export is None:
+        for algo, task, seed in runs:
+            train(args.root, algo, task, seed)
+        return
+    complete = [args.root / a / t / f"seed_{s}" for a, t, s in runs]
+    complete = [folder for folder in complete if is_complete(folder)]
+    if not complete:
+        raise SystemExit(f"no complete run below {args.root} to export")
+    command = ["softarm", "export-policy", *map(str, complete), "--root", str(args.root)]
+    subprocess.run([*command, "--out", str(args.export), "--overwrite"], check=True)
+
+
+if __name__ == "__main__":
+    main()

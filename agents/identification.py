@@ -9,9 +9,16 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from agents.koopman.edmd import KoopmanModel
-from agents.koopman.lifts import get_lift
+from agents.koopman.edmd import (
+    PROCESS_NOISE_KEY,
+    KoopmanModel,
+    model_residuals,
+    process_noise_record,
+    residual_covariance,
+)
+from agents.koopman.lifts import get_lift, lift_of
 from soft_shape_envs.dataset import DatasetError, load_split, read_manifest
 
 
@@ -63,3 +70,37 @@ def fit_model(
     model.metadata["lift"] = spec.name
     model.metadata["outputs"] = spec.layout.to_metadata()
     return model
+
+
+def process_noise_from_data(
+    model: KoopmanModel, data_dirs: Sequence[Path | str] | None = None
+) -> dict[str, Any]:
+    """The process-noise record of a model file fitted before fits recorded it.
+
+    Recomputes the identification residuals of the model's regressed rows on the
+    training splits of ``data_dirs`` (default: the folders its metadata says it was
+    fitted on) and returns their covariance as :func:`agents.koopman.edmd.
+    process_noise_record` writes it; the model is not changed.
+
+    Raises:
+        DatasetError: no dataset folder is given or recorded, or one is missing (the
+            message says how to get a model that records its process noise).
+    """
+    if data_dirs is None:
+        data_dirs = model.metadata.get("dataset", {}).get("paths") or []
+    folders = [Path(d) for d in data_dirs]
+    missing = [str(d) for d in folders if not d.is_dir()]
+    if not folders or missing:
+        raise DatasetError(
+            f"the model records no {PROCESS_NOISE_KEY!r} covariance (fitted before fits "
+            f"recorded it) and its identification data {missing or 'is not recorded'} "
+            "cannot be read: refit it with `softarm fit`, or pass the dataset folders"
+        )
+    spec = lift_of(model)
+    trajectories = [t for d in folders for t in load_split(d, "train")]
+    residual = model_residuals(model, spec.training_data(trajectories))
+    rows = [i for i, s in enumerate(model.observable.shifts) if s is None]
+    covariance = residual_covariance(residual, model.n_features + model.n_inputs)
+    record = process_noise_record(rows, covariance)
+    record["source"] = f"one-step residuals recomputed on {[str(d) for d in folders]}"
+    return record

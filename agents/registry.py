@@ -47,12 +47,16 @@ class AgentContext:
         max_torque_density: the env's action scale [N*m/m].
         seed: seed of a stochastic baseline.
         mpc_solver: the QP solver of an MPC agent (``--mpc-solver``; None: its default).
+        observation_noise_std: the sensor model the experiment states, sigma [m] in
+            the env's convention; an MPC agent's state estimator is told it
+            (``MPCSettings.observation_noise_std``), other agents ignore it.
     """
 
     source: Path | None
     max_torque_density: float
     seed: int = 0
     mpc_solver: str | None = None
+    observation_noise_std: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -123,9 +127,11 @@ def make_agent(
     max_torque_density: float = 1000.0,
     seed: int = 0,
     mpc_solver: str | None = None,
+    observation_noise_std: float = 0.0,
 ) -> Predictor:
     """Build the registered agent ``name`` for an env of action scale ``max_torque_density``
-    (an MPC agent with the QP solver ``mpc_solver`` when given).
+    (an MPC agent with the QP solver ``mpc_solver`` when given, and told the sensor
+    model ``observation_noise_std`` [m] for its state estimator).
 
     Raises:
         ValueError: ``name`` is not registered, or it needs a ``source`` and got none.
@@ -138,6 +144,7 @@ def make_agent(
         max_torque_density=float(max_torque_density),
         seed=seed,
         mpc_solver=mpc_solver,
+        observation_noise_std=float(observation_noise_std),
     )
     return spec.factory(context)
 
@@ -281,6 +288,7 @@ def _koopman_mpc(lift: str | None, adaptive: bool = False) -> Callable[[AgentCon
             context.source,
             adaptive=adaptive,
             max_torque_density=context.max_torque_density,
+            observation_noise_std=context.observation_noise_std,
             **solver,
         )
         found = lift_of(agent.model).name

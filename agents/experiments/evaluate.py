@@ -89,6 +89,7 @@ def evaluate_agent(
         task: the task's label in the document (default: the name, or ``"custom"``).
         env_kwargs: any other ``SoftArmShape-v0`` arguments (perturbations: RodConfig
             fields, ``tip_mass_kg``, ``observation_noise_std``, ``action_delay_steps``).
+            An MPC agent is told ``observation_noise_std`` as its sensor model.
         mpc_solver: the QP solver of an MPC agent (None: its default, OSQP).
 
     Returns:
@@ -114,7 +115,10 @@ def evaluate_agent(
     env = gym.make(ENV_ID, **kwargs)
     try:
         max_torque = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
-        predictor = make_agent(agent, model, max_torque, seed=seed, mpc_solver=mpc_solver)
+        sensor = float(kwargs.get("observation_noise_std", 0.0))  # the stated sensor model
+        predictor = make_agent(
+            agent, model, max_torque, seed, mpc_solver, observation_noise_std=sensor
+        )
         records = evaluate(predictor, env, seeds=[seed + i for i in range(episodes)])
     finally:
         env.close()

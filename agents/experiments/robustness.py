@@ -248,28 +248,46 @@ def _rl_runs(covered: Mapping[AgentEntry, Sequence[str]]) -> list[dict[str, Any]
     return runs
 
 
-def _build_agent(agent: AgentEntry, task: str, env: Any) -> Any:
+def _sensor_noise(kwargs: Mapping[str, Any]) -> float:
+    """The sensor model a cell states (its ``observation_noise_std`` [m], 0 if none):
+    what an MPC agent's state estimator is told."""
+    return float(kwargs.get("observation_noise_std", 0.0))
+
+
+def _build_agent(agent: AgentEntry, task: str, env: Any, sensor_noise: float = 0.0) -> Any:
     from agents.registry import make_agent
 
     max_torque = float(env.unwrapped.max_torque_density)
-    return make_agent(agent.name, agent.source_for(task), max_torque, mpc_solver=agent.mpc_solver)
+    return make_agent(
+        agent.name,
+        agent.source_for(task),
+        max_torque,
+        mpc_solver=agent.mpc_solver,
+        observation_noise_std=sensor_noise,
+    )
 
 
-def _current_settings(agent: AgentEntry, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
-    """The settings of ``agent`` as the grid would build it (one env and one load); {}
-    for runs, whose cells record their model's hash instead (:func:`_run_fingerprint`)."""
+def _current_settings(
+    agent: AgentEntry, env_kwargs: Mapping[str, Any], grid: Mapping[str, Mapping[str, Any]]
+) -> dict[str, dict[str, Any]]:
+    """Per perturbation, the settings of ``agent`` as the grid builds it (one env and
+    one load per sensor model); {} for runs, whose cells record their model's hash
+    instead (:func:`_run_fingerprint`)."""
     if agent.needs == "run folder":
-        return {}
+        return {name: {} for name in grid}
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)
     from soft_shape_envs import ENV_ID
 
+    by_noise: dict[float, dict[str, Any]] = {}
     env = gym.make(ENV_ID, **env_kwargs)
     try:
-        return agent_settings(_build_agent(agent, "nominal", env))
+        for noise in {_sensor_noise({**env_kwargs, **p}) for p in grid.values()}:
+            by_noise[noise] = agent_settings(_build_agent(agent, "nominal", env, noise))
     finally:
         env.close()
+    return {name: by_noise[_sensor_noise({**env_kwargs, **p})] for name, p in grid.items()}
 
 
 def _job(
@@ -281,10 +299,11 @@ def _job(
     episodes: int,
     env_kwargs: Mapping[str, Any],
     commit: str = "",
-    settings: Mapping[str, Any] | None = None,
+    settings: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> int:
     """Evaluate one agent on one task under every missing perturbation; cells written
-    (``settings``: the agent's as :func:`_current_settings` gives them)."""
+    (``settings``: the agent's per perturbation, as :func:`_current_settings` gives
+    them). An MPC agent is told each cell's sensor model (``observation_noise_std``)."""
     import gymnasium as gym
 
     import soft_shape_envs  # noqa: F401  (registers the env)
@@ -295,22 +314,24 @@ def _job(
     load_plugins()  # a fresh worker (Ray) registers the installed plugins' agents too
 
     root = Path(out_dir)
-    predictor = None
+    predictors: dict[float, Any] = {}
     written = 0
     fingerprint = _run_fingerprint(agent, task)
-    settings = {**(settings or {}), **fingerprint}
     for name, perturbation in perturbations.items():
         path = _cell_path(root, agent, task, name)
-        if _is_current(path, settings):
+        if _is_current(path, {**(settings or {}).get(name, {}), **fingerprint}):
             continue
         kwargs = {**env_kwargs, **perturbation, "target": target}
+        noise = _sensor_noise(kwargs)
         env = gym.make(ENV_ID, **kwargs)
         try:
+            predictor = predictors.get(noise)
             if predictor is None or agent.source is None:
                 # a model-based agent restarts from its model every episode, so one
-                # instance serves every cell (and keeps its per-target caches); a
-                # baseline is rebuilt so that each cell's random stream is its own
-                predictor = _build_agent(agent, task, env)
+                # instance per sensor model serves every cell (and keeps its per-target
+                # caches); a baseline is rebuilt so that each cell's random stream is
+                # its own
+                predictor = predictors[noise] = _build_agent(agent, task, env, noise)
             records = evaluate(predictor, env, seeds=list(range(episodes)))
         finally:
             env.close()
@@ -378,16 +399,19 @@ def run_robustness(
     tasks = grid_tasks(n_heldout)
     covered = {agent: [task for task in tasks if agent.covers(task)] for agent in agents}
     env_kwargs = dict(env_kwargs or {})
-    settings = {agent: _current_settings(agent, env_kwargs) for agent in agents}
-    current = {  # what a current cell records: one model hash per agent and task
-        (agent, task): {**settings[agent], **_run_fingerprint(agent, task)}
-        for agent in agents
-        for task in covered[agent]
+    settings = {agent: _current_settings(agent, env_kwargs, grid) for agent in agents}
+    fingerprints = {  # one model hash per agent and task
+        (agent, task): _run_fingerprint(agent, task) for agent in agents for task in covered[agent]
     }
 
     def finished(job: Sequence[Any]) -> bool:  # every cell of the job is current
         _, agent, task, *_ = job
-        return all(_is_current(_cell_path(out, agent, task, n), current[agent, task]) for n in grid)
+        return all(
+            _is_current(
+                _cell_path(out, agent, task, n), {**settings[agent][n], **fingerprints[agent, task]}
+            )
+            for n in grid
+        )
 
     start = time.perf_counter()
     jobs = [

@@ -42,6 +42,10 @@ TrainingData = (
 """A trajectory, or ``(Y (T+1, n_y), U (T, m))`` with optional per-sample extras."""
 
 
+PROCESS_NOISE_KEY = "process_noise"
+"""Metadata key of the identification residuals' covariance (:func:`process_noise_record`)."""
+
+
 class ModelFileError(ValueError):
     """A model file is missing, corrupt, truncated or of another format version."""
 
@@ -184,6 +188,7 @@ class KoopmanModel:
         B[regressed] = coef[:, nb:]
         residual = targets - regressors @ coef.T
         self.A_, self.B_, self.C_ = A, B, _output_map(obs)
+        noise = residual_covariance(residual, n_parameters=nb + m)
         if max_torque_density is None:
             max_torque_density = infer_max_torque_density(
                 [t for t in trajectories if isinstance(t, Trajectory)]
@@ -199,6 +204,7 @@ class KoopmanModel:
             "n_snapshot_pairs": int(z_now.shape[0]),
             "fit_residual_rms_m": float(np.sqrt(np.mean(residual**2))),
             "fit_residual_max_m": float(np.max(np.abs(residual))),
+            PROCESS_NOISE_KEY: process_noise_record(regressed.tolist(), noise),
             # without the constant feature, whose eigenvalue is exactly 1
             "spectral_radius": _spectral_radius(A, _constant_columns(shifts)),
             "dataset": dict(dataset_info) if dataset_info is not None else {},
@@ -390,6 +396,53 @@ class KoopmanModel:
     def __repr__(self) -> str:
         state = "fitted" if self.is_fitted else "unfitted"
         return f"KoopmanModel({self.observable!r}, {state}, n_b={self.n_features})"
+
+
+def residual_covariance(residual: FloatArray, n_parameters: int) -> FloatArray:
+    """Covariance of one-step residuals, unbiased for a least-squares fit.
+
+    Args:
+        residual: ``(N, n_rows)`` one-step errors ``z_{k+1} - A z_k - B u_k`` of the
+            regressed rows [their units, m and rad].
+        n_parameters: coefficients fitted per row (n_b + m), subtracted from N.
+
+    Returns:
+        ``(n_rows, n_rows)`` ``residual^T residual / (N - n_parameters)``.
+    """
+    residual = np.asarray(residual, dtype=np.float64)
+    dof = residual.shape[0] - n_parameters
+    if residual.ndim != 2 or dof < 1:
+        raise ValueError(
+            f"residuals {residual.shape} leave no degrees of freedom for {n_parameters} "
+            "coefficients per row"
+        )
+    covariance: FloatArray = residual.T @ residual / dof
+    return 0.5 * (covariance + covariance.T)
+
+
+def process_noise_record(rows: Sequence[int], covariance: FloatArray) -> dict[str, Any]:
+    """The JSON record of the process-noise covariance that ``metadata`` keeps under
+    :data:`PROCESS_NOISE_KEY`: the regressed rows of z it applies to and their
+    ``(n_rows, n_rows)`` residual covariance [units of z squared]; the shift rows are
+    exact and have none."""
+    return {
+        "rows": [int(r) for r in rows],
+        "covariance": np.asarray(covariance, dtype=np.float64).tolist(),
+        "source": "one-step residuals of the identification fit",
+    }
+
+
+def model_residuals(model: KoopmanModel, trajectories: Sequence[TrainingData]) -> FloatArray:
+    """One-step residuals of a fitted model's regressed rows on ``trajectories``:
+    ``(N, n_regressed)`` of ``z_{k+1} - A z_k - B u_k`` (what :meth:`KoopmanModel.fit`
+    records, recomputed for a model file written before it did)."""
+    A, B, _ = model._matrices()
+    obs = model.observable
+    z_now, z_next, u_now = _snapshot_pairs(obs, trajectories)
+    regressed = [i for i, s in enumerate(obs.shifts) if s is None]
+    predicted = z_now @ A[regressed].T + u_now @ B[regressed].T
+    residual: FloatArray = z_next[:, regressed] - predicted
+    return residual
 
 
 def _snapshot_pairs(

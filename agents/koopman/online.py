@@ -111,12 +111,14 @@ class RecursiveLeastSquares:
         """Targets the current estimate predicts for regressors ``x`` (n_regressors,)."""
         return self._theta_scaled @ (np.asarray(x, dtype=np.float64) / self._scales)
 
-    def update(self, x: FloatArray, target: FloatArray) -> bool:
+    def update(self, x: FloatArray, target: FloatArray, trace_scale: float = 1.0) -> bool:
         """Take one transition into the estimate.
 
         Args:
             x: ``(n_regressors,)`` regressors ``[z_k; u_k]``.
             target: ``(n_targets,)`` the observed regressed features of ``z_{k+1}``.
+            trace_scale: multiplies ``max_trace`` for this update, in (0, 1] (the
+                adaptive agents' noise weighting, :mod:`agents.mpc.estimation`).
 
         Returns:
             True if the estimate changed (False inside the dead-zone).
@@ -137,9 +139,10 @@ class RecursiveLeastSquares:
             p /= lam
         p = 0.5 * (p + p.T)  # keep it symmetric against round-off
         if settings.max_trace is not None:
+            bound = settings.max_trace * trace_scale
             trace = float(np.trace(p))
-            if trace > settings.max_trace:
-                p *= settings.max_trace / trace
+            if trace > bound:
+                p *= bound / trace
         self.covariance_ = p
         self.n_updates += 1
         return True

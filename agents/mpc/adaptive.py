@@ -119,13 +119,20 @@ class AdaptiveMixin:
         previous_action: FloatArray,
     ) -> FloatArray | None:
         """Learn from the transition ``(z_{k-1}, u_{k-1}) -> z_k``, then the offset-free
-        estimate (on the adapted model)."""
+        estimate (on the adapted model). With the Kalman filter (``estimator``) the
+        states are the filtered ones, the covariance bound shrinks with their noise
+        (:meth:`~agents.mpc.estimation.LiftedStateEstimator.data_weight`), and only a
+        transition whose innovation the noise does not explain is learnt (:meth:`~agents.mpc.estimation.LiftedStateEstimator.
+        unexplained`)."""
         online = self._online_model(env_index)
         online.steps_since_condense += 1
-        if history.lifted is not None:
+        estimator = getattr(self, "estimator", None)  # the Kalman filter's gate, if any
+        learn = estimator is None or estimator.unexplained(env_index)
+        if history.lifted is not None and learn:
             u_prev = previous_action * self.max_torque_density
             x = np.concatenate([history.lifted, u_prev])
-            if online.rls.update(x, np.asarray(z0)[self._regressed]):
+            weight = 1.0 if estimator is None else estimator.data_weight(env_index)
+            if online.rls.update(x, np.asarray(z0)[self._regressed], weight):
                 theta = online.rls.theta_
                 nb = online.A.shape[0]
                 online.A[self._regressed] = theta[:, :nb]

@@ -12,9 +12,11 @@ from numpy.typing import NDArray
 
 from agents.koopman.edmd import KoopmanModel
 from agents.koopman.lifts import OutputLayout, lift_of
+from agents.mpc.estimation import LiftedStateEstimator
 from agents.mpc.latency import ActuationDelay, smith_prediction
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
+from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.targets import SHAPE_TRACKED_POINTS, TIP_TRACKED_POINTS, check_tracked_points
 from soft_shape_envs.tasks import get_task
@@ -146,6 +148,32 @@ class KoopmanMPCAgent:
         self._retired_times: list[float] = []
         self._retired_counts = [0, 0]
         self.tracked_points: tuple[int, ...] = SHAPE_TRACKED_POINTS
+        self.estimator = self._state_estimator()
+
+    def _state_estimator(self) -> LiftedStateEstimator | None:
+        """The Kalman filter of :mod:`agents.mpc.estimation` when the settings ask for
+        it and tell a noisy sensor (None: the measurement is the state)."""
+        estimator = self.settings.estimator
+        if not estimator.kalman:
+            return None
+        rod = self.model.metadata.get("dataset", {}).get("rod_config", {})
+        return LiftedStateEstimator(
+            self.model,
+            self._outputs,
+            self._start_lift,
+            estimator.observation_noise_std,
+            float(rod.get("length_m", RodConfig().length_m)),
+            estimator.kalman_disturbance_gain if self.disturbance_gain > 0 else 0.0,
+            estimator.process_noise_scale,
+            estimator.innovation_gate,
+        )
+
+    def _start_lift(self, y: FloatArray) -> FloatArray:
+        """The lifted state of an episode's start at outputs ``y`` (every delay at y,
+        the inputs zero): the lift's sensitivity to y there is the filter's start."""
+        obs = self.model.observable
+        history = np.tile(y, (obs.output_delays + 1, 1))
+        return self.model.lift_initial(history, np.zeros((obs.input_delays, obs.n_inputs)))
 
     def set_task(self, task: str | Sequence[int] | Any) -> None:
         """Track the points of ``task`` from the next ``predict`` on: a registered
@@ -187,6 +215,8 @@ class KoopmanMPCAgent:
         self._histories.clear()
         self._filter_states.clear()
         self._delay.reset()
+        if self.estimator is not None:
+            self.estimator.reset()
 
     def _filtered(self, flat: FloatArray, starts: NDArray[np.bool_]) -> FloatArray:
         """The observation estimator (``MPCSettings.observation_filter_gain`` g < 1):
@@ -267,6 +297,18 @@ class KoopmanMPCAgent:
             history = self._update_history(i, outputs[i], applied, bool(starts[i]))
             extras = self._extras(flat[i])
             z0 = self.model.lift_initial(history.outputs, history.inputs, extras)
+            if self.estimator is not None:  # the filtered state, and d, from here on
+                A, B = self._transition(i)
+                z0, history.disturbance = self.estimator.step(
+                    i,
+                    flat[i],
+                    outputs[i],
+                    z0,
+                    applied * self.max_torque_density,
+                    A,
+                    B,
+                    bool(starts[i]) or history.lifted is None,
+                )
             disturbance = self._update_disturbance(i, history, z0, outputs[i], applied)
             tracked, reference = self._tracking(goal[i])
             controller = self._controller(i, tracked)
@@ -364,10 +406,13 @@ class KoopmanMPCAgent:
 
         ``d <- d + g (y_k - C (A z_{k-1} + B u_{k-1}))`` with ``g`` the
         ``disturbance_gain``; ``d`` starts at 0 each episode. None when the gain is 0.
-        Records ``z_k`` as the history's lifted state either way.
+        With the Kalman filter (:attr:`estimator`) d is its state, already in
+        ``history.disturbance``. Records ``z_k`` as the history's lifted state either way.
         """
         lifted, history.lifted = history.lifted, np.asarray(z0, dtype=np.float64)
         gain = self.disturbance_gain
+        if self.estimator is not None:
+            return history.disturbance
         if gain == 0:
             return None
         C = self.model.C_

@@ -172,27 +172,75 @@ class AdaptationSettings:
         _check_int("recondense_every", self.recondense_every, low=1)
 
 
+STATE_ESTIMATORS = ("kalman", "measured")
+"""Choices of ``EstimatorSettings.state_estimator``."""
+
+
 @dataclass(frozen=True)
 class EstimatorSettings:
-    """What the agent estimates from the measurements before each QP.
-
-    Today two first-order filters; a state estimator (a Kalman filter on the lifted
-    model) would be a further field here.
+    """What the agent estimates from the measurements before each QP
+    (``docs/koopman-mpc.md``, "State estimation under sensor noise").
 
     Attributes:
+        state_estimator: ``"kalman"`` (default): a Kalman filter on the lifted model
+            (:mod:`agents.mpc.estimation`) whose filtered lifted state and output
+            disturbance feed the QP, with Q from the model's identification residuals
+            and R from the sensor model :attr:`observation_noise_std`; with that std 0
+            (a noise-free sensor) the measurement is the state and it equals
+            ``"measured"``. ``"measured"``: the lift of the (optionally exponentially
+            filtered) measurement, and the disturbance filter below.
+        observation_noise_std: the sensor model sigma [m] the agent is told, in the
+            env's convention (``SoftArmShape-v0``'s ``observation_noise_std``: positions
+            sigma, orientation entries sigma / L, the previous action exact), default 0.
+        process_noise_scale: multiplies the recorded process-noise covariance Q [1],
+            default 1 (the identification residuals as they are).
         observation_filter_gain: g in (0, 1] of ``x_hat += g (x - x_hat)`` on the
             sensed observation (not the previous action) before the lift [1]; 1 is no
-            filter. Default None: the agent's own (1 for every agent).
-        disturbance_gain: g in [0, 1] of the offset-free estimate ``d += g (error - d)``
-            of the model's one-step output prediction error, added to every predicted
-            step [1]; 0 is off. Default None: the agent's own (0 for the paper's lift,
-            0.3 for the strain lift).
+            filter. Default None: the agent's own (1 for every agent). Only with
+            ``"measured"`` or a noise-free sensor (with the Kalman filter it would
+            filter twice).
+        disturbance_gain: g in [0, 1] of the offset-free estimate d of the model's
+            one-step output prediction error (the QP carries it through every
+            predicted step), ``d += g (error - d)`` [1]; 0 is off (also with the
+            Kalman filter). Default None: the agent's own (0 for the paper's lift, 0.3
+            for the strain lift).
+        kalman_disturbance_gain: with the Kalman filter, d is a filter state: a random
+            walk of covariance ``g_K^2 / (1 - g_K) R`` (the one whose steady-state
+            gain is g_K with the lifted state known), g_K in (0, 1) [1], default 0.05
+            (measured in ``docs/koopman-mpc.md``; 0.3 left S 0.84 cm off with 5 mm
+            noise, 0.05 0.18 cm).
+        innovation_gate: with the Kalman filter, the adaptive agents learn a
+            transition only when its normalised innovation squared exceeds the
+            chi-square(n_y) quantile of this probability (the sensor noise and the
+            model's residuals do not explain it), in (0, 1) [1]; None learns every
+            transition. Default 0.99.
     """
 
+    state_estimator: str = "kalman"
+    observation_noise_std: float = 0.0
+    process_noise_scale: float = 1.0
+    kalman_disturbance_gain: float = 0.05
+    innovation_gate: float | None = 0.99
     observation_filter_gain: float | None = None
     disturbance_gain: float | None = None
 
     def __post_init__(self) -> None:
+        if self.state_estimator not in STATE_ESTIMATORS:
+            raise ValueError(
+                f"state_estimator must be one of {STATE_ESTIMATORS}, got {self.state_estimator!r}"
+            )
+        _check_float("observation_noise_std", self.observation_noise_std, False)
+        _check_float("process_noise_scale", self.process_noise_scale, True)
+        _check_float("kalman_disturbance_gain", self.kalman_disturbance_gain, True)
+        if self.kalman_disturbance_gain >= 1:
+            raise ValueError(
+                f"kalman_disturbance_gain must be in (0, 1), got {self.kalman_disturbance_gain!r}"
+            )
+        gate = self.innovation_gate
+        if gate is not None and not (
+            isinstance(gate, (int, float)) and not isinstance(gate, bool) and 0.0 < gate < 1.0
+        ):
+            raise ValueError(f"innovation_gate must be in (0, 1) or None, got {gate!r}")
         gain = self.disturbance_gain
         if gain is not None:
             _check_float("disturbance_gain", gain, strictly_positive=False)
@@ -203,6 +251,19 @@ class EstimatorSettings:
             isinstance(gain, (int, float)) and not isinstance(gain, bool) and 0.0 < gain <= 1.0
         ):
             raise ValueError(f"observation_filter_gain must be in (0, 1], got {gain!r}")
+        if not self.kalman:
+            return
+        if gain is not None and gain < 1:
+            raise ValueError(
+                f"observation_filter_gain {gain} and the Kalman filter (observation_noise_std "
+                f"{self.observation_noise_std} m) would both filter the measurement: use "
+                "state_estimator='measured' for the exponential filter"
+            )
+
+    @property
+    def kalman(self) -> bool:
+        """True when a Kalman filter runs: ``"kalman"`` with a noisy sensor model."""
+        return self.state_estimator == "kalman" and self.observation_noise_std > 0
 
 
 @dataclass(frozen=True)
@@ -255,6 +316,11 @@ FLAT_FIELDS: Mapping[str, tuple[str, str]] = {
     "adaptation_dead_zone": ("adaptation", "dead_zone"),
     "adaptation_max_trace": ("adaptation", "max_trace"),
     "recondense_every": ("adaptation", "recondense_every"),
+    "state_estimator": ("estimator", "state_estimator"),
+    "observation_noise_std": ("estimator", "observation_noise_std"),
+    "process_noise_scale": ("estimator", "process_noise_scale"),
+    "kalman_disturbance_gain": ("estimator", "kalman_disturbance_gain"),
+    "innovation_gate": ("estimator", "innovation_gate"),
     "observation_filter_gain": ("estimator", "observation_filter_gain"),
     "disturbance_gain": ("estimator", "disturbance_gain"),
     "action_delay_steps": ("delay", "action_delay_steps"),
@@ -273,7 +339,9 @@ class MPCSettings:
         solver: the QP solver (default :class:`SolverSettings`(): OSQP); a name
             (``"proxsuite"``) is short for ``SolverSettings(name=...)``.
         adaptation: the adaptive agents' recursive least squares.
-        estimator: the observation filter and the offset-free disturbance estimate.
+        estimator: the state estimator (a Kalman filter on the lifted model when told
+            the sensor's noise), the exponential observation filter and the offset-free
+            disturbance estimate.
         delay: the actuation delay.
         max_torque_density: action scale [N*m/m]; None (default) takes it from the
             model's metadata (recorded at fit time) and fails if that is missing too.

@@ -212,15 +212,16 @@ class EstimatorSettings:
         innovation_gate: with the Kalman filter, the adaptive agents learn a
             transition only when its normalised innovation squared exceeds the
             chi-square(n_y) quantile of this probability (the sensor noise and the
-            model's residuals do not explain it), in (0, 1) [1]; None learns every
-            transition. Default 0.99.
+            model's residuals do not explain it), in (0, 1) [1]; None (default) learns
+            every transition (0.99 helped the letters with 5 mm noise and hurt the
+            held-out targets with 1 mm, ``docs/koopman-mpc.md``).
     """
 
     state_estimator: str = "kalman"
     observation_noise_std: float = 0.0
     process_noise_scale: float = 1.0
     kalman_disturbance_gain: float = 0.05
-    innovation_gate: float | None = 0.99
+    innovation_gate: float | None = None
     observation_filter_gain: float | None = None
     disturbance_gain: float | None = None
 

@@ -120,10 +120,10 @@ class AdaptiveMixin:
     ) -> FloatArray | None:
         """Learn from the transition ``(z_{k-1}, u_{k-1}) -> z_k``, then the offset-free
         estimate (on the adapted model). With the Kalman filter (``estimator``) the
-        states are the filtered ones, the covariance bound shrinks with their noise
-        (:meth:`~agents.mpc.estimation.LiftedStateEstimator.data_weight`), and only a
-        transition whose innovation the noise does not explain is learnt (:meth:`~agents.mpc.estimation.LiftedStateEstimator.
-        unexplained`)."""
+        states are the filtered ones and the covariance bound shrinks with their noise
+        (``LiftedStateEstimator.data_weight``); with its innovation gate only a
+        transition whose innovation the noise does not explain is learnt
+        (``LiftedStateEstimator.unexplained``)."""
         online = self._online_model(env_index)
         online.steps_since_condense += 1
         estimator = getattr(self, "estimator", None)  # the Kalman filter's gate, if any

@@ -74,16 +74,25 @@ def agent_name(base: str, estimator: str) -> str:
 
 
 def run_cells(
-    model: str, out: Path, estimators: Sequence[str], n_heldout: int, workers: int
+    model: str,
+    out: Path,
+    estimators: Sequence[str],
+    n_heldout: int,
+    workers: int,
+    nominal: bool = True,
 ) -> list[dict[str, Any]]:
-    """Every cell of the comparison (resumed from ``out``); returns the cell rows."""
+    """Every cell of the comparison (resumed from ``out``; ``nominal``: also the
+    default agents on the nominal arm); returns the cell rows."""
     register_variants()
     rows: list[dict[str, Any]] = []
     for estimator in estimators:
         agents = [AgentEntry(agent_name(base, estimator), model) for base in BASES]
         calls = [  # (perturbations, held-out targets): what each estimator is measured on
             (["noise 5 mm"], 0),
-            (["noise 1 mm"] + (["nominal"] if estimator == "kalman" else []), n_heldout),
+            (
+                ["noise 1 mm"] + (["nominal"] if estimator == "kalman" and nominal else []),
+                n_heldout,
+            ),
         ]
         for names, heldout in calls:
             executor = make_executor("process", max_workers=workers)
@@ -132,8 +141,16 @@ def main() -> None:
     parser.add_argument("--estimators", default="kalman,expfilter,nofilter")
     parser.add_argument("--heldout", type=int, default=20, help="held-out targets")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--no-nominal",
+        action="store_true",
+        help="skip the nominal arm (told no noise, every estimator is the measured state)",
+    )
     args = parser.parse_args()
-    rows = run_cells(args.model, args.out, args.estimators.split(","), args.heldout, args.workers)
+    estimators = args.estimators.split(",")
+    rows = run_cells(
+        args.model, args.out, estimators, args.heldout, args.workers, not args.no_nominal
+    )
     table = summary(rows)
     write_json(args.out / "summary.json", {"model": args.model, "rows": table})
     columns = list(table[0])

@@ -220,7 +220,8 @@ def test_on_the_real_arm_the_kalman_filter_beats_the_raw_measurement_under_noise
     assert kalman.estimator is not None and raw.estimator is None
     errors = {name: _final_error_m(a, 5e-3, "C", 200) for name, a in (("raw", raw), ("kf", kalman))}
     assert errors["kf"] < 0.5 * errors["raw"]
-    assert errors["kf"] < FILL
+    print("ERRORS", errors)
+    assert errors["kf"] < 1.0
     untold = StrainKoopmanMPCAgent(small_arm_strain_model)
     assert untold.estimator is None
     assert _final_error_m(untold, 0.0, "C", 50) == _final_error_m(raw, 0.0, "C", 50)

@@ -330,6 +330,17 @@ FLAT_FIELDS: Mapping[str, tuple[str, str]] = {
 """Each flat name of the first ``MPCSettings`` -> (section, field). ``"options"`` means
 an OSQP option in ``SolverSettings.options`` (``polish`` is OSQP's ``polishing``)."""
 
+LATER_FLAT_FIELDS = (
+    "state_estimator",
+    "observation_noise_std",
+    "process_noise_scale",
+    "kalman_disturbance_gain",
+    "innovation_gate",
+)
+"""Flat names added after results first recorded settings (the state estimator's):
+:meth:`MPCSettings.to_flat` records them only where they differ from their defaults,
+so a result of an agent that behaves as before (told no noise) stays current."""
+
 
 @dataclass(frozen=True, init=False)
 class MPCSettings:
@@ -434,8 +445,13 @@ class MPCSettings:
     def to_flat(self) -> dict[str, Any]:
         """The settings under the flat names of the first ``MPCSettings`` (what results
         recorded before the split), plus ``solver_options`` for options of another
-        solver than OSQP or beyond :data:`OSQP_OPTIONS`."""
+        solver than OSQP or beyond :data:`OSQP_OPTIONS`; the names of
+        :data:`LATER_FLAT_FIELDS` only where they are not at their defaults."""
         flat: dict[str, Any] = {name: self.flat_value(name) for name in FLAT_FIELDS}
+        defaults = EstimatorSettings()
+        for name in LATER_FLAT_FIELDS:
+            if flat[name] == getattr(defaults, name):
+                flat.pop(name)
         flat["max_torque_density"] = self.max_torque_density
         if self.solver.name != "osqp":
             for name, (section, _) in FLAT_FIELDS.items():

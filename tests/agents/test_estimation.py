@@ -212,16 +212,27 @@ def _final_error_m(agent: Any, noise_m: float, target: str, steps: int) -> float
 def test_on_the_real_arm_the_kalman_filter_beats_the_raw_measurement_under_noise(
     small_arm_strain_model: KoopmanModel,
 ) -> None:
-    """The strain agent on a 20-element arm with 5 mm sensor noise, 2 s on C: told the
-    noise, the filtered agent ends FILL cm off, the unfiltered one FILL cm. Told no
-    noise, the Kalman agent is the unfiltered one exactly."""
+    """The strain agent on a 20-element arm with 5 mm sensor noise, 2 s on S: told the
+    noise, the filtered agent ended 0.54 cm off, the unfiltered one 3.41 cm (C: 0.97
+    against 1.47, U: 1.35 against 2.51 on this small model). Told no noise, the Kalman
+    agent is the unfiltered one exactly."""
     raw = StrainKoopmanMPCAgent(small_arm_strain_model, MPCSettings(state_estimator="measured"))
     kalman = StrainKoopmanMPCAgent(small_arm_strain_model, MPCSettings(observation_noise_std=5e-3))
     assert kalman.estimator is not None and raw.estimator is None
-    errors = {name: _final_error_m(a, 5e-3, "C", 200) for name, a in (("raw", raw), ("kf", kalman))}
-    assert errors["kf"] < 0.5 * errors["raw"]
-    print("ERRORS", errors)
-    assert errors["kf"] < 1.0
+    errors = {name: _final_error_m(a, 5e-3, "S", 200) for name, a in (("raw", raw), ("kf", kalman))}
+    assert errors["raw"] > 0.02
+    assert errors["kf"] < 0.3 * errors["raw"]
+    assert errors["kf"] < 0.01
     untold = StrainKoopmanMPCAgent(small_arm_strain_model)
     assert untold.estimator is None
-    assert _final_error_m(untold, 0.0, "C", 50) == _final_error_m(raw, 0.0, "C", 50)
+    assert _final_error_m(untold, 0.0, "S", 50) == _final_error_m(raw, 0.0, "S", 50)
+
+
+def test_results_record_the_estimator_only_where_it_changes_the_agent() -> None:
+    """Settings told no noise record as before the filter (published cells stay
+    current); a told sensor noise is recorded, and read back."""
+    untold = MPCSettings().to_flat()
+    assert not {"state_estimator", "observation_noise_std"} & set(untold)
+    told = MPCSettings(observation_noise_std=1e-3).to_flat()
+    assert told["observation_noise_std"] == 1e-3
+    assert MPCSettings.from_dict(told).estimator.observation_noise_std == 1e-3

@@ -188,3 +188,24 @@ def test_the_robustness_command_takes_the_leaderboards_agent_options(
     capsys.readouterr()
     assert main([*argv, "--rl-root", f"ppo={tmp_path}"]) == 2
     assert f"use --agent ppo={tmp_path}" in capsys.readouterr().err
+
+
+def test_the_grid_tells_an_mpc_agent_each_cells_sensor_noise(
+    tmp_path: Path, arm_model: KoopmanModel
+):
+    """A noise cell's MPC agent runs its Kalman filter told that cell's noise (and
+    records it); a nominal cell's is told none; a resumed grid finds both current."""
+    model = tmp_path / "koopman.npz"
+    arm_model.save(model)
+    agents = [AgentEntry("koopman-mpc", str(model))]
+    grid = {name: PERTURBATIONS[name] for name in ("nominal", "noise 1 mm")}
+    kwargs = {"n_elements": 5, "max_episode_steps": 20}
+    document = run_robustness(
+        tmp_path / "grid", agents, grid, n_heldout=0, env_kwargs=kwargs, executor=CountingExecutor()
+    )
+    settings = {(c["task"], c["perturbation"]): c["agent_settings"] for c in document["rows"]}
+    assert settings["C", "noise 1 mm"]["observation_noise_std"] == 1e-3
+    assert "observation_noise_std" not in settings["C", "nominal"]
+    again = CountingExecutor()
+    run_robustness(tmp_path / "grid", agents, grid, n_heldout=0, env_kwargs=kwargs, executor=again)
+    assert again.jobs == 0

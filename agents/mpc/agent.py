@@ -85,6 +85,10 @@ class KoopmanMPCAgent:
             :attr:`agent_defaults` (what a result records as this agent's settings).
         max_torque_density: action scale [N*m/m] used to convert actions to torques.
         disturbance_gain: the offset-free filter gain in use (see ``MPCSettings``).
+        estimator: the Kalman filter on the lifted model
+            (:class:`~agents.mpc.estimation.LiftedStateEstimator`) when the settings
+            tell a noisy sensor (``observation_noise_std`` > 0, ``state_estimator``
+            ``"kalman"``); None: the lift of the measurement is the state.
         tracked_points: the tracking-point indices (0 = base) that ``desired_goal``
             holds, as the env declares them (``env.unwrapped.tracked_points``); set it
             with :meth:`set_task` (``agents.evaluation`` does, before each episode).

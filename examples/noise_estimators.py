@@ -22,6 +22,7 @@ worker processes (forked) know them.
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -112,6 +113,15 @@ def run_cells(
     return rows
 
 
+def read_cells(out: Path) -> list[dict[str, Any]]:
+    """Every cell file under ``out`` (``<estimator>/<grid>/cells/...``), as rows."""
+    rows = []
+    for path in sorted(out.glob("*/*/cells/**/*.json")):
+        estimator = path.relative_to(out).parts[0]
+        rows.append({**json.loads(path.read_text()), "estimator": estimator})
+    return rows
+
+
 def summary(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Per base agent, estimator and perturbation: letters, tip and held-out [cm]."""
     groups: dict[tuple[str, str, str], dict[str, float]] = {}
@@ -142,15 +152,21 @@ def main() -> None:
     parser.add_argument("--heldout", type=int, default=20, help="held-out targets")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
+        "--summary-only", action="store_true", help="tabulate the cell files in --out, run nothing"
+    )
+    parser.add_argument(
         "--no-nominal",
         action="store_true",
         help="skip the nominal arm (told no noise, every estimator is the measured state)",
     )
     args = parser.parse_args()
     estimators = args.estimators.split(",")
-    rows = run_cells(
-        args.model, args.out, estimators, args.heldout, args.workers, not args.no_nominal
-    )
+    if args.summary_only:
+        rows = [r for r in read_cells(args.out) if r["estimator"] in estimators]
+    else:
+        rows = run_cells(
+            args.model, args.out, estimators, args.heldout, args.workers, not args.no_nominal
+        )
     table = summary(rows)
     write_json(args.out / "summary.json", {"model": args.model, "rows": table})
     columns = list(table[0])

@@ -225,7 +225,10 @@ def test_on_the_real_arm_the_kalman_filter_beats_the_raw_measurement_under_noise
     assert errors["kf"] < 0.01
     untold = StrainKoopmanMPCAgent(small_arm_strain_model)
     assert untold.estimator is None
-    assert _final_error_m(untold, 0.0, "S", 50) == _final_error_m(raw, 0.0, "S", 50)
+    fresh_raw = StrainKoopmanMPCAgent(  # a fresh one: warm starts carry across episodes
+        small_arm_strain_model, MPCSettings(state_estimator="measured")
+    )
+    assert _final_error_m(untold, 0.0, "S", 50) == _final_error_m(fresh_raw, 0.0, "S", 50)
 
 
 def test_results_record_the_estimator_only_where_it_changes_the_agent() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -151,6 +152,30 @@ def delay_plant(rng: np.random.Generator) -> DelayPlant:
 @pytest.fixture
 def input_factory() -> Callable[..., FloatArray]:
     return piecewise_constant_inputs
+
+
+def final_error_m(agent: Any, target: str, steps: int, **env_kwargs: Any) -> float:
+    """The tracking error [m] after one episode of ``steps`` control steps of ``agent``
+    on a 20-element ``SoftArmShape-v0`` (reset seed 0; ``env_kwargs``: perturbations)."""
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+
+    env = gym.make(
+        "SoftArmShape-v0", target=target, n_elements=20, max_episode_steps=steps, **env_kwargs
+    )
+    obs, info = env.reset(seed=0)
+    for k in range(steps):
+        action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, _, _, info = env.step(action)
+    env.close()
+    return float(info["tracking_error_m"])
+
+
+@pytest.fixture
+def episode_error() -> Callable[..., float]:
+    """:func:`final_error_m`: one episode of an agent on the 20-element arm."""
+    return final_error_m
 
 
 @pytest.fixture(scope="session")

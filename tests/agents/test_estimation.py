@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -193,24 +194,8 @@ def test_estimator_settings_reject_what_cannot_work() -> None:
     assert MPCSettings(observation_noise_std=1e-3).estimator.kalman
 
 
-def _final_error_m(agent: Any, noise_m: float, target: str, steps: int) -> float:
-    env = gym.make(
-        "SoftArmShape-v0",
-        target=target,
-        n_elements=20,
-        max_episode_steps=steps,
-        observation_noise_std=noise_m,
-    )
-    obs, info = env.reset(seed=0)
-    for k in range(steps):
-        action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
-        obs, _, _, _, info = env.step(action)
-    env.close()
-    return float(info["tracking_error_m"])
-
-
 def test_on_the_real_arm_the_kalman_filter_beats_the_raw_measurement_under_noise(
-    small_arm_strain_model: KoopmanModel,
+    small_arm_strain_model: KoopmanModel, episode_error: Callable[..., float]
 ) -> None:
     """The strain agent on a 20-element arm with 5 mm sensor noise, 2 s on S: told the
     noise, the filtered agent ended 0.54 cm off, the unfiltered one 3.41 cm (C: 0.97
@@ -219,7 +204,8 @@ def test_on_the_real_arm_the_kalman_filter_beats_the_raw_measurement_under_noise
     raw = StrainKoopmanMPCAgent(small_arm_strain_model, MPCSettings(state_estimator="measured"))
     kalman = StrainKoopmanMPCAgent(small_arm_strain_model, MPCSettings(observation_noise_std=5e-3))
     assert kalman.estimator is not None and raw.estimator is None
-    errors = {name: _final_error_m(a, 5e-3, "S", 200) for name, a in (("raw", raw), ("kf", kalman))}
+    agents = (("raw", raw), ("kf", kalman))
+    errors = {name: episode_error(a, "S", 200, observation_noise_std=5e-3) for name, a in agents}
     assert errors["raw"] > 0.02
     assert errors["kf"] < 0.3 * errors["raw"]
     assert errors["kf"] < 0.01
@@ -228,7 +214,7 @@ def test_on_the_real_arm_the_kalman_filter_beats_the_raw_measurement_under_noise
     fresh_raw = StrainKoopmanMPCAgent(  # a fresh one: warm starts carry across episodes
         small_arm_strain_model, MPCSettings(state_estimator="measured")
     )
-    assert _final_error_m(untold, 0.0, "S", 50) == _final_error_m(fresh_raw, 0.0, "S", 50)
+    assert episode_error(untold, "S", 50) == episode_error(fresh_raw, "S", 50)
 
 
 def test_results_record_the_estimator_only_where_it_changes_the_agent() -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -103,24 +102,8 @@ def test_delay_settings_are_validated() -> None:
         MPCSettings(max_action_delay_steps=1.5)  # type: ignore[arg-type]
 
 
-def _final_error_m(agent: Any, delay: int, target: str, steps: int) -> float:
-    env = gym.make(
-        "SoftArmShape-v0",
-        target=target,
-        n_elements=20,
-        max_episode_steps=steps,
-        action_delay_steps=delay,
-    )
-    obs, info = env.reset(seed=0)
-    for k in range(steps):
-        action, _ = agent.predict(obs, episode_start=np.array([k == 0]))
-        obs, _, _, _, info = env.step(action)
-    env.close()
-    return float(info["tracking_error_m"])
-
-
 def test_on_the_real_arm_a_delay_breaks_the_unaware_agent_and_the_estimate_restores_it(
-    small_arm_strain_model: KoopmanModel,
+    small_arm_strain_model: KoopmanModel, episode_error: Callable[..., float]
 ) -> None:
     """The strain agent on a 20-element arm whose actuation lags 2 steps (20 ms): C
     ended 27 cm off unaware, 1.0 mm with the estimate (1.4 mm undelayed, where the
@@ -131,13 +114,13 @@ def test_on_the_real_arm_a_delay_breaks_the_unaware_agent_and_the_estimate_resto
     )
     estimating = StrainKoopmanMPCAgent(small_arm_strain_model, unfiltered)  # default: 0..3
     errors = {
-        name: (_final_error_m(agent, 0, "C", 300), _final_error_m(agent, 2, "C", 300))
+        name: (episode_error(agent, "C", 300), episode_error(agent, "C", 300, action_delay_steps=2))
         for name, agent in (("unaware", unaware), ("estimating", estimating))
     }
     assert estimating.action_delay_steps() == 2
     # at its defaults
     default = StrainKoopmanMPCAgent(small_arm_strain_model)
-    assert _final_error_m(default, 0, "C", 300) < 2e-3
+    assert episode_error(default, "C", 300) < 2e-3
     assert default.action_delay_steps() == 0
     assert errors["unaware"][1] > 0.05
     assert errors["estimating"][1] < 2e-3

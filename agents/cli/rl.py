@@ -166,7 +166,20 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
                 algo=args.algo,
                 **_train_options(args, args.algo),
             )
-        return _rank(args, tasks, choices, env_kwargs, executor)
+        identification = None
+        if args.ident_seeds:
+            from agents.experiments.identification_seeds import identification_choices
+
+            fitted, identification = identification_choices(
+                args.ident_root,
+                args.ident_seeds,
+                env_kwargs,
+                adaptive=not args.no_adaptive,
+                executor=executor,
+                progress=True,
+            )
+            choices = [*fitted, *choices]
+        return _rank(args, tasks, choices, env_kwargs, executor, identification)
     finally:
         executor.shutdown(cancel_futures=True)
 
@@ -177,6 +190,7 @@ def _rank(
     choices: list[AgentChoice],
     env_kwargs: dict[str, Any],
     executor: Executor,
+    identification: dict[str, Any] | None = None,
 ) -> int:
     from agents.experiments.leaderboard import plan_board, run_leaderboard
 
@@ -199,6 +213,7 @@ def _rank(
         run_seeds=args.run_seeds,
         progress=True,
         mpc_solver=mpc_solver(args),
+        identification=identification,
     )
     for row in document["rows"]:
         print(
@@ -313,6 +328,22 @@ def register(sub: Any) -> None:
         help="the algorithm --timesteps trains",
     )
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
+    board.add_argument(
+        "--ident-seeds",
+        nargs="+",
+        type=int,
+        default=[],
+        metavar="SEED",
+        help="identification seeds: each Koopman lift fitted on data collected with each "
+        "seed (the README's protocols; seed 0 is the published data), each model one run "
+        "of its Koopman-MPC rows; collected and fitted into --ident-root unless cached",
+    )
+    board.add_argument(
+        "--ident-root",
+        default="ident",
+        help="cache of --ident-seeds: DIR/data/s<seed>/<dataset>/ and "
+        "DIR/models/{koopman,strain}_s<seed>.npz (default ident)",
+    )
     add_executor_options(board)
     add_mpc_solver_option(board)
     _add_training_options(board)

@@ -16,18 +16,22 @@ Per (task, agent) the leaderboard reports:
 
 - final tracking error [m] and success rate as mean +- std and as the interquartile
   mean (IQM, the mean of the middle 50 %; Agarwal et al., "Deep RL at the Edge of the
-  Statistical Precipice", NeurIPS 2021) with a percentile-bootstrap 95 % CI;
+  Statistical Precipice", NeurIPS 2021) with a stratified-bootstrap 95 % CI;
 - the ``softarm evaluate`` figures (error at 0.5 s, time to 1 cm, return, control
   compute per step);
 - the training budget: identification samples for Koopman-MPC, env steps for the RL
   runs, and training wall-clock where known.
 
-The statistical unit is a run (RL: one per training seed); see
+The statistical unit is a run (RL: one per training seed; Koopman-MPC: one per
+identification seed, :mod:`agents.experiments.identification_seeds`); over runs x
+tasks the board adds each agent's IQM, performance profile and the probability of
+improvement between the best rows (``leaderboard.json``'s ``statistics``); see
 :mod:`agents.experiments.statistics`.
 
 Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
 ``leaderboard.json`` and the figures ``final_error.png``, ``learning_curves.png``,
-``final_shapes.png``.
+``final_shapes.png``, ``aggregate_iqm.png``, ``performance_profile.png``,
+``probability_of_improvement.png``.
 """
 
 from __future__ import annotations
@@ -44,15 +48,19 @@ from agents.experiments.report import (
     GENERATED_HEADER,
     format_csv,
     format_markdown,
+    plot_aggregate_iqm,
     plot_final_errors,
     plot_final_shapes,
     plot_learning_curves,
+    plot_performance_profiles,
+    plot_probability_of_improvement,
     registry_order,
 )
 from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
     aggregate,
+    board_statistics,
     equal_sample_comparison,
     koopman_training_samples,
     learning_curve_plateau,
@@ -70,9 +78,11 @@ LEADERBOARD_FORMAT_VERSION = 1
 
 
 def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
+    """A model's identification wall-clock [s]: collection and fit of an identification
+    seed (:mod:`agents.experiments.identification_seeds`), else what the file records."""
     dataset = metadata.get("dataset") or {}
     for source in (metadata, dataset):
-        for key in ("fit_wall_clock_s", "wall_clock_s"):
+        for key in ("identification_wall_clock_s", "fit_wall_clock_s", "wall_clock_s"):
             if source.get(key) is not None:
                 return float(source[key])
     return None
@@ -381,6 +391,7 @@ def run_leaderboard(
     run_seeds: Sequence[int] | None = None,
     progress: bool = False,
     mpc_solver: str | None = None,
+    identification: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every chosen agent on every task and write the leaderboard files.
 
@@ -406,6 +417,9 @@ def run_leaderboard(
         run_seeds: the training seeds of run-folder agents to rank (None: all).
         progress: a progress bar over the tasks on stderr.
         mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
+        identification: how the Koopman models were made, recorded as
+            ``config.identification`` (the record of
+            :func:`agents.experiments.identification_seeds.identification_choices`).
 
     Returns:
         The ``leaderboard.json`` document.
@@ -436,6 +450,8 @@ def run_leaderboard(
     document = _document(
         plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
     )
+    document["config"]["identification"] = None if identification is None else dict(identification)
+    document["statistics"] = board_statistics(runs, rows, n_bootstrap)
     document["evaluation_wall_clock_s"] = time.perf_counter() - start
     write_leaderboard(Path(out_dir), document, runs, plots)
     return document
@@ -541,6 +557,11 @@ def write_leaderboard(
     for algo in learners:
         plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
     plot_final_shapes(runs, out / "final_shapes.png")
+    statistics = document.get("statistics")
+    if statistics:
+        plot_aggregate_iqm(statistics, out / "aggregate_iqm.png")
+        plot_performance_profiles(statistics, out / "performance_profile.png")
+        plot_probability_of_improvement(statistics, out / "probability_of_improvement.png")
 
 
 __all__ = [

@@ -88,12 +88,14 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         + "Koopman-MPC identified from "
         f"{', '.join(_count(s) for s in budget['koopman_identification_samples']) or 'n/a'} "
         "samples.",
-        "- Final error and success: interquartile mean [95 % bootstrap CI] and mean +- std "
-        "over runs (RL: training seeds) or, for single-run agents, over episodes.",
+        "- Final error and success: interquartile mean [95 % stratified bootstrap CI] and "
+        "mean +- std over runs (RL: training seeds; Koopman-MPC: identification seeds) or, "
+        "for single-run agents, over episodes.",
         "",
         _leaderboard_table(document["rows"]),
     ]
     lines += _standing(document)
+    lines += _interval_estimates(document.get("statistics"))
     if document.get("equal_samples"):
         lines += [
             "",
@@ -112,10 +114,93 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "Figures: `final_error.png` (IQM and 95 % CI per task and agent), "
         "`learning_curves.png` (RL evaluation error vs env steps, Koopman-MPC's result "
         "and sample count marked; `learning_curves_<algo>.png`: one algorithm each), "
-        "`final_shapes.png` (final tracking points on C, S, U).",
+        "`final_shapes.png` (final tracking points on C, S, U), "
+        "`aggregate_iqm.png` (IQM over runs x tasks with 95 % CI), `performance_profile.png` "
+        "(fraction of runs below each final error) and `probability_of_improvement.png`.",
         "",
     ]
     return "\n".join(lines)
+
+
+def _nearest(values: Sequence[float], taus: Sequence[float], tau: float) -> float:
+    """The profile's value at the threshold nearest to ``tau`` (on a log scale)."""
+    index = int(np.argmin(np.abs(np.log10(np.asarray(taus)) - np.log10(tau))))
+    return float(values[index])
+
+
+def _interval_estimates(statistics: Mapping[str, Any] | None) -> list[str]:
+    """The rliable section: small-sample caveats, the IQM over tasks, the performance
+    profiles at 1 mm and 1 cm, the probability of improvement between the best rows."""
+    if not statistics:
+        return []
+    method, few = statistics["method"], statistics["method"]["few_runs"]
+    small = statistics["small_samples"]
+    lines = [
+        "",
+        "## Interval estimates over runs and tasks (rliable)",
+        "",
+        f"A run's score is its final error (mean over its evaluation episodes). Intervals: "
+        f"{method['confidence'] * 100:g} % stratified percentile bootstrap (each task's runs "
+        f"resampled), {method['n_bootstrap']} resamples, seed {method['seed']}. "
+        "Agarwal et al. (NeurIPS 2021) warn that 3-5 runs give wide intervals: with 5 runs "
+        "a CI spans most of the runs' range, and a probability of improvement rests on 25 "
+        "pairs per task.",
+        "",
+    ]
+    if small:
+        listed = ", ".join(f"{s['agent']} on {s['task']} ({s['runs']})" for s in small)
+        lines += [
+            f"**Small samples.** Rows with fewer than {few} runs: {listed}. A single run's "
+            "CI is over its episodes, not over training or identification seeds: it does "
+            "not say what another seed would give.",
+            "",
+        ]
+    taus = statistics["performance_profiles"]["tau_m"]
+    profiles = statistics["performance_profiles"]["agents"]
+    table = []
+    for entry in statistics["aggregate"]:
+        profile = profiles[entry["agent"]]["fraction"]
+        runs = sorted(set(entry["runs_per_task"].values()))
+        table.append(
+            [
+                entry["agent"],
+                entry["family"],
+                ", ".join(entry["tasks"]),
+                "/".join(str(n) for n in runs),
+                f"{_cm3(entry['final_error_m_iqm'])} [{_cm3(entry['final_error_m_ci_low'])}, "
+                f"{_cm3(entry['final_error_m_ci_high'])}]",
+                f"{_nearest(profile, taus, 1e-3):.2f}",
+                f"{_nearest(profile, taus, 1e-2):.2f}",
+            ]
+        )
+    headers = ("agent", "family", "tasks", "runs per task", "IQM over runs x tasks (cm)",
+               "runs < 1 mm", "runs < 1 cm")  # fmt: skip
+    lines += [markdown_table(headers, table, ["left"] * 3 + ["right"] * 4)]
+    improvements = statistics["probability_of_improvement"]
+    if improvements:
+        rows = [
+            [
+                e["task"],
+                f"{e['x_agent']} ({e['x_family']}, {e['x_runs']} runs)",
+                f"{e['y_agent']} ({e['y_family']}, {e['y_runs']} runs)",
+                f"{e['probability']:.2f} [{e['ci_low']:.2f}, {e['ci_high']:.2f}]",
+            ]
+            for e in improvements
+        ]
+        lines += [
+            "",
+            "Probability of improvement between the best row of each family (per task by "
+            "the row's IQM, over all tasks by the IQM above): the chance that a run of X "
+            "ends closer to the target than a run of Y, averaged over tasks (0.5: no "
+            "difference).",
+            "",
+            markdown_table(
+                ("task", "X", "Y", "P(X closer than Y) [95 % CI]"),
+                rows,
+                ["left", "left", "left", "right"],
+            ),  # fmt: skip
+        ]
+    return lines
 
 
 LEADERBOARD_HEADERS = (
@@ -580,4 +665,75 @@ def plot_final_shapes(runs: Sequence[AgentRun], path: Path) -> None:
         axis.set_title(task)
         axis.legend(fontsize=7)
     axes[0][0].set_ylabel("z (m)")
+    _save_figure(figure, path)
+
+
+def plot_performance_profiles(statistics: Mapping[str, Any], path: Path) -> None:
+    """Performance profiles of the final error: per agent, the fraction of its runs (runs
+    x tasks) whose final error is below tau, over tau (log scale), with the 95 %
+    stratified-bootstrap band."""
+    plt = _pyplot()
+    profiles = statistics["performance_profiles"]
+    taus_cm = np.asarray(profiles["tau_m"]) * 100
+    figure, axis = plt.subplots(figsize=(6.4, 4.0))
+    for agent in registry_order(profiles["agents"]):
+        profile = profiles["agents"][agent]
+        axis.plot(taus_cm, profile["fraction"], color=_colour(agent), lw=2, label=agent)
+        axis.fill_between(
+            taus_cm, profile["ci_low"], profile["ci_high"], color=_colour(agent), alpha=0.15
+        )
+    axis.set_xscale("log")
+    _plain_log_ticks(axis.xaxis, minor_labels=False)
+    axis.axvline(1.0, color="green", ls=":", lw=1, label="1 cm (success)")
+    axis.set_ylim(-0.02, 1.02)
+    axis.set_xlabel(r"final tracking error threshold $\tau$ (cm)")
+    axis.set_ylabel(r"fraction of runs with error $< \tau$")
+    axis.set_title("Performance profiles (runs x tasks, 95 % CI)")
+    axis.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    _save_figure(figure, path)
+
+
+def plot_aggregate_iqm(statistics: Mapping[str, Any], path: Path) -> None:
+    """Each agent's IQM final error over runs x tasks with its 95 % CI (log scale)."""
+    plt = _pyplot()
+    entries = {e["agent"]: e for e in statistics["aggregate"]}
+    agents = registry_order(entries)
+    figure, axis = plt.subplots(figsize=(6.4, 0.9 + 0.4 * len(agents)))
+    for i, agent in enumerate(agents):
+        entry = entries[agent]
+        iqm, low, high = (
+            max(entry[key] * 100, LOG_FLOOR_CM)
+            for key in ("final_error_m_iqm", "final_error_m_ci_low", "final_error_m_ci_high")
+        )
+        axis.barh(i, high - low, left=low, height=0.6, color=_colour(agent), alpha=0.6)
+        axis.vlines(iqm, i - 0.3, i + 0.3, color="black")
+    axis.set_yticks(range(len(agents)), agents)
+    axis.invert_yaxis()
+    axis.set_xscale("log")
+    _plain_log_ticks(axis.xaxis, minor_labels=False)
+    axis.set_xlabel("final tracking error, IQM over runs x tasks (cm)")
+    axis.set_title("IQM and 95 % stratified bootstrap CI")
+    _save_figure(figure, path)
+
+
+def plot_probability_of_improvement(statistics: Mapping[str, Any], path: Path) -> None:
+    """P(X ends closer than Y) with its 95 % CI for each compared pair (per task and
+    over all tasks); nothing is drawn without pairs (a board of one family)."""
+    plt = _pyplot()
+    entries = statistics["probability_of_improvement"]
+    figure, axis = plt.subplots(figsize=(7.2, 0.9 + 0.4 * max(len(entries), 1)))
+    for i, entry in enumerate(entries):
+        low, high = entry["ci_low"], entry["ci_high"]
+        axis.barh(i, max(high - low, 0.005), left=low, height=0.6,
+                  color=_colour(entry["x_agent"]), alpha=0.6)  # fmt: skip
+        axis.vlines(entry["probability"], i - 0.3, i + 0.3, color="black")
+    labels = [f"{e['task']}: {e['x_agent']} vs {e['y_agent']}" for e in entries]
+    axis.set_yticks(range(len(entries)), labels, fontsize=8)
+    axis.invert_yaxis()
+    axis.axvline(0.5, color="grey", ls="--", lw=1)
+    axis.set_xlim(0.0, 1.0)
+    axis.set_xlabel("P(X ends closer than Y)")
+    axis.set_title("Probability of improvement (95 % CI)")
+    if not entries:
+        axis.text(0.5, 0.5, "one family only: no pair", ha="center", va="center")
     _save_figure(figure, path)

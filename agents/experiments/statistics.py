@@ -1,26 +1,41 @@
-"""Leaderboard statistics: IQM, bootstrap CIs, one row per (task, agent), sample counts.
+"""Leaderboard statistics: rows per (task, agent), and the board's interval estimates
+(Agarwal et al., "Deep RL at the Edge of the Statistical Precipice", NeurIPS 2021).
 
-The statistical unit is a run: an agent's score on a task is the mean over its
-evaluation episodes, and an RL agent has one run per training seed, so its spread and CI
-reflect training-seed variability. An agent with a single run (Koopman-MPC, zero,
-random) uses its episodes as the units instead (with deterministic agents on fixed
-targets those are identical and the CI collapses to the value). IQM: the mean of the
-middle 50 % (Agarwal et al., "Deep RL at the Edge of the Statistical Precipice",
-NeurIPS 2021; ``scipy.stats.trim_mean`` with proportion 0.25), with a
-percentile-bootstrap 95 % CI.
+The statistical unit is a run: an agent's score on a task is its final tracking error
+[m], the mean over its evaluation episodes. An RL agent has one run per training seed,
+a Koopman-MPC agent one per identification seed (a model fitted on data collected with
+that seed, :mod:`agents.experiments.identification_seeds`), so a row's spread and CI
+reflect what a new seed would give. An agent with a single run (zero, random, one
+model file) uses its episodes as the units instead (with deterministic agents on fixed
+targets those are identical and the CI collapses to the value).
 
-numpy and scipy: no torch, no simulator.
+The point estimates are rliable's (``rliable.metrics``): the interquartile mean (IQM,
+the mean of the middle 50 %, ``int(n / 4)`` values cut at each end) and the
+probability of improvement (Mann-Whitney U over ``n * m``, averaged over tasks). The
+intervals are rliable's stratified percentile bootstrap: each task's runs are
+resampled with replacement, independently of the other tasks' (and of the other
+agent's, for a probability of improvement). ``rliable.library`` itself cannot be
+imported with the pinned set (arch 7.2 fails on pandas 3; arch 8 and later dropped the
+``random_state`` that rliable 1.2 passes, and its resampling draws from numpy's global
+generator), so the same bootstrap runs on ``scipy.stats.bootstrap``
+(independent samples, ``method="percentile"``), from a fixed seed
+(:data:`BOOTSTRAP_SEED`): a board is reproducible.
+
+rliable warns that 3-5 runs give wide intervals; :data:`FEW_RUNS` is the count below
+which the report names a row as a small sample.
+
+numpy, scipy and rliable's metrics: no torch, no simulator.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import trim_mean
+from scipy import stats
 
 from agents.evaluation import EpisodeRecord, summarise
 
@@ -61,50 +76,207 @@ FloatArray = NDArray[np.float64]
 IQM_PROPORTION = 0.25
 """The share cut from each end for the interquartile mean (rliable's IQM)."""
 
+BOOTSTRAP_SEED = 0
+"""Seed of every bootstrap of the board (``np.random.default_rng``)."""
 
-def _trimmed_rows(samples: FloatArray) -> FloatArray:
-    """IQM of each row of ``samples`` ``(n_rows, n)``: ``scipy.stats.trim_mean`` with a
-    proportion of 0.25 (``int(n / 4)`` values dropped at each end)."""
-    return np.asarray(trim_mean(samples, IQM_PROPORTION, axis=1), dtype=np.float64)
+CONFIDENCE = 0.95
+"""Coverage of the board's intervals."""
+
+FEW_RUNS = 5
+"""Rows with fewer runs than this are named in the report as small samples (rliable:
+3-5 runs already give wide intervals)."""
+
+PROFILE_TAUS_M = tuple(float(t) for t in np.logspace(-5, 0, 51))
+"""Thresholds of the performance profiles [m]: 10 um to 1 m, 10 per decade."""
+
+FAMILIES = {
+    "identification samples": "Koopman-MPC",
+    "env steps": "RL",
+    "none": "fixed baseline",
+}
+"""A row's family, from its ``training_samples_kind`` (any other kind: ``"other"``)."""
+
+FAMILY_ORDER = ("Koopman-MPC", "RL", "other", "fixed baseline")
+
+Statistic = Callable[..., Any]
+"""A vectorised statistic of strata: ``statistic(*samples, axis=-1)``, each sample of
+shape ``(..., n_i)``; returns ``(...)`` or, for ``k`` values, ``(k, ...)``."""
+
+
+def _rliable_metrics() -> Any:
+    try:
+        from rliable import metrics
+    except ImportError as error:  # pragma: no cover - the [board] extra is missing
+        raise ImportError(
+            "the leaderboard's statistics need rliable: pip install 'soft-shape-envs[board]'"
+        ) from error
+    return metrics
+
+
+def _strata(strata: Sequence[ArrayLike], what: str) -> list[FloatArray]:
+    arrays = [np.asarray(s, dtype=np.float64).ravel() for s in strata]
+    if not arrays or any(a.size == 0 for a in arrays):
+        raise ValueError(f"{what} of no values (every stratum needs at least one)")
+    return arrays
 
 
 def interquartile_mean(values: ArrayLike) -> float:
-    """Mean of the middle 50 % of ``values`` (``int(n / 4)`` dropped at each end).
-
-    With fewer than 4 values nothing is dropped: the IQM is the mean.
-    """
-    array = np.asarray(values, dtype=np.float64).ravel()
-    if array.size == 0:
-        raise ValueError("interquartile_mean of no values")
-    return float(_trimmed_rows(array[None, :])[0])
+    """rliable's IQM of ``values`` (``int(n / 4)`` dropped at each end; with fewer than
+    4 values nothing is dropped: the mean)."""
+    (array,) = _strata([values], "interquartile_mean")
+    return float(_rliable_metrics().aggregate_iqm(array))
 
 
-def bootstrap_ci(
-    values: ArrayLike,
-    statistic: Literal["iqm", "mean"] = "iqm",
+def iqm_statistic(*samples: FloatArray, axis: int = -1) -> Any:
+    """The IQM of the strata pooled (runs x tasks): vectorised, for the bootstrap (equal
+    to ``rliable.metrics.aggregate_iqm`` of the pooled values)."""
+    pooled = np.concatenate(samples, axis=axis)
+    return stats.trim_mean(pooled, IQM_PROPORTION, axis=axis)
+
+
+def stratified_bootstrap_ci(
+    strata: Sequence[ArrayLike],
+    statistic: Statistic,
     n_resamples: int = 2000,
-    confidence: float = 0.95,
-    seed: int = 0,
-) -> tuple[float, float]:
-    """Percentile-bootstrap confidence interval of the IQM (or mean) of ``values``.
+    confidence: float = CONFIDENCE,
+    seed: int = BOOTSTRAP_SEED,
+) -> tuple[FloatArray, FloatArray]:
+    """Percentile interval of ``statistic(*strata)`` under a stratified bootstrap.
 
-    Resamples ``values`` with replacement ``n_resamples`` times from
-    ``np.random.default_rng(seed)``; returns the ``(1 - confidence) / 2`` and
-    ``(1 + confidence) / 2`` quantiles of the statistic. One value gives ``(v, v)``.
+    Each stratum (one task's runs, or one agent's runs on one task) is resampled with
+    replacement independently of the others (rliable's ``StratifiedBootstrap`` without
+    task resampling, and ``StratifiedIndependentBootstrap``), ``n_resamples`` times by
+    ``scipy.stats.bootstrap`` from ``np.random.default_rng(seed)``. A stratum of one
+    value resamples to itself and is held fixed (scipy refuses it).
+
+    Args:
+        strata: the values of each stratum, ``(n_i,)``.
+        statistic: see :data:`Statistic`.
+        n_resamples: bootstrap resamples.
+        confidence: coverage of the interval, in (0, 1).
+        seed: seed of the resampling.
+
+    Returns:
+        ``(low, high)``, each of the statistic's shape (``()`` or ``(k,)``).
+
+    Raises:
+        ValueError: an empty stratum, or a confidence outside (0, 1).
     """
-    array = np.asarray(values, dtype=np.float64).ravel()
-    if array.size == 0:
-        raise ValueError("bootstrap_ci of no values")
+    arrays = _strata(strata, "stratified_bootstrap_ci")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    if statistic not in ("iqm", "mean"):
-        raise ValueError(f"statistic must be 'iqm' or 'mean', got {statistic!r}")
-    rng = np.random.default_rng(seed)
-    samples = array[rng.integers(0, array.size, size=(n_resamples, array.size))]
-    stats = _trimmed_rows(samples) if statistic == "iqm" else samples.mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(stats, [alpha, 1.0 - alpha])
-    return float(low), float(high)
+    varying = [i for i, a in enumerate(arrays) if a.size > 1]
+    if not varying:
+        point = np.asarray(statistic(*arrays, axis=-1), dtype=np.float64)
+        return point, point.copy()
+
+    def resampled(*samples: FloatArray, axis: int = -1) -> Any:
+        batch = samples[0].shape[:-1]
+        full = [np.broadcast_to(a, (*batch, a.size)) for a in arrays]
+        for index, sample in zip(varying, samples, strict=True):
+            full[index] = sample
+        return statistic(*full, axis=axis)
+
+    result = stats.bootstrap(
+        [arrays[i] for i in varying],
+        resampled,
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        vectorized=True,
+        paired=False,
+        rng=np.random.default_rng(seed),
+    )
+    interval = result.confidence_interval
+    return np.asarray(interval.low, dtype=np.float64), np.asarray(interval.high, dtype=np.float64)
+
+
+def iqm_with_ci(
+    strata: Sequence[ArrayLike], n_resamples: int = 2000, seed: int = BOOTSTRAP_SEED
+) -> tuple[float, float, float]:
+    """IQM of the pooled strata (runs x tasks) and its stratified-bootstrap 95 % CI:
+    ``(iqm, low, high)``. One stratum: one task's IQM over its runs."""
+    arrays = _strata(strata, "iqm_with_ci")
+    low, high = stratified_bootstrap_ci(arrays, iqm_statistic, n_resamples, seed=seed)
+    return interquartile_mean(np.concatenate(arrays)), float(low), float(high)
+
+
+def performance_profile(
+    strata: Sequence[ArrayLike],
+    taus: Sequence[float] = PROFILE_TAUS_M,
+    n_resamples: int = 2000,
+    seed: int = BOOTSTRAP_SEED,
+) -> dict[str, list[float]]:
+    """The fraction of runs (runs x tasks, pooled) whose final error is below each
+    threshold, with stratified-bootstrap 95 % bands: rliable's score distribution for a
+    score where lower is better.
+
+    Args:
+        strata: final errors [m] of each task's runs.
+        taus: thresholds [m].
+
+    Returns:
+        ``{"fraction": [...], "ci_low": [...], "ci_high": [...]}``, one value per tau.
+    """
+    thresholds = np.asarray(taus, dtype=np.float64)
+
+    def below(*samples: FloatArray, axis: int = -1) -> Any:
+        pooled = np.concatenate(samples, axis=axis)
+        shape = (thresholds.size, *([1] * pooled.ndim))
+        return np.mean(pooled[None] < thresholds.reshape(shape), axis=-1)
+
+    arrays = _strata(strata, "performance_profile")
+    low, high = stratified_bootstrap_ci(arrays, below, n_resamples, seed=seed)
+    return {
+        "fraction": [float(v) for v in below(*arrays)],
+        "ci_low": [float(v) for v in np.atleast_1d(low)],
+        "ci_high": [float(v) for v in np.atleast_1d(high)],
+    }
+
+
+def _lower_is_better(*samples: FloatArray, axis: int = -1) -> Any:
+    """P(X's error < Y's error) averaged over tasks, samples ``x_1, y_1, x_2, y_2, ...``:
+    the Mann-Whitney U over ``n * m`` (ties count a half), vectorised for the bootstrap
+    (equal to ``rliable.metrics.probability_of_improvement`` of the negated errors)."""
+    per_task = []
+    for x, y in zip(samples[0::2], samples[1::2], strict=True):
+        lower = x[..., :, None] < y[..., None, :]
+        tied = x[..., :, None] == y[..., None, :]
+        per_task.append(np.mean(lower + 0.5 * tied, axis=(-2, -1)))
+    return np.mean(per_task, axis=0)
+
+
+def probability_of_improvement(
+    x_errors: Sequence[ArrayLike],
+    y_errors: Sequence[ArrayLike],
+    n_resamples: int = 2000,
+    seed: int = BOOTSTRAP_SEED,
+) -> tuple[float, float, float]:
+    """rliable's probability of improvement of X over Y for errors (lower is better):
+    the probability that a run of X ends closer than a run of Y, per task, averaged over
+    tasks, with a stratified-bootstrap 95 % CI (each agent's runs on each task resampled
+    independently).
+
+    Args:
+        x_errors: X's final errors [m], one sequence per task.
+        y_errors: Y's final errors on the same tasks, in the same order.
+
+    Returns:
+        ``(probability, low, high)``; 1.0 when every run of X beats every run of Y,
+        0.5 for equal scores.
+    """
+    xs = _strata(x_errors, "probability_of_improvement")
+    ys = _strata(y_errors, "probability_of_improvement")
+    if len(xs) != len(ys):
+        raise ValueError(f"X has {len(xs)} tasks, Y {len(ys)}: compare them on the same tasks")
+    metrics = _rliable_metrics()
+    pairs = list(zip(xs, ys, strict=True))
+    point = np.mean(
+        [metrics.probability_of_improvement(-x[:, None], -y[:, None]) for x, y in pairs]
+    )
+    strata = [a for pair in pairs for a in pair]
+    low, high = stratified_bootstrap_ci(strata, _lower_is_better, n_resamples, seed=seed)
+    return float(point), float(low), float(high)
 
 
 @dataclass
@@ -174,8 +346,12 @@ def koopman_training_samples(metadata: Mapping[str, Any]) -> int | None:
     return int(n_train) * per_trajectory
 
 
-def aggregate(runs: Sequence[AgentRun], n_bootstrap: int = 2000, seed: int = 0) -> dict[str, Any]:
-    """The leaderboard row of one (task, agent) from its runs (see the module docstring)."""
+def aggregate(
+    runs: Sequence[AgentRun], n_bootstrap: int = 2000, seed: int = BOOTSTRAP_SEED
+) -> dict[str, Any]:
+    """The leaderboard row of one (task, agent) from its runs (see the module docstring):
+    the IQM and its CI over the runs (one task's stratum), or over the episodes of a
+    single run."""
     if not runs:
         raise ValueError("no runs to aggregate")
     pooled = [record for run in runs for record in run.records]
@@ -195,10 +371,10 @@ def aggregate(runs: Sequence[AgentRun], n_bootstrap: int = 2000, seed: int = 0) 
         "episodes": len(pooled),
     }
     for name, values in (("final_error_m", errors), ("success_rate", successes)):
-        low, high = bootstrap_ci(values, "iqm", n_bootstrap, seed=seed)
+        iqm, low, high = iqm_with_ci([values], n_bootstrap, seed=seed)
         row[name] = float(values.mean())
         row[f"{name}_std"] = float(values.std())
-        row[f"{name}_iqm"] = interquartile_mean(values)
+        row[f"{name}_iqm"] = iqm
         row[f"{name}_ci_low"] = low
         row[f"{name}_ci_high"] = high
     row["episode_return"] = float(returns.mean())
@@ -218,6 +394,149 @@ def aggregate(runs: Sequence[AgentRun], n_bootstrap: int = 2000, seed: int = 0) 
     row["training_samples_kind"] = runs[0].training_samples_kind
     row["training_wall_clock_s"] = float(np.mean(walls)) if walls else None
     return row
+
+
+def family(training_samples_kind: str | None) -> str:
+    """A row's family (:data:`FAMILIES`) from its ``training_samples_kind``."""
+    return FAMILIES.get(training_samples_kind or "", "other")
+
+
+def run_scores(runs: Sequence[AgentRun]) -> dict[str, dict[str, list[float]]]:
+    """``{agent: {task: final error [m] of each run}}``, in the order of ``runs``."""
+    scores: dict[str, dict[str, list[float]]] = {}
+    for run in runs:
+        scores.setdefault(run.agent, {}).setdefault(run.task, []).append(run.final_error_m)
+    return scores
+
+
+def board_statistics(
+    runs: Sequence[AgentRun],
+    rows: Sequence[Mapping[str, Any]],
+    n_bootstrap: int = 2000,
+    seed: int = BOOTSTRAP_SEED,
+    taus: Sequence[float] = PROFILE_TAUS_M,
+) -> dict[str, Any]:
+    """The board's interval estimates over runs x tasks (``leaderboard.json``'s
+    ``statistics``): each agent's IQM final error over its tasks, its performance
+    profile, the probability of improvement between the families' best rows, and the
+    rows with fewer than :data:`FEW_RUNS` runs.
+
+    Args:
+        runs: every evaluated run; a run's score is its final error [m].
+        rows: the board's rows (:func:`aggregate`): they pick each family's best
+            agent per task (lowest IQM).
+        n_bootstrap: resamples of every interval.
+        seed: seed of every bootstrap.
+        taus: thresholds of the performance profiles [m].
+    """
+    scores = run_scores(runs)
+    kinds = {run.agent: run.training_samples_kind for run in runs}
+    aggregates = []
+    for agent, by_task in scores.items():
+        iqm, low, high = iqm_with_ci(list(by_task.values()), n_bootstrap, seed)
+        aggregates.append(
+            {
+                "agent": agent,
+                "family": family(kinds[agent]),
+                "tasks": list(by_task),
+                "runs_per_task": {task: len(v) for task, v in by_task.items()},
+                "final_error_m_iqm": iqm,
+                "final_error_m_ci_low": low,
+                "final_error_m_ci_high": high,
+            }
+        )
+    profiles = {
+        agent: performance_profile(list(by_task.values()), taus, n_bootstrap, seed)
+        for agent, by_task in scores.items()
+    }
+    return {
+        "method": {
+            "library": "rliable metrics (IQM, probability of improvement); stratified "
+            "percentile bootstrap on scipy.stats.bootstrap",
+            "unit": "run (final error [m], mean over its evaluation episodes)",
+            "confidence": CONFIDENCE,
+            "n_bootstrap": n_bootstrap,
+            "seed": seed,
+            "few_runs": FEW_RUNS,
+        },
+        "aggregate": aggregates,
+        "performance_profiles": {"tau_m": [float(t) for t in taus], "agents": profiles},
+        "probability_of_improvement": _improvements(
+            scores, kinds, rows, aggregates, n_bootstrap, seed
+        ),
+        "small_samples": [
+            {"task": row["task"], "agent": row["agent"], "runs": row["runs"]}
+            for row in rows
+            if row["runs"] < FEW_RUNS
+        ],
+    }
+
+
+def _family_bests(
+    candidates: Sequence[tuple[str, float]], kinds: Mapping[str, str | None]
+) -> list[str]:
+    """The agent of lowest error in each family, in :data:`FAMILY_ORDER`."""
+    best: dict[str, tuple[float, str]] = {}
+    for agent, error in candidates:
+        name = family(kinds[agent])
+        if name not in best or error < best[name][0]:
+            best[name] = (error, agent)
+    return [best[name][1] for name in FAMILY_ORDER if name in best]
+
+
+def _improvements(
+    scores: Mapping[str, Mapping[str, Sequence[float]]],
+    kinds: Mapping[str, str | None],
+    rows: Sequence[Mapping[str, Any]],
+    aggregates: Sequence[Mapping[str, Any]],
+    n_bootstrap: int,
+    seed: int,
+) -> list[dict[str, Any]]:
+    """The probability of improvement between each pair of family-best agents, per task
+    (best by the row's IQM) and over all tasks (best by the aggregate IQM; the pair
+    compared on the tasks both have)."""
+    tasks = list(dict.fromkeys(row["task"] for row in rows))
+    groups: list[tuple[str, list[str], list[str]]] = [
+        (
+            task,
+            [task],
+            _family_bests(
+                [(r["agent"], r["final_error_m_iqm"]) for r in rows if r["task"] == task], kinds
+            ),
+        )
+        for task in tasks
+    ]
+    overall = [(a["agent"], a["final_error_m_iqm"]) for a in aggregates]
+    groups.append(("all", tasks, _family_bests(overall, kinds)))
+    entries = []
+    for label, group_tasks, bests in groups:
+        for i, x in enumerate(bests):
+            for y in bests[i + 1 :]:
+                common = [t for t in group_tasks if t in scores[x] and t in scores[y]]
+                if not common:
+                    continue
+                p, low, high = probability_of_improvement(
+                    [scores[x][t] for t in common],
+                    [scores[y][t] for t in common],
+                    n_bootstrap,
+                    seed,
+                )
+                entries.append(
+                    {
+                        "task": label,
+                        "tasks": common,
+                        "x_agent": x,
+                        "x_family": family(kinds[x]),
+                        "x_runs": sum(len(scores[x][t]) for t in common),
+                        "y_agent": y,
+                        "y_family": family(kinds[y]),
+                        "y_runs": sum(len(scores[y][t]) for t in common),
+                        "probability": p,
+                        "ci_low": low,
+                        "ci_high": high,
+                    }
+                )
+    return entries
 
 
 def equal_sample_comparison(runs: Sequence[AgentRun]) -> list[dict[str, Any]]:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from rliable import metrics as rliable_metrics
 
 from agents.cli import main
 from agents.evaluation import EpisodeRecord, RandomActionAgent
@@ -18,11 +19,16 @@ from agents.experiments.report import GENERATED_HEADER
 from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
-    bootstrap_ci,
+    board_statistics,
     equal_sample_comparison,
     interquartile_mean,
+    iqm_statistic,
+    iqm_with_ci,
     koopman_training_samples,
     learning_curve_plateau,
+    performance_profile,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
 )
 from agents.koopman.edmd import KoopmanModel
 from agents.registry import AgentChoice, default_choices
@@ -32,7 +38,14 @@ torch.set_num_threads(1)
 
 ENV_KWARGS = {"n_elements": 5, "max_episode_steps": 10}
 TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}
-FIGURES = ("final_error.png", "learning_curves.png", "final_shapes.png")
+FIGURES = (
+    "final_error.png",
+    "learning_curves.png",
+    "final_shapes.png",
+    "aggregate_iqm.png",
+    "performance_profile.png",
+    "probability_of_improvement.png",
+)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -49,19 +62,95 @@ def test_interquartile_mean_of_known_numbers() -> None:
         interquartile_mean([])
 
 
-def test_bootstrap_ci_is_seeded_and_brackets_the_statistic() -> None:
-    assert bootstrap_ci([0.25]) == (0.25, 0.25)
-    assert bootstrap_ci([3.0] * 7) == (3.0, 3.0)
+def test_iqm_with_ci_hand_computed() -> None:
+    # one task: IQM of 1, 2, 3, 4, 100 drops 1 and 100
+    assert iqm_with_ci([[1, 2, 3, 4, 100]])[0] == pytest.approx(3.0)
+    # two values: the resamples' means are 0, 0.5, 0.5, 1 (n < 4), so the 95 % interval
+    # is [0, 1]
+    assert iqm_with_ci([[0.0, 1.0]]) == (0.5, 0.0, 1.0)
+    # runs x tasks pooled: 6 values, one cut at each end -> mean of 2, 3, 4, 5; rliable's
+    # aggregate_iqm of the (runs x tasks) matrix is the same number
+    iqm, low, high = iqm_with_ci([[1, 2, 3], [4, 5, 100]])
+    assert iqm == pytest.approx(3.5)
+    assert iqm == pytest.approx(rliable_metrics.aggregate_iqm(np.array([[1, 4], [2, 5], [3, 100]])))
+    assert 1.0 <= low < iqm < high <= 100.0
+    # the bootstrap's vectorised IQM is rliable's on every resample shape
+    draws = np.random.default_rng(3).random((7, 9))
+    assert iqm_statistic(draws[:, :4], draws[:, 4:]) == pytest.approx(
+        [rliable_metrics.aggregate_iqm(row) for row in draws]
+    )
+    with pytest.raises(ValueError, match="no values"):
+        iqm_with_ci([[1.0], []])
+
+
+def test_stratified_bootstrap_resamples_within_tasks() -> None:
+    # a constant, and strata of one value each, do not vary
+    assert iqm_with_ci([[3.0] * 7]) == (3.0, 3.0, 3.0)
+    assert iqm_with_ci([[0.25], [0.75]]) == (0.5, 0.5, 0.5)
+    # two tasks, all 0 on one and all 1 on the other: every stratified resample keeps ten
+    # of each, so the pooled mean and IQM are exactly 0.5 (resampling the 20 pooled
+    # values instead would give 0.3-0.7)
+    strata = [np.zeros(10), np.ones(10)]
+    assert iqm_with_ci(strata) == (0.5, 0.5, 0.5)
+    low, high = stratified_bootstrap_ci(
+        strata, lambda *s, axis=-1: np.mean(np.concatenate(s, axis), axis)
+    )
+    assert (low, high) == (0.5, 0.5)
+    # seeded: the same seed gives the same interval, another seed another one
     values = np.random.default_rng(1).normal(size=400)
-    low, high = bootstrap_ci(values, "mean", n_resamples=4000, seed=2)
-    assert bootstrap_ci(values, "mean", n_resamples=4000, seed=2) == (low, high)
+    mean = lambda *s, axis=-1: np.mean(s[0], axis=axis)  # noqa: E731
+    interval = stratified_bootstrap_ci([values], mean, 4000, seed=2)
+    assert stratified_bootstrap_ci([values], mean, 4000, seed=2) == interval
+    assert stratified_bootstrap_ci([values], mean, 4000, seed=3) != interval
     # the mean's 95 % interval is about +- 1.96 sigma / sqrt(n) = +- 0.098 around it
-    assert low < values.mean() < high
-    assert (high - low) / 2 == pytest.approx(1.96 * values.std() / 20, rel=0.1)
-    iqm_low, iqm_high = bootstrap_ci(values, "iqm", seed=2)
-    assert iqm_low < interquartile_mean(values) < iqm_high
+    assert interval[0] < values.mean() < interval[1]
+    assert (interval[1] - interval[0]) / 2 == pytest.approx(1.96 * values.std() / 20, rel=0.1)
     with pytest.raises(ValueError, match="confidence"):
-        bootstrap_ci(values, confidence=95)
+        stratified_bootstrap_ci([values], mean, confidence=95)
+
+
+def test_iqm_interval_covers_a_known_distribution() -> None:
+    """The 95 % interval of the IQM of 30 standard normal draws holds its true value (0,
+    by symmetry) in about 95 % of 200 samples (percentile bootstrap: slightly fewer)."""
+    rng = np.random.default_rng(7)
+    covered = 0
+    for seed in range(200):
+        _, low, high = iqm_with_ci([rng.normal(size=30)], n_resamples=1000, seed=seed)
+        covered += low <= 0.0 <= high
+    assert 0.88 <= covered / 200 <= 0.99
+
+
+def test_performance_profile_of_a_small_example() -> None:
+    # 4 runs over two tasks: 1 mm, 1 cm, 10 cm on one, 2 cm on the other
+    profile = performance_profile([[0.001, 0.01, 0.1], [0.02]], taus=[0.005, 0.01, 0.05, 0.5])
+    assert profile["fraction"] == [0.25, 0.25, 0.75, 1.0]  # "below": 1 cm is not < 1 cm
+    assert profile["ci_low"][-1] == profile["ci_high"][-1] == 1.0  # every resample
+    for low, value, high in zip(
+        *(profile[k] for k in ("ci_low", "fraction", "ci_high")), strict=True
+    ):
+        assert low <= value <= high
+    # the one-run task is fixed: at 5 cm the fraction is 1/4 + (runs of 3 below) / 4
+    assert profile["ci_low"][2] >= 0.25 and profile["ci_high"][2] <= 1.0
+
+
+def test_probability_of_improvement_certain_even_and_never() -> None:
+    assert probability_of_improvement([[1, 2]], [[3, 4]]) == (1.0, 1.0, 1.0)
+    assert probability_of_improvement([[3, 4]], [[1, 2]]) == (0.0, 0.0, 0.0)
+    assert probability_of_improvement([[1, 2]], [[1, 2]])[0] == 0.5
+    assert probability_of_improvement([[5.0]], [[5.0]]) == (0.5, 0.5, 0.5)
+    # per task 3 of 4 pairs and a tie: averaged over tasks
+    assert probability_of_improvement([[1, 3], [5]], [[2, 4], [5]])[0] == pytest.approx(0.625)
+    x, y = np.random.default_rng(4).random((2, 6))
+    p, low, high = probability_of_improvement([x], [y])
+    assert p == pytest.approx(_pairs_lower(x, y))  # rliable's Mann-Whitney U / (n m)
+    assert low <= p <= high
+    with pytest.raises(ValueError, match="same tasks"):
+        probability_of_improvement([[1.0], [2.0]], [[1.0]])
+
+
+def _pairs_lower(x: np.ndarray, y: np.ndarray) -> float:
+    """P(x < y) counted pair by pair (ties a half): the definition."""
+    return float(np.mean([(a < b) + 0.5 * (a == b) for a in x for b in y]))
 
 
 def test_koopman_training_samples_from_metadata() -> None:
@@ -112,6 +201,72 @@ def test_equal_sample_comparison_takes_the_nearest_learning_curve_point() -> Non
     assert strain["rl_env_steps"] == [20_000]
     assert strain["rl_final_error_m"] == pytest.approx(0.45)
     assert equal_sample_comparison(runs[:2]) == []  # no PPO runs: nothing to compare
+
+
+def test_board_statistics_compare_the_families_best_rows() -> None:
+    """Koopman rows over identification seeds, an RL row over training seeds, a single
+    run of the zero action: aggregates over tasks, profiles, pairs and small samples."""
+    from agents.experiments.report import format_markdown
+    from agents.experiments.statistics import aggregate
+
+    def runs_of(agent: str, kind: str, errors: dict[str, list[float]]) -> list[AgentRun]:
+        return [
+            AgentRun(agent, task, f"s{i}", [_record(e)], training_samples_kind=kind)
+            for task, values in errors.items()
+            for i, e in enumerate(values)
+        ]
+
+    ident, steps = "identification samples", "env steps"
+    runs = [
+        *runs_of("koopman-mpc", ident, {"C": [0.05, 0.06, 0.07], "U": [0.2, 0.3, 0.4]}),
+        *runs_of("koopman-mpc-strain", ident, {"C": [0.001, 0.002, 0.003], "U": [0.01] * 3}),
+        *runs_of("ppo", steps, {"C": [0.01, 0.02, 0.03, 0.04, 0.05], "U": [0.5] * 5}),
+        *runs_of("zero", "none", {"C": [0.4], "U": [0.5]}),
+    ]
+    rows = [
+        aggregate([r for r in runs if r.task == t and r.agent == a], 200)
+        for t in ("C", "U")
+        for a in ("koopman-mpc", "koopman-mpc-strain", "ppo", "zero")
+    ]
+    stats = board_statistics(runs, rows, n_bootstrap=200)
+    overall = {e["agent"]: e for e in stats["aggregate"]}
+    strain = overall["koopman-mpc-strain"]
+    assert strain["tasks"] == ["C", "U"] and strain["runs_per_task"] == {"C": 3, "U": 3}
+    assert strain["final_error_m_iqm"] == pytest.approx(np.mean([0.002, 0.003, 0.01, 0.01]))
+    assert overall["zero"]["final_error_m_ci_low"] == overall["zero"]["final_error_m_ci_high"]
+    profile = stats["performance_profiles"]["agents"]["koopman-mpc-strain"]["fraction"]
+    taus = np.array(stats["performance_profiles"]["tau_m"])
+    assert profile[int(np.argmin(abs(taus - 0.02)))] == 1.0  # every run below 2 cm
+    assert profile[0] == 0.0  # none below 10 um
+    pairs = {
+        (e["task"], e["x_agent"], e["y_agent"]): e for e in stats["probability_of_improvement"]
+    }
+    # the best of each family: strain (Koopman), PPO (RL), zero (fixed baseline)
+    assert set(pairs) == {
+        (t, x, y)
+        for t in ("C", "U", "all")
+        for x, y in [("koopman-mpc-strain", "ppo"), ("koopman-mpc-strain", "zero"), ("ppo", "zero")]
+    }
+    assert pairs["U", "koopman-mpc-strain", "ppo"]["probability"] == 1.0  # 1 cm vs 50 cm
+    # C: each of strain's 3 runs (1-3 mm) beats each of PPO's 5 (1-5 cm)
+    assert pairs["C", "koopman-mpc-strain", "ppo"]["probability"] == 1.0
+    assert pairs["U", "ppo", "zero"]["probability"] == 0.5  # 50 cm each
+    every = pairs["all", "koopman-mpc-strain", "ppo"]
+    assert every["tasks"] == ["C", "U"] and (every["x_runs"], every["y_runs"]) == (6, 10)
+    assert {(s["agent"], s["task"]) for s in stats["small_samples"]} == {
+        (a, t) for a in ("koopman-mpc", "koopman-mpc-strain", "zero") for t in ("C", "U")
+    }
+    document = {
+        "config": {"env_kwargs": {}, "tasks": ["C", "U"], "seeds": [0], "koopman_model": None,
+                   "random_seed": 0},
+        "budget": {"rl_env_steps_per_run": {}, "rl_runs_per_task": {},
+                   "koopman_identification_samples": []},
+        "commit": "abc", "created_utc": "now", "rows": rows, "statistics": stats,
+    }  # fmt: skip
+    markdown = format_markdown(document)
+    assert "## Interval estimates over runs and tasks (rliable)" in markdown
+    assert "Rows with fewer than 5 runs: koopman-mpc on C (3)" in markdown
+    assert "| all | koopman-mpc-strain (Koopman-MPC, 6 runs) | ppo (RL, 10 runs) | 1.00" in markdown
 
 
 def test_learning_curve_plateau_compares_the_last_tenth_with_70_to_80_percent() -> None:
@@ -246,6 +401,13 @@ def test_run_leaderboard_writes_tables_and_figures(
     for equal in (fixed, adaptive):
         assert equal["task"] == "C" and equal["rl_env_steps"] == [64]
     assert "## At equal sample counts" in markdown and "| C | koopman-mpc | 60.0k |" in markdown
+    stats = saved["statistics"]
+    assert stats["method"]["seed"] == 0 and stats["method"]["n_bootstrap"] == 200
+    assert {e["agent"] for e in stats["aggregate"]} == {a for _, a in pairs}
+    assert any(
+        e["task"] == "C" and e["y_agent"] == "ppo" for e in stats["probability_of_improvement"]
+    )
+    assert "Rows with fewer than 5 runs" in markdown
     for name in FIGURES:
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries

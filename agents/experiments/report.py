@@ -705,11 +705,13 @@ def plot_aggregate_iqm(statistics: Mapping[str, Any], path: Path) -> None:
             max(entry[key] * 100, LOG_FLOOR_CM)
             for key in ("final_error_m_iqm", "final_error_m_ci_low", "final_error_m_ci_high")
         )
-        axis.barh(i, high - low, left=low, height=0.6, color=_colour(agent), alpha=0.6)
-        axis.vlines(iqm, i - 0.3, i + 0.3, color="black")
+        axis.plot([low, high], [i, i], color=_colour(agent), lw=8, alpha=0.6,
+                  solid_capstyle="butt")  # fmt: skip
+        axis.plot([iqm], [i], "k|", ms=14, mew=2)
     axis.set_yticks(range(len(agents)), agents)
-    axis.invert_yaxis()
+    axis.set_ylim(len(agents) - 0.5, -0.5)
     axis.set_xscale("log")
+    axis.margins(x=0.1)
     _plain_log_ticks(axis.xaxis, minor_labels=False)
     axis.set_xlabel("final tracking error, IQM over runs x tasks (cm)")
     axis.set_title("IQM and 95 % stratified bootstrap CI")
@@ -724,14 +726,14 @@ def plot_probability_of_improvement(statistics: Mapping[str, Any], path: Path) -
     figure, axis = plt.subplots(figsize=(7.2, 0.9 + 0.4 * max(len(entries), 1)))
     for i, entry in enumerate(entries):
         low, high = entry["ci_low"], entry["ci_high"]
-        axis.barh(i, max(high - low, 0.005), left=low, height=0.6,
-                  color=_colour(entry["x_agent"]), alpha=0.6)  # fmt: skip
-        axis.vlines(entry["probability"], i - 0.3, i + 0.3, color="black")
+        axis.plot([low, high], [i, i], color=_colour(entry["x_agent"]), lw=8, alpha=0.6,
+                  solid_capstyle="butt")  # fmt: skip
+        axis.plot([entry["probability"]], [i], "k|", ms=14, mew=2)
     labels = [f"{e['task']}: {e['x_agent']} vs {e['y_agent']}" for e in entries]
     axis.set_yticks(range(len(entries)), labels, fontsize=8)
-    axis.invert_yaxis()
+    axis.set_ylim(max(len(entries), 1) - 0.5, -0.5)
     axis.axvline(0.5, color="grey", ls="--", lw=1)
-    axis.set_xlim(0.0, 1.0)
+    axis.set_xlim(-0.02, 1.02)
     axis.set_xlabel("P(X ends closer than Y)")
     axis.set_title("Probability of improvement (95 % CI)")
     if not entries:

@@ -5,7 +5,7 @@ The agents are :class:`agents.registry.AgentChoice` s (``--agent NAME[=SOURCE]``
 :func:`agents.registry.default_choices`); :func:`plan_board` turns them into one entry
 per agent and run on each task (a run-folder agent's runs by
 :func:`agents.registry.find_runs`, the robustness grid's convention too), one job per
-task runs on :func:`soft_shape_envs.executors.run_jobs`, and a row aggregates an
+task and entry runs on :func:`soft_shape_envs.executors.run_jobs`, and a row aggregates an
 agent's runs on a task. This module evaluates (it builds the agents through
 :mod:`agents.registry`, so RL rows load torch); the statistics are
 :mod:`agents.experiments.statistics` and the tables and figures
@@ -412,8 +412,8 @@ def run_leaderboard(
         random_seed: seed of the random-action baseline.
         n_bootstrap: bootstrap resamples of the 95 % CIs.
         plots: write the figures.
-        executor: where the per-task evaluations run (None: here, in turn); the
-            document is the same either way but for wall-clock fields.
+        executor: where the evaluations run, one job per task and entry (None: here, in
+            turn); the document is the same either way but for wall-clock fields.
         run_seeds: the training seeds of run-folder agents to rank (None: all).
         progress: a progress bar over the tasks on stderr.
         mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
@@ -435,11 +435,17 @@ def run_leaderboard(
          for a, by_task in rl_dirs.items()}
     )  # fmt: skip
     start = time.perf_counter()
-    jobs = [(task, plan[task], seeds, env_kwargs, random_seed, mpc_solver) for task in tasks]
-    per_task = run_jobs(
-        _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="tasks"
+    # one job per task and entry: a task's runs (the held-out task's 20 episodes each,
+    # a Koopman row's identification seeds) spread over the workers
+    jobs = [
+        (task, [entry], seeds, env_kwargs, random_seed, mpc_solver)
+        for task in tasks
+        for entry in plan[task]
+    ]
+    per_job = run_jobs(
+        _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="evaluations"
     )
-    runs = [run for task_runs in per_task for run in task_runs]
+    runs = [run for job_runs in per_job for run in job_runs]
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:

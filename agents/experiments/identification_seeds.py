@@ -49,7 +49,8 @@ ARMS_PER_JOB_CHUNK = 6
 files are written before the next starts, so an interrupted job resumes there."""
 
 WALL_CLOCK_FILE = "wall_clock.json"
-"""Beside a dataset's manifest: the seconds its collection took, summed over resumes."""
+"""Beside a dataset's manifest, once it is complete: the seconds of the collection call
+that completed it (an interrupted call's share before a resume is not counted)."""
 
 
 @dataclass(frozen=True)
@@ -161,7 +162,7 @@ def check_model(
 def _collect_job(
     out_dir: str, rod: dict[str, Any], protocol: dict[str, Any], seed: int, scale: float
 ) -> float:
-    """Collect (or resume) one dataset here; add this call's seconds to its record."""
+    """Collect (or resume) one dataset here, then record the seconds this call took."""
     from soft_shape_envs.collect import collect
 
     start = time.perf_counter()
@@ -175,9 +176,7 @@ def _collect_job(
         arms_per_worker=ARMS_PER_JOB_CHUNK,
     )
     seconds = time.perf_counter() - start
-    record = Path(out_dir) / WALL_CLOCK_FILE
-    before = json.loads(record.read_text())["wall_clock_s"] if record.is_file() else 0.0
-    write_json(record, {"wall_clock_s": before + seconds, "complete": True})
+    write_json(Path(out_dir) / WALL_CLOCK_FILE, {"wall_clock_s": seconds, "complete": True})
     return seconds
 
 

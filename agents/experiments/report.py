@@ -122,6 +122,10 @@ def format_markdown(document: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _runs(count: int) -> str:
+    return f"{count} run{'s' if count != 1 else ''}"
+
+
 def _nearest(values: Sequence[float], taus: Sequence[float], tau: float) -> float:
     """The profile's value at the threshold nearest to ``tau`` (on a log scale)."""
     index = int(np.argmin(np.abs(np.log10(np.asarray(taus)) - np.log10(tau))))
@@ -142,9 +146,8 @@ def _interval_estimates(statistics: Mapping[str, Any] | None) -> list[str]:
         f"A run's score is its final error (mean over its evaluation episodes). Intervals: "
         f"{method['confidence'] * 100:g} % stratified percentile bootstrap (each task's runs "
         f"resampled), {method['n_bootstrap']} resamples, seed {method['seed']}. "
-        "Agarwal et al. (NeurIPS 2021) warn that 3-5 runs give wide intervals: with 5 runs "
-        "a CI spans most of the runs' range, and a probability of improvement rests on 25 "
-        "pairs per task.",
+        "Agarwal et al. (NeurIPS 2021) warn that 3-5 runs give wide intervals; a "
+        "probability of improvement between two rows of 5 runs rests on 25 pairs per task.",
         "",
     ]
     if small:
@@ -181,8 +184,8 @@ def _interval_estimates(statistics: Mapping[str, Any] | None) -> list[str]:
         rows = [
             [
                 e["task"],
-                f"{e['x_agent']} ({e['x_family']}, {e['x_runs']} runs)",
-                f"{e['y_agent']} ({e['y_family']}, {e['y_runs']} runs)",
+                f"{e['x_agent']} ({e['x_family']}, {_runs(e['x_runs'])})",
+                f"{e['y_agent']} ({e['y_family']}, {_runs(e['y_runs'])})",
                 f"{e['probability']:.2f} [{e['ci_low']:.2f}, {e['ci_high']:.2f}]",
             ]
             for e in improvements

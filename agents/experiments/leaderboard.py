@@ -79,10 +79,14 @@ LEADERBOARD_FORMAT_VERSION = 1
 
 def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
     """A model's identification wall-clock [s]: collection and fit of an identification
-    seed (:mod:`agents.experiments.identification_seeds`), else what the file records."""
+    seed (:mod:`agents.experiments.identification_seeds`; None where its data were
+    collected before, untimed), else what the file records."""
+    if "identification_wall_clock_s" in metadata:
+        seconds = metadata["identification_wall_clock_s"]
+        return None if seconds is None else float(seconds)
     dataset = metadata.get("dataset") or {}
     for source in (metadata, dataset):
-        for key in ("identification_wall_clock_s", "fit_wall_clock_s", "wall_clock_s"):
+        for key in ("fit_wall_clock_s", "wall_clock_s"):
             if source.get(key) is not None:
                 return float(source[key])
     return None

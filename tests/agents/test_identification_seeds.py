@@ -82,11 +82,18 @@ def test_each_seed_collects_its_own_data_and_a_second_call_reuses_the_cache(
     before = _mtimes(tmp_path)
     assert identification_models(layout, [0, 1], ROD, recipes=TINY) == models
     assert _mtimes(tmp_path) == before  # nothing collected, fitted or rewritten
-    # a lost model is refitted from the cached data alone, to the same numbers
+    # a lost model is refitted from the cached data alone, to the same numbers; data
+    # collected without a record (by hand) are adopted, and their wall-clock is unknown
     models["paper"][1].unlink()
+    (tmp_path / "data" / "s1" / "step" / WALL_CLOCK_FILE).unlink()
     identification_models(layout, [1], ROD, recipes=TINY)
-    np.testing.assert_array_equal(KoopmanModel.load(models["paper"][1]).A_, second.A_)
-    assert _mtimes(tmp_path / "data") == {k: v for k, v in before.items() if "/data/" in k}
+    refitted = KoopmanModel.load(models["paper"][1])
+    np.testing.assert_array_equal(refitted.A_, second.A_)
+    assert refitted.metadata["identification_wall_clock_s"] is None
+    assert refitted.metadata["fit_wall_clock_s"] > 0
+    kept = {k: v for k, v in before.items() if "/data/" in k and not k.endswith(WALL_CLOCK_FILE)}
+    assert {k: v for k, v in _mtimes(tmp_path / "data").items() if k in kept} == kept
+    assert not (tmp_path / "data" / "s1" / "step" / WALL_CLOCK_FILE).exists()
 
 
 def test_a_cache_of_another_identification_is_refused(tmp_path: Path) -> None:

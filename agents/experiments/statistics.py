@@ -493,8 +493,8 @@ def _improvements(
     seed: int,
 ) -> list[dict[str, Any]]:
     """The probability of improvement between each pair of family-best agents, per task
-    (best by the row's IQM) and over all tasks (best by the aggregate IQM; the pair
-    compared on the tasks both have)."""
+    (best by the row's IQM) and, on a board of several tasks, over all of them (best by
+    the aggregate IQM; the pair compared on the tasks both have)."""
     tasks = list(dict.fromkeys(row["task"] for row in rows))
     groups: list[tuple[str, list[str], list[str]]] = [
         (
@@ -506,8 +506,9 @@ def _improvements(
         )
         for task in tasks
     ]
-    overall = [(a["agent"], a["final_error_m_iqm"]) for a in aggregates]
-    groups.append(("all", tasks, _family_bests(overall, kinds)))
+    if len(tasks) > 1:  # over one task, "all" would repeat it
+        overall = [(a["agent"], a["final_error_m_iqm"]) for a in aggregates]
+        groups.append(("all", tasks, _family_bests(overall, kinds)))
     entries = []
     for label, group_tasks, bests in groups:
         for i, x in enumerate(bests):

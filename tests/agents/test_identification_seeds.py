@@ -158,6 +158,9 @@ def test_a_koopman_row_has_one_run_per_identification_seed(tmp_path: Path) -> No
         assert row["training_wall_clock_s"] > 0
     assert document["config"]["identification"]["seeds"] == [0, 1, 2]
     assert document["statistics"]["small_samples"][0]["runs"] == 3
+    # one task: the best Koopman row against the zero action on C, no "all" repeating it
+    (pair,) = document["statistics"]["probability_of_improvement"]
+    assert pair["task"] == "C" and pair["y_agent"] == "zero" and pair["x_runs"] == 3
 
 
 def test_leaderboard_cli_names_the_field_of_a_cache_it_refuses(

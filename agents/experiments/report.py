@@ -67,8 +67,12 @@ def _seconds(value: float | None) -> str:
 
 
 def format_markdown(document: Mapping[str, Any]) -> str:
-    """``leaderboard.md``: generated header, provenance, one table over tasks and agents."""
+    """``leaderboard.md``: generated header, provenance, one table over tasks and agents.
+
+    A document without ``statistics`` (a board of before the stratified bootstrap)
+    regenerates the text it was written with."""
     config, budget = document["config"], document["budget"]
+    statistics = document.get("statistics")
     lines = [
         f"<!-- {GENERATED_HEADER} -->",
         "# Leaderboard: Koopman-MPC vs RL (PPO, SAC, TD3) on SoftArmShape-v0",
@@ -88,14 +92,12 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         + "Koopman-MPC identified from "
         f"{', '.join(_count(s) for s in budget['koopman_identification_samples']) or 'n/a'} "
         "samples.",
-        "- Final error and success: interquartile mean [95 % stratified bootstrap CI] and "
-        "mean +- std over runs (RL: training seeds; Koopman-MPC: identification seeds) or, "
-        "for single-run agents, over episodes.",
+        _statistics_line(statistics),
         "",
         _leaderboard_table(document["rows"]),
     ]
     lines += _standing(document)
-    lines += _interval_estimates(document.get("statistics"))
+    lines += _interval_estimates(statistics)
     if document.get("equal_samples"):
         lines += [
             "",
@@ -114,12 +116,31 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "Figures: `final_error.png` (IQM and 95 % CI per task and agent), "
         "`learning_curves.png` (RL evaluation error vs env steps, Koopman-MPC's result "
         "and sample count marked; `learning_curves_<algo>.png`: one algorithm each), "
-        "`final_shapes.png` (final tracking points on C, S, U), "
-        "`aggregate_iqm.png` (IQM over runs x tasks with 95 % CI), `performance_profile.png` "
-        "(fraction of runs below each final error) and `probability_of_improvement.png`.",
+        "`final_shapes.png` (final tracking points on C, S, U)"
+        + (
+            ", `aggregate_iqm.png` (IQM over runs x tasks with 95 % CI), "
+            "`performance_profile.png` (fraction of runs below each final error) and "
+            "`probability_of_improvement.png`."
+            if statistics
+            else "."
+        ),
         "",
     ]
     return "\n".join(lines)
+
+
+def _statistics_line(statistics: Mapping[str, Any] | None) -> str:
+    """What the table's IQM and CI are (a board without ``statistics``: its old text)."""
+    if not statistics:
+        return (
+            "- Final error and success: interquartile mean [95 % bootstrap CI] and mean +- std "
+            "over runs (RL: training seeds) or, for single-run agents, over episodes."
+        )
+    return (
+        "- Final error and success: interquartile mean [95 % stratified bootstrap CI] and "
+        "mean +- std over runs (RL: training seeds; Koopman-MPC: identification seeds) or, "
+        "for single-run agents, over episodes."
+    )
 
 
 def _runs(count: int) -> str:

@@ -5,7 +5,7 @@ The agents are :class:`agents.registry.AgentChoice` s (``--agent NAME[=SOURCE]``
 :func:`agents.registry.default_choices`); :func:`plan_board` turns them into one entry
 per agent and run on each task (a run-folder agent's runs by
 :func:`agents.registry.find_runs`, the robustness grid's convention too), one job per
-task runs on :func:`soft_shape_envs.executors.run_jobs`, and a row aggregates an
+task and entry runs on :func:`soft_shape_envs.executors.run_jobs`, and a row aggregates an
 agent's runs on a task. This module evaluates (it builds the agents through
 :mod:`agents.registry`, so RL rows load torch); the statistics are
 :mod:`agents.experiments.statistics` and the tables and figures
@@ -16,13 +16,16 @@ Per (task, agent) the leaderboard reports:
 
 - final tracking error [m] and success rate as mean +- std and as the interquartile
   mean (IQM, the mean of the middle 50 %; Agarwal et al., "Deep RL at the Edge of the
-  Statistical Precipice", NeurIPS 2021) with a percentile-bootstrap 95 % CI;
+  Statistical Precipice", NeurIPS 2021) with a stratified-bootstrap 95 % CI;
 - the ``softarm evaluate`` figures (error at 0.5 s, time to 1 cm, return, control
   compute per step);
 - the training budget: identification samples for Koopman-MPC, env steps for the RL
   runs, and training wall-clock where known.
 
-The statistical unit is a run (RL: one per training seed); see
+The statistical unit is a run (RL: one per training seed; Koopman-MPC: one per
+identification seed, :mod:`agents.experiments.identification_seeds`); over runs x
+tasks the board adds each agent's IQM, performance profile and the probability of
+improvement between the best rows (``leaderboard.json``'s ``statistics``); see
 :mod:`agents.experiments.statistics`. Submitted result files (``results=``, ``softarm
 leaderboard --results``; :mod:`agents.experiments.result_files`) are checked against
 the board's protocol and their runs join the rows like the board's own; rows carry
@@ -30,7 +33,8 @@ their agent's ``family``.
 
 Outputs (all written atomically): ``leaderboard.md``, ``leaderboard.csv``,
 ``leaderboard.json``, the figures ``final_error.png``, ``learning_curves.png``,
-``final_shapes.png`` and the page ``leaderboard.html``
+``final_shapes.png``, ``aggregate_iqm.png``, ``performance_profile.png``,
+``probability_of_improvement.png`` and the page ``leaderboard.html``
 (:mod:`agents.experiments.board_page`).
 """
 
@@ -49,9 +53,12 @@ from agents.experiments.report import (
     GENERATED_HEADER,
     format_csv,
     format_markdown,
+    plot_aggregate_iqm,
     plot_final_errors,
     plot_final_shapes,
     plot_learning_curves,
+    plot_performance_profiles,
+    plot_probability_of_improvement,
     registry_order,
 )
 from agents.experiments.result_files import board_env_kwargs, evaluation_seeds, submitted_runs
@@ -60,6 +67,7 @@ from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
     aggregate,
+    board_statistics,
     equal_sample_comparison,
     koopman_training_samples,
     learning_curve_plateau,
@@ -77,6 +85,12 @@ LEADERBOARD_FORMAT_VERSION = 1
 
 
 def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
+    """A model's identification wall-clock [s]: collection and fit of an identification
+    seed (:mod:`agents.experiments.identification_seeds`; None where its data were
+    collected before, untimed), else what the file records."""
+    if "identification_wall_clock_s" in metadata:
+        seconds = metadata["identification_wall_clock_s"]
+        return None if seconds is None else float(seconds)
     dataset = metadata.get("dataset") or {}
     for source in (metadata, dataset):
         for key in ("fit_wall_clock_s", "wall_clock_s"):
@@ -394,6 +408,7 @@ def run_leaderboard(
     mpc_solver: str | None = None,
     results: Sequence[Path | str] = (),
     robustness: Path | str | None = None,
+    identification: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every chosen agent on every task and write the leaderboard files.
 
@@ -414,8 +429,8 @@ def run_leaderboard(
         random_seed: seed of the random-action baseline.
         n_bootstrap: bootstrap resamples of the 95 % CIs.
         plots: write the figures.
-        executor: where the per-task evaluations run (None: here, in turn); the
-            document is the same either way but for wall-clock fields.
+        executor: where the evaluations run, one job per task and entry (None: here, in
+            turn); the document is the same either way but for wall-clock fields.
         run_seeds: the training seeds of run-folder agents to rank (None: all).
         progress: a progress bar over the tasks on stderr.
         mpc_solver: the QP solver of the Koopman-MPC rows (None: OSQP, as published).
@@ -425,6 +440,9 @@ def run_leaderboard(
             its (task, agent) row like one the board evaluated.
         robustness: a robustness grid's ``robustness.json`` that the page shows below
             the board (read first: a bad file fails before anything is evaluated).
+        identification: how the Koopman models were made, recorded as
+            ``config.identification`` (the record of
+            :func:`agents.experiments.identification_seeds.identification_choices`).
 
     Returns:
         The ``leaderboard.json`` document.
@@ -439,11 +457,17 @@ def run_leaderboard(
     check_trained_runs(rl_dirs)
     submitted = _submitted(results, plan, tasks, seeds, env_kwargs)
     start = time.perf_counter()
-    jobs = [(task, plan[task], seeds, env_kwargs, random_seed, mpc_solver) for task in tasks]
-    per_task = run_jobs(
-        _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="tasks"
+    # one job per task and entry: a task's runs (the held-out task's 20 episodes each,
+    # a Koopman row's identification seeds) spread over the workers
+    jobs = [
+        (task, [entry], seeds, env_kwargs, random_seed, mpc_solver)
+        for task in tasks
+        for entry in plan[task]
+    ]
+    per_job = run_jobs(
+        _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="evaluations"
     )
-    runs = [run for task_runs in per_task for run in task_runs] + [r for _, r in submitted]
+    runs = [run for job_runs in per_job for run in job_runs] + [r for _, r in submitted]
     order = registry_order(r.agent for r in runs)  # raises for an unregistered agent
     rows = []
     for task in tasks:
@@ -457,6 +481,8 @@ def run_leaderboard(
         plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
     )
     _record_submissions(document, runs, submitted, results)
+    document["config"]["identification"] = None if identification is None else dict(identification)
+    document["statistics"] = board_statistics(runs, rows, n_bootstrap)
     document["evaluation_wall_clock_s"] = time.perf_counter() - start
     write_leaderboard(Path(out_dir), document, runs, plots, grid)
     return document
@@ -606,6 +632,11 @@ def write_leaderboard(
         for algo in learners:
             plot_learning_curves(runs, out / f"learning_curves_{algo}.png", algos=[algo])
         plot_final_shapes(runs, out / "final_shapes.png")
+        statistics = document.get("statistics")
+        if statistics:
+            plot_aggregate_iqm(statistics, out / "aggregate_iqm.png")
+            plot_performance_profiles(statistics, out / "performance_profile.png")
+            plot_probability_of_improvement(statistics, out / "probability_of_improvement.png")
     # last: the page shows the figures beside it
     write_board_page(out / PAGE_NAME, PageInput(document, out), grid)
 

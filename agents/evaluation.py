@@ -33,6 +33,7 @@ class ConstantAgent:
         episode_start: Any = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]:
+        """The fixed action, one row per observation in a batch (SB3's ``predict``)."""
         batch = np.asarray(observation["observation"]).shape[:-1]
         return np.broadcast_to(self.action, (*batch, self.action.size)).copy(), state
 
@@ -51,6 +52,7 @@ class RandomActionAgent:
         episode_start: Any = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]:
+        """A uniform random action in [-1, 1], one row per observation in a batch."""
         batch = np.asarray(observation["observation"]).shape[:-1]
         action = self.rng.uniform(-1.0, 1.0, size=(*batch, self.action_dim))
         return action.astype(np.float32), state
@@ -96,6 +98,7 @@ class EpisodeRecord:
     desired_m: list[list[float]]
 
     def to_dict(self) -> dict[str, Any]:
+        """The record as plain JSON-ready values."""
         return asdict(self)
 
 

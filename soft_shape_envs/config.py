@@ -125,14 +125,17 @@ class RodConfig:
 
     @property
     def element_length_m(self) -> float:
+        """Rest length of one element, L / n_elements [m]."""
         return self.length_m / self.n_elements
 
     @property
     def shear_modulus_pa(self) -> float:
+        """G = E / (2 (1 + nu)) [Pa]."""
         return self.youngs_modulus_pa / (2.0 * (1.0 + self.poisson_ratio))
 
     @property
     def substeps_per_control(self) -> int:
+        """Integrator steps per control period, Ts / dt."""
         return round(self.control_period_s / self.time_step_s)
 
     @property
@@ -146,10 +149,12 @@ class RodConfig:
         return [i * step for i in range(n_points)]
 
     def to_dict(self) -> dict[str, Any]:
+        """Every field by name (JSON-ready)."""
         return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RodConfig:
+        """The config of :meth:`to_dict`'s output (``ValueError`` naming unknown fields)."""
         names = {f.name for f in fields(cls)}
         unknown = set(data) - names
         if unknown:

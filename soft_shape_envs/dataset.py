@@ -75,6 +75,7 @@ class Trajectory:
 
     @property
     def n_steps(self) -> int:
+        """Control steps in the trajectory (rows of ``actions``)."""
         return int(self.actions.shape[0])
 
     def outputs(self) -> NDArray[np.float64]:

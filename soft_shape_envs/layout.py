@@ -41,6 +41,7 @@ class ObservationLayout:
 
     @property
     def sizes(self) -> dict[str, int]:
+        """Size of each block, in order."""
         n = self.n_points
         return {
             "positions": 3 * n,
@@ -52,6 +53,7 @@ class ObservationLayout:
 
     @property
     def slices(self) -> dict[str, slice]:
+        """Slice of each block in the flat observation."""
         out: dict[str, slice] = {}
         start = 0
         for name, size in self.sizes.items():
@@ -61,6 +63,7 @@ class ObservationLayout:
 
     @property
     def size(self) -> int:
+        """Length of the flat observation (118 for 6 points and 10 actions)."""
         return sum(self.sizes.values())
 
     def positions(self, observation: NDArray[np.floating]) -> NDArray[np.float64]:

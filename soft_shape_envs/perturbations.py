@@ -30,6 +30,7 @@ _NOISE_STREAM = 0x6E6F697365
 
 
 def check_observation_noise_std(value: float) -> float:
+    """``value`` as a float if it is a non-negative finite noise level [m], else ``ValueError``."""
     if not (
         isinstance(value, (int, float))
         and not isinstance(value, bool)
@@ -43,6 +44,7 @@ def check_observation_noise_std(value: float) -> float:
 
 
 def check_action_delay_steps(value: int) -> int:
+    """``value`` as an int if it is a non-negative step count, else ``ValueError``."""
     if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
         raise ValueError(f"action_delay_steps must be a non-negative integer, got {value!r}")
     return int(value)

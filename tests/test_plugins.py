@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import subprocess
 import sys
 import textwrap
@@ -178,17 +177,14 @@ def test_a_task_env_id_makes_the_env_of_its_task() -> None:
         reference.close()
 
 
-# -- the README's "Extending" section, followed literally from outside the repository ----
+# -- the Extending page's task tutorial, followed literally from outside the repository --
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def readme_task_module() -> str:
-    """The ``my_tasks.py`` code block of the README's Extending section."""
-    section = (ROOT / "README.md").read_text(encoding="utf-8").split("## Extending")[1]
-    blocks = re.findall(r"```python\n(.*?)```", section.split("\n## ")[0], re.DOTALL)
-    [block] = [b for b in blocks if b.lstrip().startswith("# my_tasks.py")]
-    return textwrap.dedent(block)
+    """``my_tasks.py`` of the Extending page (``docs/extending.md`` shows it)."""
+    return (ROOT / "docs" / "extending" / "my_tasks.py").read_text(encoding="utf-8")
 
 
 def run_outside(folder: Path, *command: str) -> subprocess.CompletedProcess[str]:

@@ -111,18 +111,22 @@ class KoopmanModel:
 
     @property
     def n_features(self) -> int:
+        """Size of the lifted state z."""
         return self.observable.n_features
 
     @property
     def n_outputs(self) -> int:
+        """Size of the output y."""
         return self.observable.n_outputs
 
     @property
     def n_inputs(self) -> int:
+        """Size of the input u (the action)."""
         return self.observable.n_inputs
 
     @property
     def is_fitted(self) -> bool:
+        """True once ``A_`` (and ``B_``, ``C_``) are fitted or loaded."""
         return self.A_ is not None
 
     @property

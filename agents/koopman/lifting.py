@@ -86,6 +86,7 @@ class Observable(ABC):
 
     @property
     def n_features(self) -> int:
+        """Size of the lifted state: one feature per name."""
         return len(self.names)
 
     @abstractmethod

@@ -132,6 +132,7 @@ class OutputLayout:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The output blocks' names, in order."""
         return tuple(name for name, _ in self.blocks)
 
     def rows(self, name: str) -> tuple[int, ...]:

@@ -336,6 +336,7 @@ class OSQPSolver:
         self._solved = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
     def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
+        """OSQP on the linear term ``q`` (the QP set up once), from ``warm_start``."""
         self.solver.update(q=q)
         if warm_start is not None:
             n = self.problem.n_variables
@@ -400,6 +401,7 @@ class ProxsuiteSolver:
         self._has_result = False
 
     def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
+        """Dense ProxQP on the linear term ``q``, from ``warm_start`` or its previous result."""
         self.qp.update(g=np.asarray(q, dtype=np.float64))
         if warm_start is None:
             self.qp.settings.initial_guess = self._guess.NO_INITIAL_GUESS
@@ -445,6 +447,7 @@ class QpsolversSolver:
         self.options = dict(settings.options)
 
     def solve(self, q: FloatArray, warm_start: WarmStart | None = None) -> QPResult:
+        """The ``qpsolvers`` backend on the linear term ``q``, from ``warm_start``'s primal."""
         qp = self._qpsolvers.Problem(
             P=self.problem.H, q=q, lb=self.problem.lower_bound, ub=self.problem.upper_bound
         )

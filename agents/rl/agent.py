@@ -81,6 +81,7 @@ class RLAgent:
 
     @property
     def observation_space(self) -> gym.spaces.Dict:
+        """The Dict observation space the run's model was trained on."""
         space = self.model.observation_space
         assert isinstance(space, gym.spaces.Dict)
         return space

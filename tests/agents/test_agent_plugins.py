@@ -1,4 +1,4 @@
-"""An agent from code outside the repository, as the README's Extending section says:
+"""An agent from code outside the repository, as the Extending page's tutorial says:
 a module in a temporary folder calls ``register_agent`` (editing no file of ours), and
 ``softarm --plugin MOD leaderboard`` ranks it and ``softarm --plugin MOD robustness``
 evaluates it, next to the built-in agents, on the real (5-element) arm."""
@@ -6,8 +6,8 @@ evaluates it, next to the built-in agents, on the real (5-element) arm."""
 from __future__ import annotations
 
 import json
+import shutil
 import sys
-import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,33 +16,8 @@ import pytest
 from agents.cli import main
 from agents.registry import AGENTS, AgentChoice, AgentSpec, find_runs
 
-PLUGIN = '''
-"""A user's agents: a fixed hold action, and a "policy" trained elsewhere whose run
-folder holds policy.json (one constant action per training seed)."""
-import json
-from pathlib import Path
-
-import numpy as np
-
-from agents.evaluation import ConstantAgent
-from agents.registry import AgentSpec, register_agent
-
-
-def hold(context):
-    return ConstantAgent(np.full(10, 0.05, np.float32))
-
-
-def policy(context):
-    action = json.loads((Path(context.source) / "policy.json").read_text())["action"]
-    return ConstantAgent(np.asarray(action, np.float32))
-
-
-register_agent(AgentSpec("plugin-hold", "a fixed action", hold, "nothing", "tab:pink"))
-register_agent(
-    AgentSpec("plugin-policy", "a run folder with policy.json", policy, "run folder",
-              "tab:olive", run_file="policy.json")
-)
-'''
+PLUGIN = Path(__file__).resolve().parents[2] / "docs" / "extending" / "plugin_board_agents.py"
+"""The Extending page's agent tutorial (``docs/extending.md`` shows it)."""
 
 SMALL = ["--n-elements", "5", "--max-steps", "10"]
 
@@ -52,7 +27,7 @@ def plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
     """The plugin module on the path and its runs ``runs/plugin-policy/C/seed_<n>``
     (seed 0: the zero action, seed 1: 0.2 everywhere; seed 2 unfinished); the agent
     registry is restored afterwards."""
-    (tmp_path / "plugin_board_agents.py").write_text(textwrap.dedent(PLUGIN))
+    shutil.copy(PLUGIN, tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
     for seed, value in ((0, 0.0), (1, 0.2)):
         run = tmp_path / "runs" / "plugin-policy" / "C" / f"seed_{seed}"

@@ -1,11 +1,13 @@
-"""The README's "Extending" section for lifts and QP solvers, followed from code outside
-the repository: a plugin module in a temporary folder, reached by ``softarm --plugin``,
-editing no file of ours. Real physics (a 20-element arm), real fits, real solvers."""
+"""The Extending page's tutorials for lifts and QP solvers (``docs/extending/``), followed
+from code outside the repository: a plugin module in a temporary folder, reached by
+``softarm --plugin``, editing no file of ours. Real physics (a 20-element arm), real
+fits, real solvers."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -19,87 +21,40 @@ from agents.mpc.qp import shifted_plan
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.statics import steady_tracking_points
 
-LIFT_PLUGIN = """
-    '''Two lifts with a new output block, one with a feature observable, registered from
-    outside.'''
-    import numpy as np
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "extending"
+"""The Extending page's tutorial modules (``docs/extending.md`` shows them)."""
 
-    from agents.koopman.lifting import (
-        ConcatObservable, DelayLift, FeatureObservable, register_feature_function,
-    )
-    from agents.koopman.lifts import Lift, Output, register_lift, register_output
-
-
-    def centroid(arrays):
-        return np.asarray(arrays["positions"]).mean(axis=-2)  # (..., 3) [m]
-
-
-    def tip_axis(orientations):
-        return np.asarray(orientations)[:, 5, :, 2]  # d3 of the tip frame (N, 3)
-
-
-    def with_tip_axis(n_outputs, delays):
-        return ConcatObservable([
-            DelayLift(n_outputs=n_outputs, n_inputs=10, delays=delays),
-            FeatureObservable("plugin_lift.tip_axis", n_features=3, n_outputs=n_outputs),
-        ])
-
-
-    register_output(Output("centroid", 3, centroid, "m"))
-    register_feature_function("plugin_lift.tip_axis", tip_axis)
-    register_lift(Lift("centroid", "positions and their centroid", ("positions", "centroid")))
-    register_lift(Lift(
-        name="centroid-tip-axis",
-        description="the same, and the tip frame's d3 axis as regressed features",
-        outputs=("positions", "centroid"),
-        observable=with_tip_axis,
-    ))
-"""
-
-SOLVER_PLUGIN = """
-    '''A real box-QP solver (accelerated projected gradient) registered from outside; it
-    appends what each solve received and returned to the file $SOLVER_LOG.'''
+SOLVER_LOG_PLUGIN = """
+    '''The Extending page's solver, appending what each solve received and returned to
+    the file $SOLVER_LOG.'''
     import json
     import os
 
     import numpy as np
 
-    from agents.mpc.qp import QPResult, register_solver
+    from agents.mpc.qp import register_solver
+    from plugin_solver import ProjectedGradient
 
 
-    class ProjectedGradient:
-        def __init__(self, problem, settings):
-            self.H = problem.H
-            self.step = 1.0 / np.linalg.eigvalsh(problem.H)[-1]
-            self.tolerance = settings.options.get("tolerance", 1e-6)
-            self.max_iter = settings.options.get("max_iter", 50000)
-            self.id = id(self)
-
+    class LoggedProjectedGradient(ProjectedGradient):
         def objective(self, x, q):
             return float(0.5 * x @ self.H @ x + q @ x)
 
-        def residual(self, x, q):  # of the optimality condition x = clip(x - grad)
-            return np.abs(x - np.clip(x - (self.H @ x + q), -1.0, 1.0)).max()
-
         def solve(self, q, warm_start=None):
-            x = np.zeros_like(q) if warm_start is None else warm_start.primal.copy()
-            y, t, iteration = x.copy(), 1.0, 0
-            while self.residual(x, q) > self.tolerance and iteration < self.max_iter:
-                x_next = np.clip(y - self.step * (self.H @ y + q), -1.0, 1.0)
-                t_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
-                y = x_next + (t - 1.0) / t_next * (x_next - x)
-                x, t, iteration = x_next, t_next, iteration + 1
+            result = super().solve(q, warm_start)
+            x = result.x
             with open(os.environ["SOLVER_LOG"], "a") as log:
                 start = None if warm_start is None else warm_start.primal.tolist()
                 optimum = self.objective(x, q)  # cost above the optimum: from the start
-                entry = {"solver": self.id, "warm_start": start, "x": x.tolist(),  # and cold
-                         "iterations": iteration, "cold_gap": self.objective(0 * q, q) - optimum,
+                entry = {"solver": id(self), "warm_start": start, "x": x.tolist(),  # and cold
+                         "iterations": result.iterations,
+                         "cold_gap": self.objective(0 * q, q) - optimum,
                          "start_gap": self.objective(np.array(start or 0 * q), q) - optimum}
                 log.write(json.dumps(entry) + "\\n")
-            return QPResult(x=x, success=True, status="solved", iterations=iteration)
+            return result
 
 
-    register_solver("projected-gradient", ProjectedGradient)
+    register_solver("projected-gradient-logged", LoggedProjectedGradient)
 """
 
 
@@ -121,7 +76,7 @@ def _softarm(folder: Path, *args: str, **env: str) -> subprocess.CompletedProces
 def test_plugin_lifts_are_fitted_by_softarm_fit_and_controlled_by_softarm_evaluate(
     tmp_path: Path, small_arm_datasets: list[Path]
 ) -> None:
-    (tmp_path / "plugin_lift.py").write_text(textwrap.dedent(LIFT_PLUGIN))
+    shutil.copy(DOCS / "plugin_lift.py", tmp_path)
     plugin = ("--plugin", "plugin_lift")
     # a reachable shape: the steady state of a constant action, 33 cm from straight
     action = np.array([0.3, 0.2, -0.1, 0.25, 0.1, -0.2, 0.1, 0.15, -0.1, 0.05])
@@ -158,14 +113,15 @@ def test_plugin_lifts_are_fitted_by_softarm_fit_and_controlled_by_softarm_evalua
 def test_a_plugin_solver_chosen_by_mpc_solver_gets_the_warm_start_across_rebuilds(
     tmp_path: Path, small_arm_paper_model: KoopmanModel
 ) -> None:
-    (tmp_path / "plugin_solver.py").write_text(textwrap.dedent(SOLVER_PLUGIN))
+    shutil.copy(DOCS / "plugin_solver.py", tmp_path)
+    (tmp_path / "plugin_solver_log.py").write_text(textwrap.dedent(SOLVER_LOG_PLUGIN))
     model_path, log = tmp_path / "paper.npz", tmp_path / "solves.jsonl"
     small_arm_paper_model.save(model_path)
     _softarm(
         tmp_path,
-        *("--plugin", "plugin_solver", "evaluate", "--agent", "koopman-mpc-adaptive"),
+        *("--plugin", "plugin_solver_log", "evaluate", "--agent", "koopman-mpc-adaptive"),
         *("--model", str(model_path), "--target", "C", "--n-elements", "20"),
-        *("--max-steps", "45", "--mpc-solver", "projected-gradient"),
+        *("--max-steps", "45", "--mpc-solver", "projected-gradient-logged"),
         SOLVER_LOG=str(log),
     )
     solves = [json.loads(line) for line in log.read_text().splitlines()]

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-slow lint format bench clean
+.PHONY: run test test-slow lint format bench docs clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -22,16 +22,20 @@ test-slow: $(STAMP)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
-	$(BIN)/ruff check soft_shape_envs agents tests examples
-	$(BIN)/ruff format --check soft_shape_envs agents tests examples
+	$(BIN)/ruff check soft_shape_envs agents tests examples docs/gen docs/extending
+	$(BIN)/ruff format --check soft_shape_envs agents tests examples docs/gen docs/extending
 	$(BIN)/mypy soft_shape_envs agents
 
 format: $(STAMP)
-	$(BIN)/ruff format soft_shape_envs agents tests examples
-	$(BIN)/ruff check --fix soft_shape_envs agents tests examples
+	$(BIN)/ruff format soft_shape_envs agents tests examples docs/gen docs/extending
+	$(BIN)/ruff check --fix soft_shape_envs agents tests examples docs/gen docs/extending
 
 bench: $(STAMP)
 	$(BIN)/softarm bench env
 
+# the docs site, strict (a warning fails): site/index.html opens from disk, offline
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 OPENBLAS_NUM_THREADS=1 $(BIN)/mkdocs build --strict --quiet
+
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache site

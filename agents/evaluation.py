@@ -2,7 +2,7 @@
 
 ``evaluate`` runs a predictor on an env over fixed seeds and returns one record per
 episode; ``summarise`` aggregates records. The names of the figures are shared by
-``softarm evaluate``, the leaderboard and the README.
+``softarm evaluate``, the leaderboard and the docs.
 """
 
 from __future__ import annotations

@@ -25,8 +25,8 @@ import soft_shape_envs
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.provenance import git_commit, package_versions, write_json
 from soft_shape_envs.settings import DEFAULT_MAX_TORQUE_DENSITY
-from soft_shape_envs.tasks import LETTERS
 from soft_shape_envs.targets import letter_target
+from soft_shape_envs.tasks import LETTERS
 
 SHAPE_POINTS = slice(1, 6)  # tracking points 1..5 (0 is the clamped base)
 
@@ -44,7 +44,8 @@ def simulated_points(letter: str, config: RodConfig, seconds: float) -> tuple[np
     for _ in range(steps):
         obs, _, terminated, _, _ = env.step(action)
         if terminated:
-            raise RuntimeError(f"{letter} diverged at {config.n_elements} elements, dt {config.time_step_s}")
+            where = f"{config.n_elements} elements, dt {config.time_step_s}"
+            raise RuntimeError(f"{letter} diverged at {where}")
         history.append(obs["observation"][:18].reshape(6, 3)[SHAPE_POINTS].astype(np.float64))
     env.close()
     drift = float(np.linalg.norm(history[-1] - history[-1 - round(0.5 / 0.01)], axis=1).max())

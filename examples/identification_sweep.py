@@ -1,6 +1,6 @@
 """Validation error (Eq. 11) against torque amplitude, for both protocols and both lifts.
 
-Expects the datasets of the README's "Identification" section (``softarm collect``),
+Expects the datasets of the docs' "Identification" section (``softarm collect``),
 and prints a Markdown table. Every model is validated on the *step* protocol's
 validation trajectories of its amplitude (the paper's metric).
 

@@ -2,7 +2,7 @@
 
 The adaptive strain agent's settings were tuned on the published identification
 dataset (seeds 3 and 4). This script evaluates a registered agent on the tip target for
-``--seconds`` on each model file given (fitted by the README's strain protocol, each
+``--seconds`` on each model file given (fitted by the docs' strain protocol, each
 from its own seeds) and prints a Markdown table: when the tip first comes within 1 cm,
 when it stays within 1 cm to the end, the final error and the largest error after the
 first arrival. The models are made by, for identification seed ``s``::

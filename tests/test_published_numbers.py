@@ -1,4 +1,4 @@
-"""The numbers the README publishes, as regressions.
+"""The numbers the docs publish (from results/), as regressions.
 
 The letters' residuals are fast (closed-form statics). The reproduction's headline
 numbers rerun ``softarm reproduce`` without its timing (about 7 min on 2 cores from
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PUBLISHED = json.loads((ROOT / "results" / "reproduce.json").read_text())
 
 LETTER_RESIDUALS_CM = {"C": 0.54, "S": 2.90, "U": 1.04}
-"""README, "Targets": residual to the ideal letter at 600 N*m/m (tracking points)."""
+"""Environments page, "The letters": residual to the ideal letter at 600 N*m/m (tracking points)."""
 
 
 def test_letter_references_fit_their_letters_as_published() -> None:
@@ -46,7 +46,7 @@ def reproduction(tmp_path_factory: pytest.TempPathFactory) -> dict:
 @pytest.mark.slow
 def test_validation_numbers_are_the_published_ones(reproduction: dict) -> None:
     validation, published = reproduction["validation"], PUBLISHED["validation"]
-    assert validation["min_mean_rmse_m"] == pytest.approx(1.65e-4, abs=0.005e-4)  # README
+    assert validation["min_mean_rmse_m"] == pytest.approx(1.65e-4, abs=0.005e-4)  # published
     assert validation["max_mean_rmse_m"] == pytest.approx(3.42e-3, abs=0.005e-3)
     for key in ("min_mean_rmse_m", "max_mean_rmse_m", "horizon_rmse_m"):
         assert validation[key] == pytest.approx(published[key], rel=1e-6), key
@@ -81,7 +81,7 @@ def test_letter_and_tip_errors_are_the_published_ones(
 
 @pytest.mark.slow
 def test_the_adaptive_strain_agent_holds_the_tip_target_as_published(reproduction: dict) -> None:
-    """README, "Holding the paper's tip target": below 1 cm from 2.21 s to 10 s."""
+    """Koopman-MPC page, "Adaptive Koopman-MPC": below 1 cm from 2.21 s to 10 s."""
     hold = {row["agent"]: row for row in reproduction["tip_hold"]}
     adaptive = hold["koopman-mpc-strain-adaptive"]
     assert adaptive["time_to_1cm_s"] == pytest.approx(2.21)

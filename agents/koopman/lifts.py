@@ -170,7 +170,7 @@ class Lift:
 
     Attributes:
         name: what ``softarm fit --lift`` and the model file call it.
-        description: one line for ``--help`` and the README.
+        description: one line for ``--help`` and the docs.
         outputs: names of registered :class:`Output` blocks, in order (y).
         observable: builds the observable from the output size and the delays (default
             :func:`delay_observable`, the paper's delay lift).

@@ -1,5 +1,6 @@
 """A user's agents: a fixed hold action, and a "policy" trained elsewhere whose run
 folder holds policy.json (one constant action per training seed)."""
+
 import json
 from pathlib import Path
 
@@ -20,6 +21,12 @@ def policy(context):
 
 register_agent(AgentSpec("plugin-hold", "a fixed action", hold, "nothing", "tab:pink"))
 register_agent(
-    AgentSpec("plugin-policy", "a run folder with policy.json", policy, "run folder",
-              "tab:olive", run_file="policy.json")
+    AgentSpec(
+        "plugin-policy",
+        "a run folder with policy.json",
+        policy,
+        "run folder",
+        "tab:olive",
+        run_file="policy.json",
+    )
 )

@@ -60,9 +60,7 @@ def on_files(files: Any, config: Any) -> Any:
             continue
         uri = path.relative_to(ROOT).as_posix()
         if files.get_file_from_path(uri) is None:
-            files.append(
-                File(uri, str(ROOT), config["site_dir"], config["use_directory_urls"])
-            )
+            files.append(File(uri, str(ROOT), config["site_dir"], config["use_directory_urls"]))
     return files
 
 

@@ -23,6 +23,7 @@ import inspect
 import json
 import re
 import subprocess
+import sys
 import tempfile
 import textwrap
 from collections.abc import Callable
@@ -32,7 +33,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
-"""The repository: results paths are relative to it."""
+"""The repository: results paths are relative to it, and its packages are the ones read."""
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 MACRO = re.compile(r"\{\{\s*([a-z_]+)\((.*?)\)\s*\}\}", re.DOTALL)
 MACROS: dict[str, Callable[..., str]] = {}
 """The macros a page may call, by name."""
@@ -434,7 +437,8 @@ def spaces_table() -> str:
             for name, s in OBSERVATION_LAYOUT.slices.items()
         ],
     )
-    return f"{spaces}\n\n`observation` holds, in order ({OBSERVATION_LAYOUT.size} values):\n\n{layout}\n"
+    size = OBSERVATION_LAYOUT.size
+    return f"{spaces}\n\n`observation` holds, in order ({size} values):\n\n{layout}\n"
 
 
 @macro
@@ -621,5 +625,6 @@ def layout_table() -> str:
         for path in sorted((ROOT / folder).rglob("*.py")):
             tree = ast.parse(path.read_text(encoding="utf-8"))
             doc = (ast.get_docstring(tree) or "").strip().split("\n\n")[0]
-            rows.append([f"`{path.relative_to(ROOT).as_posix()}`", _rst_literals(" ".join(doc.split()))])
+            name = path.relative_to(ROOT).as_posix()
+            rows.append([f"`{name}`", _rst_literals(" ".join(doc.split()))])
     return markdown_table(["module", "what it is"], rows)

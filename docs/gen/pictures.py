@@ -14,9 +14,9 @@ import numpy as np
 from PIL import Image
 
 IMG = Path(__file__).resolve().parents[1] / "img"
-SIZE_PX = 240
+SIZE_PX = 320
 EVERY_FRAME = 2
-COLOURS = 32
+COLOURS = 64
 TIP_ACTION = (1.0, 1.0, 0.939, -1.0, -1.0, -1.0, -0.872, -0.097, 0.286, 0.79)
 """A constant action whose steady state puts the tip on the paper's target
 (``results/tip_target_stability.md``, the 3-D least-bent fit)."""
@@ -28,8 +28,8 @@ def shrink_gif(source: Path, target: Path) -> None:
         frames = []
         for index in range(0, gif.n_frames, EVERY_FRAME):
             gif.seek(index)
-            small = gif.convert("RGB").resize((SIZE_PX, SIZE_PX), Image.LANCZOS)
-            frames.append(small.quantize(colors=COLOURS))
+            small = gif.convert("RGB").resize((SIZE_PX, SIZE_PX), Image.BOX)
+            frames.append(small.quantize(colors=COLOURS, method=Image.Quantize.FASTOCTREE))
         duration = gif.info.get("duration", 50) * EVERY_FRAME
     frames[0].save(
         target, save_all=True, append_images=frames[1:], duration=duration, loop=0, optimize=True

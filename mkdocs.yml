@@ -10,7 +10,7 @@ use_directory_urls: false
 strict: true
 exclude_docs: |
   gen/
-  screenshots/README.md
+  screenshots/
 
 theme:
   name: material

@@ -328,25 +328,14 @@ def tasks_table() -> str:
         [
             f"`{name}`",
             f"`{task_env_id(name)}`",
-            type(task).__name__,
-            ", ".join(map(str, task.tracked_points)),
-            f"({task.goal_dim},)",
+            type(task).__name__ + (" (a new target each reset)" if task.resample else ""),
+            f"{', '.join(map(str, task.tracked_points))} ({task.goal_dim},)",
             "yes" if task.benchmark else "no",
-            "yes" if task.resample else "no",
             task.description,
         ]
         for name, task in TASKS.items()
     ]
-    headers = [
-        "target=",
-        "env id",
-        "task class",
-        "tracked points",
-        "goal shape",
-        "leaderboard",
-        "new target each reset",
-        "description",
-    ]
+    headers = ["target=", "env id", "task", "tracked points (goal)", "leaderboard", "description"]
     return markdown_table(headers, rows)
 
 

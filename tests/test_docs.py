@@ -446,3 +446,18 @@ def test_a_page_shows_its_images_and_tables_in_chromium(
     assert pixels.shape == (browser.WINDOW[1], browser.WINDOW[0])
     assert pixels.std() > 20  # text, tables and figures, not a blank page
     assert (pixels < 128).mean() > 0.01
+
+
+def test_an_optional_page_joins_the_nav_once_it_exists(tmp_path: Path) -> None:
+    """Pages of other branches (``OPTIONAL_PAGES``) are listed only when present."""
+    import hooks
+
+    nav: list[object] = [{"Home": "index.md"}, {"Project": [{"Changelog": "changelog.md"}]}]
+    config = {"docs_dir": str(tmp_path), "nav": nav}
+    hooks.on_config(config)
+    assert nav == [{"Home": "index.md"}, {"Project": [{"Changelog": "changelog.md"}]}]
+    (tmp_path / "protocol.md").write_text("# Protocol\n")
+    hooks.on_config(config)
+    hooks.on_config(config)  # once, however often the config is loaded
+    assert nav[1] == {"Benchmark": [{"Benchmark protocol": "protocol.md"}]}
+    assert nav[-1] == {"Project": [{"Changelog": "changelog.md"}]}

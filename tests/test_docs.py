@@ -62,7 +62,7 @@ SMALL_EXTRA = {
     "evaluate": ["--n-elements", "10"],
     "leaderboard": ["--n-elements", "10", "--tasks", "C", "--max-steps", "20"],
     "robustness": ["--n-elements", "10", "--heldout", "1", "--perturbations", "nominal"],
-    "train": ["--n-elements", "10", "--eval-freq", "32", "--no-progress"],
+    "train": ["--n-elements", "10", "--eval-freq", "32"],
     "tune": ["--n-elements", "10", "--eval-freq", "32", "--n-envs", "2"],
     "bench env": ["--elements", "10", "--repeats", "1"],
     "bench vector": ["--elements", "10", "--num-envs", "1,2", "--repeats", "1"],

@@ -617,3 +617,12 @@ def layout_table() -> str:
             name = path.relative_to(ROOT).as_posix()
             rows.append([f"`{name}`", _rst_literals(" ".join(doc.split()))])
     return markdown_table(["module", "what it is"], rows)
+
+
+@macro
+def value_max(path: str, key: str, scale: float = 1.0, fmt: str = "g", unit: str = "") -> str:
+    """The largest of the numbers ``key`` selects, formatted like :func:`value`."""
+    numbers = [v for v in select(load_json(path), key) if v is not None]
+    if not numbers:
+        raise MacroError(f"{key} selects no number in {path}")
+    return _format(max(numbers), scale, fmt) + unit

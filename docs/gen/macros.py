@@ -626,3 +626,30 @@ def value_max(path: str, key: str, scale: float = 1.0, fmt: str = "g", unit: str
     if not numbers:
         raise MacroError(f"{key} selects no number in {path}")
     return _format(max(numbers), scale, fmt) + unit
+
+
+@macro
+def mpc_settings_table() -> str:
+    """Every field of the ``MPCSettings`` sections: section, field, default, meaning
+    (the sections' ``Attributes:`` docstrings)."""
+    from agents.mpc import settings
+    from soft_shape_envs.tables import markdown_table
+
+    sections = {
+        "cost": settings.CostSettings,
+        "solver": settings.SolverSettings,
+        "adaptation": settings.AdaptationSettings,
+        "estimator": settings.EstimatorSettings,
+        "delay": settings.DelaySettings,
+    }
+    rows = []
+    for section, cls in sections.items():
+        docs = attribute_docs(cls)
+        for field in fields(cls):
+            default = field.default if field.default is not MISSING else "-"
+            if field.default_factory is not MISSING:  # type: ignore[misc]
+                default = field.default_factory()  # type: ignore[misc]
+            rows.append(
+                [f"`{section}`", f"`{field.name}`", f"`{default!r}`", docs.get(field.name, "")]
+            )
+    return markdown_table(["section", "field", "default", "meaning"], rows)

@@ -65,6 +65,7 @@ SMALL_EXTRA = {
     "train": ["--n-elements", "10", "--eval-freq", "32"],
     "tune": ["--n-elements", "10", "--eval-freq", "32", "--n-envs", "2"],
     "bench env": ["--elements", "10", "--repeats", "1"],
+    "bench koopman": ["--repeats", "1"],
     "bench vector": ["--elements", "10", "--num-envs", "1,2", "--repeats", "1"],
 }
 """Options a ``small`` command gets beyond its own (the 10-element arm throughout)."""

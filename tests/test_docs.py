@@ -226,6 +226,8 @@ def small(words: list[str]) -> list[str]:
     for i, word in enumerate(out[:-1]):
         if word in SMALL:
             out[i + 1] = SMALL[word]
+    if "--resume" in out:  # train further than the first run's (one PPO rollout, 1024)
+        out[out.index("--timesteps") + 1] = "2048"
     command = " ".join(out[1:3]) if out[1] == "bench" else out[1]
     for option, value in zip(*[iter(SMALL_EXTRA.get(command, []))] * 2, strict=True):
         if option not in out:

@@ -2,7 +2,7 @@
 
 ``evaluate`` runs a predictor on an env over fixed seeds and returns one record per
 episode; ``summarise`` aggregates records. The names of the figures are shared by
-``softarm evaluate``, the leaderboard and the README.
+``softarm evaluate``, the leaderboard and the docs.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ class ConstantAgent:
         episode_start: Any = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]:
+        """The fixed action, one row per observation in a batch (SB3's ``predict``)."""
         batch = np.asarray(observation["observation"]).shape[:-1]
         return np.broadcast_to(self.action, (*batch, self.action.size)).copy(), state
 
@@ -54,6 +55,7 @@ class RandomActionAgent:
         episode_start: Any = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]:
+        """A uniform random action in [-1, 1], one row per observation in a batch."""
         batch = np.asarray(observation["observation"]).shape[:-1]
         action = self.rng.uniform(-1.0, 1.0, size=(*batch, self.action_dim))
         return action.astype(np.float32), state
@@ -99,6 +101,7 @@ class EpisodeRecord:
     desired_m: list[list[float]]
 
     def to_dict(self) -> dict[str, Any]:
+        """The record as plain JSON-ready values."""
         return asdict(self)
 
 

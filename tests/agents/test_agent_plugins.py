@@ -1,4 +1,4 @@
-"""An agent from code outside the repository, as the README's Extending section says:
+"""An agent from code outside the repository, as the Extending page's tutorial says:
 a module in a temporary folder calls ``register_agent`` (editing no file of ours), and
 ``softarm --plugin MOD leaderboard`` ranks it and ``softarm --plugin MOD robustness``
 evaluates it, next to the built-in agents, on the real (5-element) arm (the module and

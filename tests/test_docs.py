@@ -23,6 +23,7 @@ import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -165,8 +166,22 @@ def test_every_softarm_command_of_the_site_parses() -> None:
     """Each ``softarm`` line of every shell block, whatever its mark, is a valid command
     line of the current parser (so a renamed option fails here); ``make`` lines name
     Makefile targets."""
-    from agents.cli import build_parser
+    from agents.cli import build_parser, plugin_modules
+    from agents.registry import AGENTS
+    from soft_shape_envs.plugins import load_plugins
 
+    sys.path.insert(0, str(DOCS / "extending"))
+    registered = dict(AGENTS)
+    try:
+        _check_softarm_commands(build_parser, plugin_modules, load_plugins)
+    finally:  # the tutorial plugin's agents leave with the test
+        AGENTS.clear()
+        AGENTS.update(registered)
+        sys.modules.pop("plugin_board_agents", None)
+        sys.path.remove(str(DOCS / "extending"))
+
+
+def _check_softarm_commands(build_parser: Any, plugin_modules: Any, load_plugins: Any) -> None:
     targets = set(re.findall(r"^([\w-]+):", (ROOT / "Makefile").read_text(), re.MULTILINE))
     checked = 0
     for block in (b for b in ALL_BLOCKS if b.language == "bash"):
@@ -176,6 +191,7 @@ def test_every_softarm_command_of_the_site_parses() -> None:
             if words[0] != "softarm":
                 continue
             try:
+                load_plugins(plugin_modules(words[1:]))  # the tutorial's, docs/extending
                 build_parser().parse_args(words[1:])
             except SystemExit:
                 pytest.fail(f"{block.page}:{block.line}: softarm rejects {shlex.join(words)}")

@@ -363,6 +363,23 @@ register_agent(
         "mpc",
     )
 )
+def _koopman_mpc_fast(context: AgentContext) -> Predictor:
+    from agents.mpc.feedforward import FeedforwardAgent, tip_feedforward
+
+    return FeedforwardAgent(_koopman_mpc("strain", adaptive=True)(context), tip_feedforward())
+
+
+register_agent(
+    AgentSpec(
+        "koopman-mpc-strain-fast",
+        "the adaptive strain-lift Koopman-MPC after the tip limit's optimised trajectory "
+        "(on the paper's tip target; elsewhere the adaptive agent)",
+        _koopman_mpc_fast,
+        "model file",
+        "darkgoldenrod",
+        "mpc",
+    )
+)
 register_agent(
     AgentSpec(
         "ppo",

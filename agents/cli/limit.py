@@ -9,11 +9,20 @@ from pathlib import Path
 def cmd_limit(args: argparse.Namespace) -> int:
     """Search (or resume) the fastest reach or hold of ``--target`` and print the result."""
     from agents.experiments.evaluate import parse_env_overrides
-    from agents.experiments.limit import LimitSettings, find_limit, steady_action, write_limit
+    from agents.experiments.limit import (
+        LimitSettings,
+        budget_table,
+        find_limit,
+        start_from_agent,
+        steady_action,
+        write_limit,
+    )
 
     env_kwargs = parse_env_overrides(args.env)
     if args.n_elements:
         env_kwargs["n_elements"] = args.n_elements
+    knots = {} if args.knots is None else {"knot_times_s": parse_knots(args.knots)}
+    start = "steady" if args.start_agent is None else f"agent {args.start_agent} {args.start_model}"
     settings = LimitSettings(
         target=args.target,
         objective=args.objective,
@@ -24,11 +33,20 @@ def cmd_limit(args: argparse.Namespace) -> int:
         population=args.population,
         restarts=args.restarts,
         sigma0=args.sigma,
+        start=start,
         env_kwargs=env_kwargs,
+        **knots,
     )
     out = Path(args.out)
+    start_knots = None
+    if args.start_agent is not None:
+        start_knots = start_from_agent(settings, args.start_agent, args.start_model)
     result = find_limit(
-        settings, out, steady_action(args.target, env_kwargs), show_progress=not args.no_progress
+        settings,
+        out,
+        steady_action(args.target, env_kwargs),
+        show_progress=not args.no_progress,
+        start_knots=start_knots,
     )
     json_path, figure_path = write_limit(result, out)
     shown = "no candidate arrived" if result.best_time_s is None else f"{result.best_time_s:.2f} s"
@@ -37,9 +55,17 @@ def cmd_limit(args: argparse.Namespace) -> int:
         f"fastest found {shown} after {result.evaluations} rollouts "
         f"({result.wall_clock_s:.0f} s) -> {json_path}, {figure_path}"
     )
-    for evaluations, best in result.budget_curve:
+    for evaluations, best in budget_table(result.budget_curve):
         print(f"  after {evaluations:6d} rollouts: {'-' if best is None else f'{best:.2f} s'}")
     return 0
+
+
+def parse_knots(text: str) -> tuple[float, ...]:
+    """``--knots 0,0.1,0.2`` as knot times [s] (``ValueError`` naming the option)."""
+    try:
+        return tuple(float(value) for value in text.split(","))
+    except ValueError:
+        raise ValueError(f"--knots takes comma-separated times in s, got {text!r}") from None
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -57,6 +83,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     limit.add_argument("--population", type=int, default=16, help="candidates a generation")
     limit.add_argument("--restarts", type=int, default=3)
     limit.add_argument("--sigma", type=float, default=0.3, help="initial CMA-ES step size")
+    limit.add_argument(
+        "--knots", help="knot times of the control spline [s], comma-separated, from 0"
+    )
+    limit.add_argument(
+        "--start-agent",
+        help="start CMA-ES at this registered agent's closed-loop actions (fitted to the knots)",
+    )
+    limit.add_argument("--start-model", help="the start agent's model file")
     limit.add_argument("--n-elements", type=int)
     limit.add_argument(
         "--env",

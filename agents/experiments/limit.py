@@ -78,6 +78,9 @@ class LimitSettings:
         population: candidates per generation (the vector env's ``num_envs``).
         restarts: independent CMA-ES runs (seeds 0, 1, ...).
         sigma0: initial CMA-ES step size, in action units.
+        start: where CMA-ES's mean starts: ``"steady"`` (:func:`initial_knots`) or a
+            label of the start knots the caller passes (e.g. ``"agent <name> <model>"``
+            for an agent's closed-loop actions fitted to the knots, :func:`fit_knots`).
         env_kwargs: further ``gym.make_vec`` keywords (``n_elements``, ``tip_target``,
             ``max_torque_density``, perturbations), JSON values.
     """
@@ -92,6 +95,7 @@ class LimitSettings:
     population: int = 16
     restarts: int = 3
     sigma0: float = 0.3
+    start: str = "steady"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -160,6 +164,97 @@ def arrival_times(
     )
 
 
+def crossing_time(
+    errors_m: NDArray[np.floating], arrival_s: float, period_s: float, threshold_m: float
+) -> float:
+    """The arrival ``arrival_s`` [s] of the error trace ``errors_m`` (samples as in
+    :func:`arrival_times`) refined between samples: where the line between the sample
+    before it (at or above the threshold) and the arrival sample crosses the threshold.
+    Candidates arriving in the same control step then still rank by how early they
+    crossed, so CMA-ES sees a continuous objective instead of 10 ms plateaus."""
+    index = round(arrival_s / period_s) - 1
+    if index <= 0:
+        return arrival_s
+    before, at = float(errors_m[index - 1]), float(errors_m[index])
+    if not before > at:
+        return arrival_s
+    fraction = min(max((before - threshold_m) / (before - at), 0.0), 1.0)
+    return arrival_s - period_s + fraction * period_s
+
+
+def fit_knots(
+    actions: NDArray[np.floating], knot_times_s: Sequence[float], period_s: float
+) -> NDArray[np.float64]:
+    """The knots (n_knots, 10) whose :func:`control_sequence` best matches ``actions``
+    (n_steps, 10) in least squares, clipped to the box: how an agent's closed-loop
+    actions become a CMA-ES start."""
+    steps = np.asarray(actions, dtype=np.float64)
+    times = np.arange(len(steps)) * period_s
+    knots = np.asarray(knot_times_s, dtype=np.float64)
+    # column j is the spline of the unit knot j (a hat function, held after the last knot)
+    basis = np.stack([np.interp(times, knots, np.eye(len(knots))[j]) for j in range(len(knots))], 1)
+    solution, *_ = np.linalg.lstsq(basis, steps, rcond=None)
+    return np.clip(solution, -1.0, 1.0)
+
+
+def agent_actions(
+    agent: str, model: Path | str | None, target: str, n_steps: int, env_kwargs: dict[str, Any]
+) -> NDArray[np.float64]:
+    """The actions (n_steps, 10) the registered ``agent`` (of ``model``) applies in
+    closed loop from ``reset(seed=0)`` on ``target``, as :func:`ShootingProblem.rollout`
+    starts every rod (a diverged episode holds its last action)."""
+    from agents.evaluation import tell_task
+    from agents.registry import make_agent
+
+    env = gym.make(
+        soft_shape_envs.ENV_ID, target=target, max_episode_steps=n_steps + 1, **env_kwargs
+    )
+    try:
+        scale = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+        predictor = make_agent(agent, model, scale)
+        tell_task(predictor, env)
+        observation, _ = env.reset(seed=0)
+        actions = np.zeros((n_steps, ACTION_DIM))
+        start = np.array([True])
+        for k in range(n_steps):
+            action, _ = predictor.predict(observation, episode_start=start, deterministic=True)
+            start = np.array([False])
+            actions[k:] = np.asarray(action, dtype=np.float64)
+            observation, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+        return actions
+    finally:
+        env.close()
+
+
+def start_from_agent(
+    settings: LimitSettings, agent: str, model: Path | str | None
+) -> NDArray[np.float64]:
+    """Start knots (n_knots, 10): ``agent``'s closed-loop actions on ``settings.target``
+    over one rollout, fitted to the spline (:func:`agent_actions`, :func:`fit_knots`)."""
+    period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
+    n_steps = settings.n_steps(period_s)
+    actions = agent_actions(agent, model, settings.target, n_steps, settings.env_kwargs)
+    return fit_knots(actions, settings.knot_times_s, period_s)
+
+
+def budget_table(
+    curve: Sequence[tuple[int, float | None]], points: int = 6
+) -> list[tuple[int, float | None]]:
+    """About ``points`` entries of a budget curve, spaced by doubling budgets, ending at
+    the full budget: the best score after N rollouts."""
+    if not curve:
+        return []
+    total = curve[-1][0]
+    marks = sorted({max(total >> shift, curve[0][0]) for shift in range(points)})
+    rows = []
+    for mark in marks:
+        reached = [entry for entry in curve if entry[0] <= mark]
+        rows.append(reached[-1] if reached else (mark, None))
+    return rows
+
+
 def control_sequence(
     knots: NDArray[np.floating], knot_times_s: Sequence[float], n_steps: int, period_s: float
 ) -> NDArray[np.float64]:
@@ -188,6 +283,8 @@ class ShootingProblem:
         """Control steps of one rollout."""
         self.hold_steps = round(settings.hold_s / period_s)
         self.n_knots = len(settings.knot_times_s)
+        self.goal_m: NDArray[np.float64] | None = None
+        """The target's ``desired_goal`` [m] (known after the first rollout)."""
         self._env = gym.make_vec(
             soft_shape_envs.ENV_ID,
             num_envs=settings.population,
@@ -213,7 +310,8 @@ class ShootingProblem:
             knots = np.reshape(candidate, (self.n_knots, ACTION_DIM))
             actions[i] = control_sequence(knots, settings.knot_times_s, self.n_steps, self.period_s)
         # every rod the same episode: one target, also for tasks that draw one per reset
-        self._env.reset(seed=[0] * population)  # type: ignore[arg-type]
+        observation, _ = self._env.reset(seed=[0] * population)  # type: ignore[arg-type]
+        self.goal_m = np.asarray(observation["desired_goal"][0], dtype=np.float64)
         errors = np.empty((population, self.n_steps))
         diverged = np.zeros(population, dtype=bool)
         for k in range(self.n_steps):
@@ -228,7 +326,7 @@ class ShootingProblem:
         times = arrival_times(errors_m, self.period_s, settings.threshold_m, self.hold_steps)
         arrival = times.reach_s if settings.objective == "reach" else times.hold_s
         if arrival is not None and arrival <= settings.horizon_s:
-            return arrival
+            return crossing_time(errors_m, arrival, self.period_s, settings.threshold_m)
         closest = times.closest_m if settings.objective == "reach" else times.best_window_m
         return settings.horizon_s + min(closest, 1e3) / settings.threshold_m
 
@@ -250,6 +348,11 @@ def initial_knots(settings: LimitSettings, steady_action: NDArray[np.floating] |
     return np.concatenate(rows)
 
 
+BOX_PENALTY = 1.0
+"""Score added per squared action unit a CMA-ES candidate lies outside the box [s]
+(the rollout uses the clipped candidate)."""
+
+
 def run_restart(
     problem: ShootingProblem, seed: int, x0: NDArray[np.floating], show_progress: bool = False
 ) -> dict[str, Any]:
@@ -258,8 +361,9 @@ def run_restart(
     from tqdm.auto import tqdm
 
     settings = problem.settings
+    # the box by clipping plus a penalty, not cma's bounds: its boundary transform moves
+    # a start on the bound (an injected solution at 1.0 becomes 0.9875)
     options = {
-        "bounds": [-1.0, 1.0],
         "popsize": settings.population,
         "seed": seed + 1,  # cma treats seed 0 as "seed from the clock"
         "maxiter": settings.generations,
@@ -268,6 +372,7 @@ def run_restart(
         "tolflatfitness": settings.generations,
     }
     strategy = cma.CMAEvolutionStrategy(np.asarray(x0, dtype=np.float64), settings.sigma0, options)
+    strategy.inject([np.asarray(x0, dtype=np.float64)])  # the start itself is a candidate
     best_score, best_x = float("inf"), np.asarray(x0, dtype=np.float64)
     history: list[tuple[int, float]] = []
     evaluations = 0
@@ -279,12 +384,18 @@ def run_restart(
     )
     for _ in range(settings.generations):
         candidates = np.asarray(strategy.ask())
-        scores = [problem.score(trace) for trace in problem.rollout(candidates)]
+        clipped = np.clip(candidates, -1.0, 1.0)
+        outside = np.sum((candidates - clipped) ** 2, axis=1)
+        traces = problem.rollout(clipped)
+        scores = [
+            problem.score(trace) + BOX_PENALTY * out
+            for trace, out in zip(traces, outside, strict=True)
+        ]
         strategy.tell(list(candidates), scores)
         evaluations += len(candidates)
         best = int(np.argmin(scores))
         if scores[best] < best_score:
-            best_score, best_x = float(scores[best]), np.clip(candidates[best], -1.0, 1.0)
+            best_score, best_x = float(scores[best]), clipped[best]
         history.append((evaluations, best_score))
         arrived = best_score <= settings.horizon_s
         bar.set_postfix_str(f"best {best_score:.2f} s" if arrived else "not arrived yet")
@@ -310,7 +421,10 @@ class LimitResult:
         errors_m: (n_steps,) its error trace, re-simulated [m].
         evaluations: rollouts spent in all.
         period_s: the env's control period [s] (one sample of ``errors_m``).
-        budget_curve: ``(evaluations, best time [s] or None)`` after each restart.
+        goal_m: the target's ``desired_goal`` (3 * n_tracked,) [m].
+        budget_curve: ``(evaluations, best score [s] or None)`` after each generation,
+            the restarts one after the other (the score is the arrival time refined
+            between control steps, :func:`crossing_time`).
         wall_clock_s: search time of the restarts run in this call and before.
     """
 
@@ -320,6 +434,7 @@ class LimitResult:
     errors_m: NDArray[np.float64]
     evaluations: int
     period_s: float
+    goal_m: NDArray[np.float64]
     budget_curve: list[tuple[int, float | None]]
     wall_clock_s: float
 
@@ -329,24 +444,36 @@ def find_limit(
     out_dir: Path,
     steady_action: NDArray[np.floating] | None = None,
     show_progress: bool = False,
+    start_knots: NDArray[np.floating] | None = None,
 ) -> LimitResult:
     """Run (or resume) the restarts of ``settings`` into ``out_dir`` and re-check the best.
 
+    CMA-ES starts at ``start_knots`` (n_knots, 10) when given (label it in
+    ``settings.start``), else at :func:`initial_knots` of ``steady_action``.
+
     Each restart writes ``restart_<seed>.json`` atomically; a restart whose file exists
-    with the same settings is read, not rerun. A file made with other settings raises
+    with the same settings (but for ``restarts``: a larger count extends the search) is
+    read, not rerun. A file made with other settings raises
     ``ValueError`` naming the folder (use another ``out_dir``).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     problem = ShootingProblem(settings)
-    key = _settings_document(settings)
-    x0 = initial_knots(settings, steady_action)
+    key = _resume_key(_settings_document(settings))
+    if start_knots is None:
+        x0 = initial_knots(settings, steady_action)
+    else:
+        x0 = np.clip(np.asarray(start_knots, dtype=np.float64), -1.0, 1.0).reshape(-1)
+        if x0.size != problem.n_knots * ACTION_DIM:
+            raise ValueError(
+                f"start_knots has {x0.size} values, the spline {problem.n_knots} x {ACTION_DIM}"
+            )
     restarts: list[dict[str, Any]] = []
     try:
         for seed in range(settings.restarts):
             path = out_dir / f"restart_{seed}.json"
             if path.exists():
                 document = json.loads(path.read_text())
-                if document.get("settings") != key:
+                if _resume_key(document.get("settings", {})) != key:
                     raise ValueError(
                         f"{path} was made with other settings; pass another output folder"
                     )
@@ -354,7 +481,7 @@ def find_limit(
                 continue
             started = time.perf_counter()
             result = run_restart(problem, seed, x0, show_progress)
-            result["settings"] = key
+            result["settings"] = _settings_document(settings)
             result["wall_clock_s"] = time.perf_counter() - started
             result["format_version"] = LIMIT_FORMAT_VERSION
             atomic_write_text(path, json.dumps(result, indent=1))
@@ -370,23 +497,34 @@ def _best_of(problem: ShootingProblem, restarts: list[dict[str, Any]]) -> LimitR
     knots = np.asarray(best["best_knots"], dtype=np.float64)
     # re-simulate the winner: the bound is what the physics does with these knots
     errors = problem.rollout(knots.reshape(1, -1))[0]
-    arrival = problem.score(errors)
+    times = arrival_times(errors, problem.period_s, settings.threshold_m, problem.hold_steps)
+    arrival = times.reach_s if settings.objective == "reach" else times.hold_s
     curve: list[tuple[int, float | None]] = []
     spent, running = 0, float("inf")
     for document in restarts:
+        for evaluations, score in document["history"]:
+            running = min(running, float(score))
+            curve.append(
+                (spent + int(evaluations), running if running <= settings.horizon_s else None)
+            )
         spent += int(document["evaluations"])
-        running = min(running, float(document["best_score"]))
-        curve.append((spent, running if running <= settings.horizon_s else None))
     return LimitResult(
         settings=settings,
-        best_time_s=arrival if arrival <= settings.horizon_s else None,
+        best_time_s=arrival if arrival is not None and arrival <= settings.horizon_s else None,
         best_knots=knots,
         errors_m=errors,
         evaluations=spent,
         period_s=problem.period_s,
+        goal_m=np.asarray(problem.goal_m),
         budget_curve=curve,
         wall_clock_s=float(sum(document.get("wall_clock_s", 0.0) for document in restarts)),
     )
+
+
+def _resume_key(document: dict[str, Any]) -> dict[str, Any]:
+    """The settings a restart file must share to be reused: all but ``restarts`` (more
+    restarts extend a search; fewer read its first ones)."""
+    return {name: value for name, value in document.items() if name != "restarts"}
 
 
 def _settings_document(settings: LimitSettings) -> dict[str, Any]:
@@ -427,6 +565,8 @@ def result_document(result: LimitResult) -> dict[str, Any]:
         "best_knots": result.best_knots.tolist(),
         "errors_m": result.errors_m.tolist(),
         "evaluations": result.evaluations,
+        "period_s": result.period_s,
+        "goal_m": result.goal_m.tolist(),
         "budget_curve": [list(point) for point in result.budget_curve],
         "wall_clock_s": result.wall_clock_s,
         "commit": git_commit(),

@@ -12,12 +12,17 @@ import pytest
 from agents.experiments.limit import (
     LimitSettings,
     ShootingProblem,
+    agent_actions,
     arrival_times,
+    budget_table,
     control_sequence,
+    crossing_time,
     find_limit,
+    fit_knots,
     initial_knots,
     write_limit,
 )
+from agents.mpc.feedforward import Feedforward
 
 pytest.importorskip("cma")
 
@@ -46,6 +51,39 @@ def test_control_sequence_interpolates_knots_and_holds_the_last() -> None:
     assert actions[15, 0] == pytest.approx(0.0)
     np.testing.assert_allclose(actions[20:, 0], -1.0)
     assert np.abs(actions).max() <= 1.0
+
+
+def test_crossing_time_refines_the_arrival_between_control_steps() -> None:
+    errors = np.array([0.05, 0.03, 0.015, 0.005, 0.002])  # crosses 1 cm between 0.03 and 0.04 s
+    times = arrival_times(errors, 0.01, threshold_m=0.01, hold_steps=1)
+    assert times.reach_s == pytest.approx(0.04)
+    assert crossing_time(errors, 0.04, 0.01, 0.01) == pytest.approx(0.035)
+    assert crossing_time(errors, 0.01, 0.01, 0.01) == pytest.approx(0.01)  # first sample
+
+
+def test_fit_knots_recovers_a_spline_and_clips_to_the_box() -> None:
+    knot_times = (0.0, 0.1, 0.3)
+    knots = np.random.default_rng(0).uniform(-0.8, 0.8, (3, 10))
+    actions = control_sequence(knots, knot_times, n_steps=50, period_s=0.01)
+    np.testing.assert_allclose(fit_knots(actions, knot_times, 0.01), knots, atol=1e-9)
+    assert fit_knots(3.0 * actions, knot_times, 0.01).max() <= 1.0
+
+
+def test_budget_table_doubles_the_budget_up_to_the_total() -> None:
+    curve = [(16 * g, None if g < 3 else 3.0 - 0.01 * g) for g in range(1, 65)]
+    table = budget_table(curve, points=4)
+    assert [entry[0] for entry in table] == [128, 256, 512, 1024]
+    assert table[-1] == (1024, pytest.approx(2.36))
+    assert budget_table(curve[:2], points=4) == [(16, None), (32, None)]
+
+
+def test_agent_actions_are_what_the_agent_applied_in_closed_loop() -> None:
+    actions = agent_actions("random", None, "tip", n_steps=5, env_kwargs=SMALL)
+    again = agent_actions("random", None, "tip", n_steps=5, env_kwargs=SMALL)
+    assert actions.shape == (5, 10) and np.abs(actions).max() <= 1.0
+    np.testing.assert_array_equal(actions, again)  # seeded
+    assert np.abs(actions).sum() > 0
+    np.testing.assert_array_equal(agent_actions("zero", None, "tip", 3, SMALL), np.zeros((3, 10)))
 
 
 def test_initial_knots_push_each_control_point_to_the_bound_first() -> None:
@@ -103,7 +141,19 @@ def test_shooting_finds_an_admissible_arrival_and_resumes(tmp_path: Path) -> Non
     json_path, figure_path = write_limit(result, tmp_path)
     document = json.loads(json_path.read_text())
     assert document["best_time_s"] == result.best_time_s
+    assert document["period_s"] == pytest.approx(0.01)
+    np.testing.assert_allclose(document["goal_m"], [0.1, 0.2, 0.3], atol=1e-6)
     assert figure_path.stat().st_size > 10_000
+    # the result is a feedforward: its goal, its knots, hand-over 0.5 s after arrival
+    spline = Feedforward.from_limit(json_path)
+    assert spline.handover_s == pytest.approx(result.best_time_s + 0.5)
+    np.testing.assert_allclose(spline.action(0), np.clip(result.best_knots[0], -1, 1))
+
+    # more restarts extend the search: the two files are read, one restart is added
+    more = find_limit(LimitSettings(**{**settings.__dict__, "restarts": 3}), tmp_path)
+    assert more.evaluations == 3 * 3 * 4
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("restart_[01].json")} == stamps
+    assert more.best_time_s is not None and more.best_time_s <= result.best_time_s
 
     other = LimitSettings(**{**settings.__dict__, "threshold_m": 0.5})
     with pytest.raises(ValueError, match="other settings"):

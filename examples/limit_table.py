@@ -1,0 +1,109 @@
+"""The physical-limit table: fastest reach and hold found per task, beside the MPC's.
+
+Reads the ``softarm limit`` results ``LIMITS/<task>_<objective>/limit.json`` (objective
+``reach`` or ``hold``), runs the MPC agent once per task on the default arm for the same
+times, and writes ``OUT/limit.md``, ``OUT/limit.json`` and the best trajectories'
+figures ``OUT/<task>_<objective>.png``. The searches are made by, for example::
+
+    softarm limit --target tip --objective reach --out LIMITS/tip_reach --horizon 2.5 \\
+        --knots 0,0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.6,0.8,1.0,1.25,1.5,2.0 \\
+        --generations 25 --restarts 2 --sigma 0.05 \\
+        --start-agent koopman-mpc-strain-adaptive --start-model models/koopman_strain.npz
+
+Then::
+
+    python examples/limit_table.py LIMITS --model models/koopman_strain.npz --out results/limit
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import soft_shape_envs
+from agents.evaluation import run_episode
+from agents.experiments.limit import OBJECTIVES, arrival_times, budget_table
+from agents.registry import make_agent
+from soft_shape_envs.provenance import atomic_write_text, git_commit
+from soft_shape_envs.tables import markdown_table
+
+TASKS = ("tip", "C", "S", "U")
+PERIOD_S = 0.01
+
+
+def mpc_times(agent: str, model: str, task: str, seconds: float, hold_s: float) -> dict[str, Any]:
+    """The agent's first time within 1 cm and its first time from which it stays within
+    1 cm for ``hold_s`` [s], on one ``seconds`` episode (None: never)."""
+    env = gym.make(soft_shape_envs.ENV_ID, target=task, max_episode_steps=round(seconds / PERIOD_S))
+    predictor = make_agent(agent, model, float(env.unwrapped.max_torque_density))  # type: ignore[attr-defined]
+    record = run_episode(predictor, env, seed=0)
+    env.close()
+    times = arrival_times(np.asarray(record.errors_m[1:]), PERIOD_S, 0.01, round(hold_s / PERIOD_S))
+    return {"agent": agent, "reach_s": times.reach_s, "hold_s": times.hold_s}
+
+
+def shown(seconds: float | None) -> str:
+    return "none found" if seconds is None else f"{seconds:.2f} s"
+
+
+def budget_text(document: dict[str, Any]) -> str:
+    """``N rollouts, W s`` and the best after a quarter and half of the budget."""
+    curve = [(int(n), best) for n, best in document["budget_curve"]]
+    steps = "; ".join(f"{n}: {shown(best)}" for n, best in budget_table(curve, points=3))
+    return f"{document['evaluations']} rollouts, {document['wall_clock_s']:.0f} s ({steps})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("limits", help="folder of <task>_<objective>/limit.json")
+    parser.add_argument("--model", required=True, help="strain-lift model of the MPC agents")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--agent", default="koopman-mpc-strain-adaptive")
+    parser.add_argument("--tip-agent", default="koopman-mpc-strain-fast")
+    args = parser.parse_args()
+    root, out = Path(args.limits), Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, document = [], {"commit": git_commit(), "tasks": {}}
+    for task in TASKS:
+        found = {o: root / f"{task}_{o}" / "limit.json" for o in OBJECTIVES}
+        limits = {o: json.loads(p.read_text()) for o, p in found.items() if p.exists()}
+        if not limits:
+            continue
+        for objective in limits:
+            shutil.copyfile(found[objective].with_suffix(".png"), out / f"{task}_{objective}.png")
+        hold_s = next(iter(limits.values()))["settings"]["hold_s"]
+        agents = [args.agent] + ([args.tip_agent] if task == "tip" else [])
+        mpc = [mpc_times(name, args.model, task, 10.0, hold_s) for name in agents]
+        document["tasks"][task] = {"limits": limits, "mpc": mpc}
+        for objective, limit in limits.items():
+            measured = "; ".join(f"{m['agent']} {shown(m[f'{objective}_s'])}" for m in mpc)
+            rows.append(
+                [task, objective, shown(limit["best_time_s"]), budget_text(limit), measured]
+            )
+    atomic_write_text(out / "limit.json", json.dumps(document, indent=1))
+    headers = ("task", "objective", "fastest found", "budget (best after N rollouts)", "MPC")
+    text = "\n".join(
+        [
+            "# The physical limit: fastest admissible reach and hold found (1 cm)\n",
+            f"Made by `python examples/limit_table.py {args.limits} --model {args.model} "
+            f"--out {args.out}` at {git_commit()}. *reach*: first time the tracking error is "
+            f"below 1 cm; *hold*: first time from which it stays below 1 cm for {hold_s:g} s. "
+            "Each time is an upper bound on the true minimum (an admissible actuation that "
+            "does it, re-simulated); the budget column shows how it fell with the rollouts "
+            "spent. MPC: the agents' times on the default arm, model "
+            f"`{args.model}`.\n",
+            markdown_table(headers, rows, ["left", "left", "right", "left", "left"]),
+        ]
+    )
+    atomic_write_text(out / "limit.md", text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

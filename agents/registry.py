@@ -364,9 +364,10 @@ register_agent(
     )
 )
 def _koopman_mpc_fast(context: AgentContext) -> Predictor:
-    from agents.mpc.feedforward import FeedforwardAgent, tip_feedforward
+    from agents.mpc.feedforward import fast_tip_agent
 
-    return FeedforwardAgent(_koopman_mpc("strain", adaptive=True)(context), tip_feedforward())
+    assert context.source is not None
+    return fast_tip_agent(context.source, context.max_torque_density, context.mpc_solver)
 
 
 register_agent(

@@ -2,8 +2,8 @@
 
 Reads the ``softarm limit`` results ``LIMITS/<task>_<objective>/limit.json`` (objective
 ``reach`` or ``hold``), runs the MPC agent once per task on the default arm for the same
-times, and writes ``OUT/limit.md``, ``OUT/limit.json`` and the best trajectories'
-figures ``OUT/<task>_<objective>.png``. The searches are made by, for example::
+times, and writes ``OUT/limit.md``, ``OUT/limit.json`` and each search's result and figure
+(``OUT/<task>_<objective>.json`` and ``.png``). The searches are made by, for example::
 
     softarm limit --target tip --objective reach --out LIMITS/tip_reach --horizon 2.5 \\
         --knots 0,0.05,0.1,0.15,0.2,0.3,0.4,0.5,0.6,0.8,1.0,1.25,1.5,2.0 \\
@@ -76,18 +76,37 @@ def main() -> None:
         if not limits:
             continue
         for objective in limits:
-            shutil.copyfile(found[objective].with_suffix(".png"), out / f"{task}_{objective}.png")
+            for suffix in (".png", ".json"):
+                source = found[objective].with_suffix(suffix)
+                shutil.copyfile(source, out / f"{task}_{objective}{suffix}")
         hold_s = next(iter(limits.values()))["settings"]["hold_s"]
         agents = [args.agent] + ([args.tip_agent] if task == "tip" else [])
         mpc = [mpc_times(name, args.model, task, 10.0, hold_s) for name in agents]
         document["tasks"][task] = {"limits": limits, "mpc": mpc}
-        for objective, limit in limits.items():
+        for objective in OBJECTIVES:
+            limit = limits.get(objective)
+            searched = None if limit is None else limit["best_time_s"]
+            times = [t for t in [searched] + [m[f"{objective}_s"] for m in mpc] if t is not None]
             measured = "; ".join(f"{m['agent']} {shown(m[f'{objective}_s'])}" for m in mpc)
             rows.append(
-                [task, objective, shown(limit["best_time_s"]), budget_text(limit), measured]
+                [
+                    task,
+                    objective,
+                    "not searched" if limit is None else shown(searched),
+                    "-" if limit is None else budget_text(limit),
+                    measured,
+                    shown(min(times)) if times else "none found",
+                ]
             )
     atomic_write_text(out / "limit.json", json.dumps(document, indent=1))
-    headers = ("task", "objective", "fastest found", "budget (best after N rollouts)", "MPC")
+    headers = (
+        "task",
+        "objective",
+        "search: fastest found",
+        "search budget (best after N rollouts)",
+        "MPC closed loop",
+        "bound",
+    )
     text = "\n".join(
         [
             "# The physical limit: fastest admissible reach and hold found (1 cm)\n",
@@ -97,8 +116,10 @@ def main() -> None:
             "Each time is an upper bound on the true minimum (an admissible actuation that "
             "does it, re-simulated); the budget column shows how it fell with the rollouts "
             "spent. MPC: the agents' times on the default arm, model "
-            f"`{args.model}`.\n",
-            markdown_table(headers, rows, ["left", "left", "right", "left", "left"]),
+            f"`{args.model}`, 10 s. The MPC's applied actions are an admissible open-loop "
+            "actuation too (the env is deterministic: replayed, they do the same), so the "
+            "bound is the smaller of the search's and the MPC's times.\n",
+            markdown_table(headers, rows, ["left", "left", "right", "left", "left", "right"]),
         ]
     )
     atomic_write_text(out / "limit.md", text + "\n")

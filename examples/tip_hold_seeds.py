@@ -42,6 +42,7 @@ from agents.experiments.statistics import interquartile_mean
 from agents.mpc.agent import load_agent
 from agents.mpc.feedforward import Feedforward, FeedforwardAgent
 from agents.registry import make_agent
+from soft_shape_envs.executors import make_executor, run_jobs
 from soft_shape_envs.provenance import git_commit
 from soft_shape_envs.tables import markdown_table
 
@@ -93,10 +94,12 @@ def main() -> None:
         "--handover", type=float, help="hand-over time [s] (default: arrival + 0.5)"
     )
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--jobs", type=int, default=1, help="models run in parallel")
     args = parser.parse_args()
     rows, stays, finals = [], [], []
-    for path in args.models:
-        row, stay, final = model_row(args, path)
+    with make_executor("process", max_workers=args.jobs) as executor:
+        results = run_jobs(model_row, [(args, path) for path in args.models], executor)
+    for row, stay, final in results:
         rows.append(row)
         stays.append(np.inf if stay is None else stay)
         finals.append(final)

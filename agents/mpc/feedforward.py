@@ -2,12 +2,13 @@
 
 The paper's tip target [0.1, 0.2, 0.3] m needs the arm curled through about 250 deg.
 A Koopman-MPC identified from random piecewise-constant data gets there in 2-7 s
-depending on the identification data (``results/tip_hold_seeds.md``), because far
-from its data its model is wrong about how fast the arm moves. ``softarm limit``
-(:mod:`agents.experiments.limit`) finds an admissible spline of the 10 controls that
-brings the tip there in about 1 s through the real physics. :class:`FeedforwardAgent`
-plays that spline open loop for the first ``handover_s`` of an episode whose goal is
-the trajectory's, and hands over to the wrapped MPC agent, which then holds the
+depending on the identification data (``results/tip_hold_seeds.md``): far from its
+data each model is wrong in its own way about how the arm moves. A trajectory found
+through the real physics does not depend on the identification data:
+``softarm limit`` (:mod:`agents.experiments.limit`) optimises one, and an MPC's
+closed-loop actions on the default arm are one. :class:`FeedforwardAgent` plays such a
+trajectory open loop for the first ``handover_s`` of an episode whose goal is the
+trajectory's, and hands over to the wrapped MPC agent, which then holds the
 equilibrium (an open-loop unstable one: the constant action alone leaves it after a
 few seconds).
 
@@ -69,10 +70,13 @@ class Feedforward:
     @classmethod
     def from_limit(cls, path: Path | str, handover_s: float | None = None) -> Feedforward:
         """The best trajectory of a ``limit.json`` (``softarm limit``); ``handover_s``
-        defaults to its arrival time plus 0.5 s."""
+        defaults to the file's ``handover_s`` if it has one (:meth:`document`), else to
+        its arrival time plus 0.5 s."""
         document = json.loads(Path(path).read_text())
         if "goal_m" not in document or "best_knots" not in document:
             raise ValueError(f"{path} is not a softarm limit result with goal_m and best_knots")
+        if handover_s is None:
+            handover_s = document.get("handover_s")
         if handover_s is None:
             arrival = document.get("best_time_s")
             if arrival is None:
@@ -85,6 +89,19 @@ class Feedforward:
             period_s=float(document["period_s"]),
             handover_s=float(handover_s),
         )
+
+    def document(self, arrival_s: float | None, **provenance: Any) -> dict[str, Any]:
+        """This trajectory as a ``limit.json``-like document that :meth:`from_limit`
+        reads back (with ``handover_s``); ``arrival_s`` is its recorded arrival [s]."""
+        return {
+            "settings": {"knot_times_s": list(self.knot_times_s)},
+            "best_knots": np.asarray(self.knots).tolist(),
+            "goal_m": np.asarray(self.goal_m).tolist(),
+            "period_s": self.period_s,
+            "best_time_s": arrival_s,
+            "handover_s": self.handover_s,
+            **provenance,
+        }
 
     def action(self, step: int) -> FloatArray:
         """The normalised action (10,) at control step ``step`` (time ``step * period_s``)."""
@@ -101,9 +118,8 @@ class Feedforward:
 
 
 TIP_FEEDFORWARD = "data/tip_feedforward.json"
-"""The packaged ``softarm limit`` trajectory to the paper's tip target (a copy of
-``results/limit/tip_hold/limit.json``, the fastest reach-and-hold found on the default
-arm), relative to the ``agents.mpc`` package."""
+"""The packaged trajectory to the paper's tip target, relative to the ``agents.mpc``
+package: written by ``examples/tip_feedforward.py`` (which records it and says how)."""
 
 
 def tip_feedforward(handover_s: float | None = None) -> Feedforward:
@@ -161,3 +177,32 @@ class FeedforwardAgent:
             if self.feedforward.active(step, goals[i]):
                 batch[i] = self.feedforward.action(step)
         return (batch[0] if np.ndim(actions) == 1 else batch), state
+
+
+FAST_INPUT_RATE_WEIGHT = 1.0
+"""``input_rate_weight`` of the MPC behind the tip feedforward (10x the default): at the
+hand-over the arm is near an open-loop unstable equilibrium, and a model identified
+from other data disagrees with the physics about the input that holds it. With the
+default 0.1 the MPC pushed the tip out to 1.3 / 3.1 cm (identification seeds 5 / 6)
+before it settled; with 1.0 it stayed within 1 cm (``docs/koopman-mpc.md``, tip reach)."""
+
+
+def fast_tip_agent(
+    model_path: Path | str, max_torque_density: float, solver: str | None = None
+) -> FeedforwardAgent:
+    """``koopman-mpc-strain-fast``: the adaptive strain agent of ``model_path`` (input
+    rate weight :data:`FAST_INPUT_RATE_WEIGHT`) after :func:`tip_feedforward`."""
+    from agents.koopman.lifts import lift_of
+    from agents.mpc.agent import load_agent
+
+    options: dict[str, Any] = {} if solver is None else {"solver": solver}
+    agent = load_agent(
+        model_path,
+        adaptive=True,
+        max_torque_density=max_torque_density,
+        input_rate_weight=FAST_INPUT_RATE_WEIGHT,
+        **options,
+    )
+    if lift_of(agent.model).name != "strain":
+        raise ValueError(f"{model_path}: koopman-mpc-strain-fast needs a strain-lift model")
+    return FeedforwardAgent(agent, tip_feedforward())

@@ -13,7 +13,12 @@ import pytest
 import soft_shape_envs
 from agents.koopman.edmd import KoopmanModel
 from agents.mpc.adaptive import AdaptiveStrainKoopmanMPCAgent
-from agents.mpc.feedforward import Feedforward, FeedforwardAgent, tip_feedforward
+from agents.mpc.feedforward import (
+    TIP_FEEDFORWARD,
+    Feedforward,
+    FeedforwardAgent,
+    tip_feedforward,
+)
 from agents.mpc.settings import MPCSettings
 from agents.registry import make_agent
 
@@ -91,21 +96,24 @@ def test_agent_plays_the_spline_then_the_mpc_it_kept_current(
 
 
 def test_packaged_tip_trajectory_reaches_the_paper_target_when_it_says() -> None:
-    """The registered fast agent's feedforward is admissible and, on the default arm,
-    has the tip within 1 cm at the time its file records (its hold start)."""
+    """The fast agent's feedforward is admissible and, on the default arm, first brings
+    the tip within 1 cm at the time its file records."""
+    from importlib import resources
+
+    document = json.loads(resources.files("agents.mpc").joinpath(TIP_FEEDFORWARD).read_text())
     spline = tip_feedforward()
-    recorded_s = spline.handover_s - 0.5
+    assert spline.handover_s == pytest.approx(document["handover_s"])
     env = gym.make(soft_shape_envs.ENV_ID, target="tip")
     observation, info = env.reset(seed=0)
     np.testing.assert_allclose(observation["desired_goal"], GOAL, atol=1e-6)
     errors = []
-    for k in range(round(recorded_s / 0.01)):
+    for k in range(round(document["best_time_s"] / 0.01)):
         action = spline.action(k).astype(np.float32)
         assert np.abs(action).max() <= 1.0
         observation, _, _, _, info = env.step(action)
         errors.append(info["tracking_error_m"])
     env.close()
-    assert errors[-1] < 0.01 < errors[0]
+    assert errors[-1] < 0.01 <= min(errors[:-1])
 
 
 def test_registered_fast_agent_wraps_the_adaptive_strain_agent(

@@ -30,22 +30,37 @@ import soft_shape_envs
 from agents.evaluation import run_episode
 from agents.experiments.limit import OBJECTIVES, arrival_times, budget_table
 from agents.registry import make_agent
+from soft_shape_envs.executors import make_executor, run_jobs
 from soft_shape_envs.provenance import atomic_write_text, git_commit
 from soft_shape_envs.tables import markdown_table
 
 TASKS = ("tip", "C", "S", "U")
 PERIOD_S = 0.01
+HOLD_S = 2.0
+"""The hold window [s] (``softarm limit``'s default)."""
+SECONDS = {"tip": 10.0, "C": 5.0, "S": 5.0, "U": 5.0}
+"""Episode length of the MPC runs per task [s]."""
 
 
-def mpc_times(agent: str, model: str, task: str, seconds: float, hold_s: float) -> dict[str, Any]:
+def mpc_times(agent: str, model: str, task: str, out: Path) -> dict[str, Any]:
     """The agent's first time within 1 cm and its first time from which it stays within
-    1 cm for ``hold_s`` [s], on one ``seconds`` episode (None: never)."""
-    env = gym.make(soft_shape_envs.ENV_ID, target=task, max_episode_steps=round(seconds / PERIOD_S))
+    1 cm for :data:`HOLD_S` [s], on one :data:`SECONDS` episode (None: never); cached in
+    ``out/mpc_<task>_<agent>.json`` (a rerun reads it)."""
+    path = out / f"mpc_{task}_{agent}.json"
+    if path.exists():
+        cached: dict[str, Any] = json.loads(path.read_text())
+        return cached
+    steps = round(SECONDS[task] / PERIOD_S)
+    env = gym.make(soft_shape_envs.ENV_ID, target=task, max_episode_steps=steps)
     predictor = make_agent(agent, model, float(env.unwrapped.max_torque_density))  # type: ignore[attr-defined]
     record = run_episode(predictor, env, seed=0)
     env.close()
-    times = arrival_times(np.asarray(record.errors_m[1:]), PERIOD_S, 0.01, round(hold_s / PERIOD_S))
-    return {"agent": agent, "reach_s": times.reach_s, "hold_s": times.hold_s}
+    errors = np.asarray(record.errors_m[1:])
+    times = arrival_times(errors, PERIOD_S, 0.01, round(HOLD_S / PERIOD_S))
+    result = {"agent": agent, "model": model, "seconds": SECONDS[task]}
+    result |= {"reach_s": times.reach_s, "hold_s": times.hold_s}
+    atomic_write_text(path, json.dumps(result))
+    return result
 
 
 def shown(seconds: float | None) -> str:
@@ -66,35 +81,39 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     parser.add_argument("--agent", default="koopman-mpc-strain-adaptive")
     parser.add_argument("--tip-agent", default="koopman-mpc-strain-fast")
+    parser.add_argument("--jobs", type=int, default=1, help="MPC episodes run in parallel")
     args = parser.parse_args()
     root, out = Path(args.limits), Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    runs = [(args.agent, args.model, task, out) for task in TASKS]
+    runs.insert(1, (args.tip_agent, args.model, "tip", out))
+    with make_executor("process", max_workers=args.jobs) as executor:
+        measured = run_jobs(mpc_times, runs, executor)
+    by_task: dict[str, list[dict[str, Any]]] = {task: [] for task in TASKS}
+    for run, result in zip(runs, measured, strict=True):
+        by_task[run[2]].append(result)
     rows, document = [], {"commit": git_commit(), "tasks": {}}
     for task in TASKS:
         found = {o: root / f"{task}_{o}" / "limit.json" for o in OBJECTIVES}
         limits = {o: json.loads(p.read_text()) for o, p in found.items() if p.exists()}
-        if not limits:
-            continue
         for objective in limits:
             for suffix in (".png", ".json"):
                 source = found[objective].with_suffix(suffix)
                 shutil.copyfile(source, out / f"{task}_{objective}{suffix}")
-        hold_s = next(iter(limits.values()))["settings"]["hold_s"]
-        agents = [args.agent] + ([args.tip_agent] if task == "tip" else [])
-        mpc = [mpc_times(name, args.model, task, 10.0, hold_s) for name in agents]
+        mpc = by_task[task]
         document["tasks"][task] = {"limits": limits, "mpc": mpc}
         for objective in OBJECTIVES:
             limit = limits.get(objective)
             searched = None if limit is None else limit["best_time_s"]
             times = [t for t in [searched] + [m[f"{objective}_s"] for m in mpc] if t is not None]
-            measured = "; ".join(f"{m['agent']} {shown(m[f'{objective}_s'])}" for m in mpc)
+            closed_loop = "; ".join(f"{m['agent']} {shown(m[f'{objective}_s'])}" for m in mpc)
             rows.append(
                 [
                     task,
                     objective,
                     "not searched" if limit is None else shown(searched),
                     "-" if limit is None else budget_text(limit),
-                    measured,
+                    closed_loop,
                     shown(min(times)) if times else "none found",
                 ]
             )
@@ -112,13 +131,13 @@ def main() -> None:
             "# The physical limit: fastest admissible reach and hold found (1 cm)\n",
             f"Made by `python examples/limit_table.py {args.limits} --model {args.model} "
             f"--out {args.out}` at {git_commit()}. *reach*: first time the tracking error is "
-            f"below 1 cm; *hold*: first time from which it stays below 1 cm for {hold_s:g} s. "
+            f"below 1 cm; *hold*: first time from which it stays below 1 cm for {HOLD_S:g} s. "
             "Each time is an upper bound on the true minimum (an admissible actuation that "
             "does it, re-simulated); the budget column shows how it fell with the rollouts "
             "spent. MPC: the agents' times on the default arm, model "
-            f"`{args.model}`, 10 s. The MPC's applied actions are an admissible open-loop "
-            "actuation too (the env is deterministic: replayed, they do the same), so the "
-            "bound is the smaller of the search's and the MPC's times.\n",
+            f"`{args.model}`, 10 s (tip) or 5 s (letters). The MPC's applied actions are "
+            "an admissible open-loop actuation too (the env is deterministic: replayed, "
+            "they do the same), so the bound is the smaller of the search's and the MPC's times.\n",
             markdown_table(headers, rows, ["left", "left", "right", "left", "left", "right"]),
         ]
     )

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 
 def cmd_limit(args: argparse.Namespace) -> int:
@@ -38,9 +40,14 @@ def cmd_limit(args: argparse.Namespace) -> int:
         **knots,
     )
     out = Path(args.out)
-    start_knots = None
+    start_knots: Callable[[], Any] | None = None
     if args.start_agent is not None:
-        start_knots = start_from_agent(settings, args.start_agent, args.start_model)
+
+        def from_agent() -> Any:  # run only if a restart is still to search
+            return start_from_agent(settings, args.start_agent, args.start_model)
+
+        start_knots = from_agent
+
     result = find_limit(
         settings,
         out,

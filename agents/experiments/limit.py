@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -444,12 +444,13 @@ def find_limit(
     out_dir: Path,
     steady_action: NDArray[np.floating] | None = None,
     show_progress: bool = False,
-    start_knots: NDArray[np.floating] | None = None,
+    start_knots: NDArray[np.floating] | Callable[[], NDArray[np.floating]] | None = None,
 ) -> LimitResult:
     """Run (or resume) the restarts of ``settings`` into ``out_dir`` and re-check the best.
 
     CMA-ES starts at ``start_knots`` (n_knots, 10) when given (label it in
-    ``settings.start``), else at :func:`initial_knots` of ``steady_action``.
+    ``settings.start``; a callable is called only if a restart has to run, e.g.
+    :func:`start_from_agent`), else at :func:`initial_knots` of ``steady_action``.
 
     Each restart writes ``restart_<seed>.json`` atomically; a restart whose file exists
     with the same settings (but for ``restarts``: a larger count extends the search) is
@@ -459,14 +460,7 @@ def find_limit(
     out_dir.mkdir(parents=True, exist_ok=True)
     problem = ShootingProblem(settings)
     key = _resume_key(_settings_document(settings))
-    if start_knots is None:
-        x0 = initial_knots(settings, steady_action)
-    else:
-        x0 = np.clip(np.asarray(start_knots, dtype=np.float64), -1.0, 1.0).reshape(-1)
-        if x0.size != problem.n_knots * ACTION_DIM:
-            raise ValueError(
-                f"start_knots has {x0.size} values, the spline {problem.n_knots} x {ACTION_DIM}"
-            )
+    x0: NDArray[np.float64] | None = None
     restarts: list[dict[str, Any]] = []
     try:
         for seed in range(settings.restarts):
@@ -479,6 +473,8 @@ def find_limit(
                     )
                 restarts.append(document)
                 continue
+            if x0 is None:
+                x0 = _start(settings, problem, steady_action, start_knots)
             started = time.perf_counter()
             result = run_restart(problem, seed, x0, show_progress)
             result["settings"] = _settings_document(settings)
@@ -489,6 +485,24 @@ def find_limit(
         return _best_of(problem, restarts)
     finally:
         problem.close()
+
+
+def _start(
+    settings: LimitSettings,
+    problem: ShootingProblem,
+    steady_action: NDArray[np.floating] | None,
+    start_knots: NDArray[np.floating] | Callable[[], NDArray[np.floating]] | None,
+) -> NDArray[np.float64]:
+    """CMA-ES's start (n_knots * 10,) of :func:`find_limit`."""
+    if start_knots is None:
+        return np.asarray(initial_knots(settings, steady_action), dtype=np.float64)
+    knots = start_knots() if callable(start_knots) else start_knots
+    x0 = np.clip(np.asarray(knots, dtype=np.float64), -1.0, 1.0).reshape(-1)
+    if x0.size != problem.n_knots * ACTION_DIM:
+        raise ValueError(
+            f"start_knots has {x0.size} values, the spline {problem.n_knots} x {ACTION_DIM}"
+        )
+    return x0
 
 
 def _best_of(problem: ShootingProblem, restarts: list[dict[str, Any]]) -> LimitResult:

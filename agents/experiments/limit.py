@@ -248,10 +248,12 @@ def budget_table(
         return []
     total = curve[-1][0]
     marks = sorted({max(total >> shift, curve[0][0]) for shift in range(points)})
-    rows = []
+    rows: list[tuple[int, float | None]] = []
     for mark in marks:
         reached = [entry for entry in curve if entry[0] <= mark]
-        rows.append(reached[-1] if reached else (mark, None))
+        row = reached[-1] if reached else (mark, None)
+        if not rows or rows[-1] != row:
+            rows.append(row)
     return rows
 
 
@@ -424,7 +426,8 @@ class LimitResult:
         goal_m: the target's ``desired_goal`` (3 * n_tracked,) [m].
         budget_curve: ``(evaluations, best score [s] or None)`` after each generation,
             the restarts one after the other (the score is the arrival time refined
-            between control steps, :func:`crossing_time`).
+            between control steps, :func:`crossing_time`, plus :data:`BOX_PENALTY`
+            times the squared excess of a candidate outside the box).
         wall_clock_s: search time of the restarts run in this call and before.
     """
 

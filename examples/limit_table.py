@@ -133,8 +133,10 @@ def main() -> None:
             f"--out {args.out}` at {git_commit()}. *reach*: first time the tracking error is "
             f"below 1 cm; *hold*: first time from which it stays below 1 cm for {HOLD_S:g} s. "
             "Each time is an upper bound on the true minimum (an admissible actuation that "
-            "does it, re-simulated); the budget column shows how it fell with the rollouts "
-            "spent. MPC: the agents' times on the default arm, model "
+            "does it, re-simulated); the budget column shows how the search's score (the "
+            "arrival refined between control steps, plus the penalty of candidates outside "
+            "the box) fell with the rollouts spent. MPC: the agents' times on the default "
+            "arm, model "
             f"`{args.model}`, 10 s (tip) or 5 s (letters). The MPC's applied actions are "
             "an admissible open-loop actuation too (the env is deterministic: replayed, "
             "they do the same), so the bound is the smaller of the search's and the MPC's times.\n",

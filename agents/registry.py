@@ -363,6 +363,8 @@ register_agent(
         "mpc",
     )
 )
+
+
 def _koopman_mpc_fast(context: AgentContext) -> Predictor:
     from agents.mpc.feedforward import fast_tip_agent
 

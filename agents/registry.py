@@ -396,6 +396,26 @@ register_agent(
         family="koopman",
     )
 )
+
+
+def _koopman_mpc_fast(context: AgentContext) -> Predictor:
+    from agents.mpc.feedforward import fast_tip_agent
+
+    assert context.source is not None
+    return fast_tip_agent(context.source, context.max_torque_density, context.mpc_solver)
+
+
+register_agent(
+    AgentSpec(
+        "koopman-mpc-strain-fast",
+        "the adaptive strain-lift Koopman-MPC after the tip limit's optimised trajectory "
+        "(on the paper's tip target; elsewhere the adaptive agent)",
+        _koopman_mpc_fast,
+        "model file",
+        "darkgoldenrod",
+        "mpc",
+    )
+)
 register_agent(
     AgentSpec(
         "ppo",

@@ -35,6 +35,7 @@ def test_the_wheel_ships_the_hyperparameters_the_letters_and_the_result_schema(
         assert f"agents/rl/hyperparams/{algo}.yml" in names
     assert "soft_shape_envs/data/letters.json" in names
     assert "agents/experiments/result.schema.json" in names
+    assert "agents/mpc/data/tip_feedforward.json" in names
 
 
 def test_a_shipped_name_or_a_path_selects_the_hyperparameter_file(tmp_path: Path) -> None:

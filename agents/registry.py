@@ -408,12 +408,13 @@ def _koopman_mpc_fast(context: AgentContext) -> Predictor:
 register_agent(
     AgentSpec(
         "koopman-mpc-strain-fast",
-        "the adaptive strain-lift Koopman-MPC after the tip limit's optimised trajectory "
-        "(on the paper's tip target; elsewhere the adaptive agent)",
+        "on the paper's tip target, the adaptive strain MPC's recorded trajectory (published "
+        "model) to 2.5 s, then that MPC at input-rate weight 1.0 (elsewhere: that MPC)",
         _koopman_mpc_fast,
         "model file",
         "darkgoldenrod",
         "mpc",
+        family="koopman",
     )
 )
 register_agent(

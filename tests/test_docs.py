@@ -291,7 +291,7 @@ def test_the_readme_headline_table_is_the_published_leaderboard() -> None:
 def test_a_changed_result_fails_the_headline_check(tmp_path: Path) -> None:
     """The drift test: a scratch copy of the leaderboard with one number changed."""
     board = json.loads((ROOT / "results/leaderboard/leaderboard.json").read_text())
-    [row] = [r for r in board["rows"] if (r["task"], r["agent"]) == ("C", "ppo")]
+    [row] = [r for r in board["rows"] if (r["task"], r["agent"]) == ("C", "koopman-mpc-strain")]
     row["final_error_m_iqm"] = 0.0123
     (tmp_path / "results/leaderboard").mkdir(parents=True)
     (tmp_path / "results/leaderboard/leaderboard.json").write_text(json.dumps(board))

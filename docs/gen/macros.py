@@ -260,27 +260,42 @@ def bench_table(path: str) -> str:
     return formatter(document["rows"]) + "\n"
 
 
+PREVIOUS_RL_BOARD = "results/leaderboard_rl/leaderboard.json"
+"""The board whose RL rows the headline adds until the RL runs are retrained: its runs
+are no longer on the machine that regenerates ``results/leaderboard``."""
+
+
 @macro
-def headline_table(path: str = "results/leaderboard/leaderboard.json") -> str:
+def headline_table(
+    path: str = "results/leaderboard/leaderboard.json", rl_from: str | None = PREVIOUS_RL_BOARD
+) -> str:
     """The front page's table: final tracking error [cm] (IQM over runs) per task and
-    agent of the published leaderboard, the best of each task in bold."""
+    agent of the published leaderboard, the best of each task in bold; the agents of
+    ``rl_from``'s board that ``path``'s lacks are added as columns marked ``*``."""
     from soft_shape_envs.tables import markdown_table
 
-    rows = load_json(path)["rows"]
+    rows = list(load_json(path)["rows"])
     agents = list(dict.fromkeys(row["agent"] for row in rows if row["agent"] != "random"))
+    added: list[str] = []
+    if rl_from is not None and (ROOT / rl_from).is_file():
+        previous = [r for r in load_json(rl_from)["rows"] if r.get("family", "rl") == "rl"]
+        previous = [r for r in previous if r["agent"] in ("ppo", "sac", "td3")]
+        added = [a for a in dict.fromkeys(r["agent"] for r in previous) if a not in agents]
+        rows += [r for r in previous if r["agent"] in added]
     tasks = list(dict.fromkeys(row["task"] for row in rows))
     error = {(r["task"], r["agent"]): r["final_error_m_iqm"] for r in rows}
     table = []
     for task in tasks:
-        present = [error[task, a] for a in agents if error.get((task, a)) is not None]
+        present = [error[task, a] for a in agents + added if error.get((task, a)) is not None]
         best = min(present)
         cells = []
-        for agent in agents:
+        for agent in agents + added:
             found = error.get((task, agent))
             text = "-" if found is None else f"{found * 100:.2f}"
             cells.append(f"**{text}**" if found == best else text)
         table.append([task, *cells])
-    return markdown_table(["task", *agents], table, ["left"] + ["right"] * len(agents))
+    header = ["task", *agents, *(f"{a}*" for a in added)]
+    return markdown_table(header, table, ["left"] + ["right"] * (len(agents) + len(added)))
 
 
 @macro

@@ -18,7 +18,7 @@ def _load(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-@pytest.mark.parametrize("folder", ["leaderboard", "tip_budget"])
+@pytest.mark.parametrize("folder", ["leaderboard", "leaderboard_rl", "tip_budget"])
 def test_the_committed_leaderboards_regenerate_from_their_json(folder: str) -> None:
     document = _load(RESULTS / folder / "leaderboard.json")
     # the JSON is written with sorted keys; the Markdown was written in task order

@@ -35,8 +35,9 @@ def test_every_subcommand_help_lists_the_others(
     with pytest.raises(SystemExit) as exit_info:
         main([command, "--help"])
     assert exit_info.value.code == 0
-    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
-    listed = text.split("other subcommands:")[1]
+    # whitespace dropped: argparse wraps lines, also after a hyphen ("export- policy")
+    text = "".join(capsys.readouterr().out.split())
+    listed = text.split("othersubcommands:")[1]
     assert all(other in listed for other in SUBCOMMANDS if other != command)
 
 

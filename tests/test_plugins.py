@@ -84,10 +84,11 @@ def test_an_entry_point_and_a_plugin_module_are_loaded_before_the_parser(
     with pytest.raises(SystemExit) as exit_info:
         main(["--plugin", "plugin_local", "evaluate", "--help"])
     assert exit_info.value.code == 0
-    help_text = " ".join(capsys.readouterr().out.split())
+    # whitespace dropped: argparse wraps lines, also after a hyphen ("installed- agent")
+    help_text = "".join(capsys.readouterr().out.split())
     # the --agent choices list both: they were registered before the parser was built
-    assert "installed-agent: a constant action from a plugin" in help_text
-    assert "local-agent: a constant action from a plugin" in help_text
+    assert "installed-agent:aconstantactionfromaplugin" in help_text
+    assert "local-agent:aconstantactionfromaplugin" in help_text
 
     # argparse accepts the plugin's agent; the run then stops at the unknown target
     assert main(["--plugin=plugin_local", "evaluate", "--agent", "local-agent", "--target", "W"])

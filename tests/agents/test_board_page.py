@@ -278,20 +278,25 @@ def test_the_page_in_chromium_shows_every_row_filters_sorts_and_renders(tmp_path
     grid_tasks = {e["data-task"] for e in parsed.tables["grid"]}
     assert grid_tasks == {"tip", "C", "S", "U", "heldout"}
 
-    view = "task=C&family=rl&sort=final_error_m_iqm&order=desc&grid-sort=nominal&open=C:ppo"
+    view = (
+        "task=C&family=koopman&sort=final_error_m_iqm&order=desc&grid-sort=nominal"
+        "&open=C:koopman-mpc-strain"
+    )
     parsed = parse(rendered_dom(page, view))
     visible = [e for e in parsed.tables["board"] if not e["hidden"]]
     expected = sorted(
-        (r for r in board["rows"] if r["task"] == "C" and r["agent"] in ("ppo", "sac")),
+        (r for r in board["rows"] if r["task"] == "C" and r["family"] == "koopman"),
         key=lambda r: -r["final_error_m_iqm"],
     )
-    assert [e["data-agent"] for e in visible] == [r["agent"] for r in expected] == ["ppo", "sac"]
+    assert len(expected) >= 2
+    assert [e["data-agent"] for e in visible] == [r["agent"] for r in expected]
     assert parsed.headers["board"]["final_error_m_iqm"] == "descending"
-    assert parsed.counts["board-count"] == f"showing 2 of {len(board['rows'])} rows"
-    assert sorted(parsed.pressed) == [("family", "rl"), ("task", "C")]
-    assert [e["detail_hidden"] for e in visible] == [False, True]  # open=C:ppo
+    assert parsed.counts["board-count"] == f"showing {len(expected)} of {len(board['rows'])} rows"
+    assert sorted(parsed.pressed) == [("family", "koopman"), ("task", "C")]
+    opened = [e["data-agent"] != "koopman-mpc-strain" for e in visible]
+    assert [e["detail_hidden"] for e in visible] == opened  # open=C:koopman-mpc-strain
     grid = [e for e in parsed.tables["grid"] if not e["hidden"]]
-    assert {(e["data-task"], e["data-family"]) for e in grid} == {("C", "rl")}
+    assert {(e["data-task"], e["data-family"]) for e in grid} == {("C", "koopman")}
     nominal = [float(e["cells"][2]) for e in grid]
     assert nominal == sorted(nominal) and parsed.headers["grid"]["nominal"] == "ascending"
 

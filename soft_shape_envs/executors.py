@@ -99,7 +99,22 @@ def make_executor(
         return RayExecutor(ray_address, num_cpus=max_workers)
     if ray_address is not None:
         raise ValueError("ray_address needs executor 'ray'")
-    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+    return process_pool(max_workers or os.cpu_count() or 1)
+
+
+def _start_worker(blas_threads: int) -> None:
+    from soft_shape_envs.blas import limit_blas_threads
+
+    limit_blas_threads(blas_threads)
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """A local pool of ``workers`` processes, each limited to its share of the cores'
+    BLAS threads (:mod:`soft_shape_envs.blas`)."""
+    from soft_shape_envs.blas import worker_blas_threads
+
+    threads = worker_blas_threads(workers, os.cpu_count() or 1)
+    return ProcessPoolExecutor(workers, initializer=_start_worker, initargs=(threads,))
 
 
 class InlineExecutor(Executor):
@@ -157,7 +172,7 @@ def run_jobs(
     if not pending:
         return results
     own = executor is None
-    pool = executor or ProcessPoolExecutor(max_workers=min(os.cpu_count() or 1, len(pending)))
+    pool = executor or process_pool(min(os.cpu_count() or 1, len(pending)))
     bar = _progress_bar(progress, label, len(jobs), len(jobs) - len(pending))
     start = time.perf_counter()
     futures: list[Future[Any]] = []

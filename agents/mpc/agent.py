@@ -16,12 +16,14 @@ from agents.mpc.estimation import LiftedStateEstimator
 from agents.mpc.latency import ActuationDelay, smith_prediction
 from agents.mpc.qp import CondensedMPC, MPCController, make_solver
 from agents.mpc.settings import MPCSettings
+from soft_shape_envs.blas import single_blas_thread
 from soft_shape_envs.config import RodConfig
 from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.targets import SHAPE_TRACKED_POINTS, TIP_TRACKED_POINTS, check_tracked_points
 from soft_shape_envs.tasks import get_task
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 def tracked_outputs(
@@ -292,6 +294,13 @@ class KoopmanMPCAgent:
         if episode_start is not None:
             starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).ravel(), (n_envs,))
 
+        with single_blas_thread():  # small products: threads only wait (soft_shape_envs.blas)
+            actions = self._act(flat, goal, starts)
+        return (actions[0] if single else actions), state
+
+    def _act(self, flat: FloatArray, goal: FloatArray, starts: BoolArray) -> NDArray[np.float32]:
+        """``(n_envs, 10)`` float32 actions for validated batched observations."""
+        n_envs = flat.shape[0]
         flat = self._filtered(flat, starts)
         outputs = self._outputs(flat)
         previous = OBSERVATION_LAYOUT.previous_action(flat)
@@ -319,7 +328,7 @@ class KoopmanMPCAgent:
             actions[i] = controller.step(
                 self._plan_start(i, z0), reference, previous[i], disturbance
             )
-        return (actions[0] if single else actions), state
+        return actions
 
     def _applied_input(
         self, env_index: int, y: FloatArray, last_command: FloatArray, start: bool

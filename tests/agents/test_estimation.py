@@ -225,3 +225,34 @@ def test_results_record_the_estimator_only_where_it_changes_the_agent() -> None:
     told = MPCSettings(observation_noise_std=1e-3).to_flat()
     assert told["observation_noise_std"] == 1e-3
     assert MPCSettings.from_dict(told).estimator.observation_noise_std == 1e-3
+
+
+def test_the_mpc_step_runs_on_one_blas_thread_and_gives_back_the_callers(
+    small_arm_strain_model: KoopmanModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The filter's and QP's small products under load: threads only wait for cores
+    (soft_shape_envs.blas); the caller's BLAS threads are restored after each step."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads() -> list[int]:
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    agent = StrainKoopmanMPCAgent(small_arm_strain_model, MPCSettings(observation_noise_std=1e-3))
+    seen: list[list[int]] = []
+    act = agent._act
+
+    def spy(*args: Any) -> Any:
+        seen.append(blas_threads())
+        return act(*args)
+
+    monkeypatch.setattr(agent, "_act", spy)
+    env = gym.make("SoftArmShape-v0", target="C", n_elements=20, observation_noise_std=1e-3)
+    agent.set_task(env.unwrapped.tracked_points)
+    obs, _ = env.reset(seed=0)
+    before = blas_threads()
+    for start in (True, False, False):
+        action, _ = agent.predict(obs, episode_start=np.array([start]))
+        obs, *_ = env.step(action)
+    env.close()
+    assert seen and all(threads == [1] * len(threads) for threads in seen)
+    assert blas_threads() == before

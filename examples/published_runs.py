@@ -10,6 +10,11 @@ or checkpoints). Training uses one process at a time; run two copies with disjoi
     python examples/published_runs.py --root runs --best        # the best seed per row
     python examples/published_runs.py --root runs               # all 5 seeds per row
     python examples/published_runs.py --root runs --export policies
+    python examples/published_runs.py --root runs --export policies --results results/policies
+
+``--results`` evaluates every exported policy by the leaderboard's protocol (``softarm
+evaluate --benchmark``; the goal task's run on the held-out targets) and writes its
+result file, the number ``tests/agents/test_published_policies.py`` reproduces.
 """
 
 from __future__ import annotations
@@ -73,6 +78,9 @@ def main() -> None:
     parser.add_argument("--best", action="store_true", help="only the best seed of each row")
     parser.add_argument("--only", nargs="*", default=[], help="ALGO/TASK/SEED entries to run")
     parser.add_argument("--export", type=Path, help="publish the complete runs to this folder")
+    parser.add_argument(
+        "--results", type=Path, help="with --export: write the exported policies' result files"
+    )
     args = parser.parse_args()
     runs = planned(args.best)
     if args.only:
@@ -87,6 +95,19 @@ def main() -> None:
         raise SystemExit(f"no complete run below {args.root} to export")
     command = ["softarm", "export-policy", *map(str, complete), "--root", str(args.root)]
     subprocess.run([*command, "--out", str(args.export), "--overwrite"], check=True)
+    if args.results is not None:
+        for folder in complete:
+            evaluate(args.export / folder.relative_to(args.root), args.results)
+
+
+def evaluate(policy: Path, results: Path) -> None:
+    """Write the result file of the exported run ``policy`` (``<algo>/<task>/seed_<n>``)."""
+    algo, task = policy.parts[-3], policy.parts[-2]
+    board_task = "heldout" if task == "random" else task  # the goal task's row
+    command = ["softarm", "evaluate", "--agent", algo, "--model", str(policy)]
+    command += ["--benchmark", str(results), "--tasks", board_task]
+    print(" ".join(command), flush=True)
+    subprocess.run(command, check=True)
 
 
 if __name__ == "__main__":

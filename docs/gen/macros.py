@@ -278,8 +278,10 @@ def headline_table(
     agents = list(dict.fromkeys(row["agent"] for row in rows if row["agent"] != "random"))
     added: list[str] = []
     if rl_from is not None and (ROOT / rl_from).is_file():
-        previous = [r for r in load_json(rl_from)["rows"] if r.get("family", "rl") == "rl"]
-        previous = [r for r in previous if r["agent"] in ("ppo", "sac", "td3")]
+        from agents.registry import AGENTS
+
+        rl = {name for name, spec in AGENTS.items() if spec.family == "rl"}
+        previous = [r for r in load_json(rl_from)["rows"] if r["agent"] in rl]
         added = [a for a in dict.fromkeys(r["agent"] for r in previous) if a not in agents]
         rows += [r for r in previous if r["agent"] in added]
     tasks = list(dict.fromkeys(row["task"] for row in rows))
@@ -668,3 +670,58 @@ def mpc_settings_table() -> str:
                 [f"`{section}`", f"`{field.name}`", f"`{default!r}`", docs.get(field.name, "")]
             )
     return markdown_table(["section", "field", "default", "meaning"], rows)
+
+
+@macro
+def published_policies_table(
+    path: str = "results/policies", lost_from: str | None = PREVIOUS_RL_BOARD
+) -> str:
+    """The published RL policies (``policies/<algo>/<task>/seed_<n>/``): each one's
+    final error [cm] from its result file, beside the final error of the run of the
+    same seed and configuration behind ``lost_from``'s row (lost, retrained) and that
+    row's IQM over its 5 seeds."""
+    from soft_shape_envs.tables import markdown_table
+
+    files = sorted((ROOT / path).glob("*/*/seed_*.json"))
+    if not files:
+        raise MacroError(f"{path}: no result file <algo>/<task>/seed_<n>.json")
+    lost_runs: dict[tuple[str, str, str], float] = {}
+    lost_rows: dict[tuple[str, str], float] = {}
+    if lost_from is not None:
+        board = load_json(lost_from)
+        for run in board["runs"]:
+            lost_runs[run["agent"], run["task"], run["run"]] = run["summary"]["final_error_m"]
+        for row in board["rows"]:
+            lost_rows[row["agent"], row["task"]] = row["final_error_m_iqm"]
+    table = []
+    for file in files:
+        document = load_json(str(file.relative_to(ROOT)))
+        algo, task, run = document["agent"]["name"], file.parent.name, file.stem
+        training = document["training"]
+        lost = lost_runs.get((algo, task, run))
+        row = lost_rows.get((algo, task))
+        table.append(
+            [
+                algo,
+                task,
+                run,
+                f"{document['summary']['final_error_m'] * 100:.2f}",
+                "-" if lost is None else f"{lost * 100:.2f}",
+                "-" if row is None else f"{row * 100:.2f}",
+                f"{training['samples']:,}",
+                "-" if training["wall_clock_s"] is None else f"{training['wall_clock_s'] / 60:.0f}",
+                document["provenance"]["commit"],
+            ]
+        )
+    header = [
+        "algorithm",
+        "task",
+        "run",
+        "final error [cm]",
+        "lost run's [cm]",
+        "its row's IQM [cm]",
+        "env steps",
+        "training [min]",
+        "evaluated at",
+    ]
+    return markdown_table(header, table, ["left"] * 3 + ["right"] * 5 + ["left"])

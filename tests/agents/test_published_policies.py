@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from agents.experiments.evaluate import evaluate_agent
 from agents.experiments.result_files import read_result
 
@@ -23,3 +25,36 @@ def test_the_published_distilled_policy_reproduces_its_board_row() -> None:
     board = json.loads((BOARD / "leaderboard.json").read_text())
     [row] = [r for r in board["rows"] if (r["task"], r["agent"]) == ("C", "distilled")]
     assert row["final_error_m_iqm"] == episode["final_error_m"]
+
+
+PUBLISHED = ROOT / "results" / "policies"
+"""The result files of the published RL policies (``examples/published_runs.py
+--results``), ``<algo>/<task>/seed_<n>.json``; the policies are ``policies/<algo>/<run
+task>/seed_<n>/`` (the goal task's run is ``random``, its row the held-out targets)."""
+RESULT_FILES = sorted(PUBLISHED.glob("*/*/seed_*.json"))
+
+
+def test_every_published_rl_policy_has_its_result_file() -> None:
+    assert RESULT_FILES, f"no published RL policy result file below {PUBLISHED}"
+    folders = sorted((ROOT / "policies").glob("*/*/seed_*"))
+    named = {
+        (f.parts[-3], "heldout" if f.parts[-2] == "random" else f.parts[-2], f.name)
+        for f in folders
+    }
+    assert named == {(p.parts[-3], p.parts[-2], p.stem) for p in RESULT_FILES}
+
+
+@pytest.mark.parametrize("path", RESULT_FILES, ids=lambda p: "/".join(p.parts[-3:]))
+def test_a_published_rl_policy_reproduces_its_result_file(path: Path) -> None:
+    published = read_result(path)
+    algo, task, run = path.parts[-3], path.parts[-2], path.stem
+    folder = ROOT / "policies" / algo / ("random" if task == "heldout" else task) / run
+    assert published["run"]["source"].endswith(f"policies/{algo}/{folder.parts[-2]}/{run}")
+    episodes = published["episodes"][:3]  # the held-out row's first 3 of its 20 targets
+    target = "random" if task == "heldout" else task
+    extra = {"random_target_split": "heldout"} if task == "heldout" else {}
+    for episode in episodes:
+        evaluated = evaluate_agent(algo, target, model=folder, seed=episode["seed"],
+                                   env_kwargs=extra)  # fmt: skip
+        assert evaluated["final_error_m"] == episode["final_error_m"]
+        assert evaluated["episodes_detail"][0]["errors_m"] == episode["errors_m"]

@@ -402,7 +402,12 @@ def _koopman_mpc_fast(context: AgentContext) -> Predictor:
     from agents.mpc.feedforward import fast_tip_agent
 
     assert context.source is not None
-    return fast_tip_agent(context.source, context.max_torque_density, context.mpc_solver)
+    return fast_tip_agent(
+        context.source,
+        context.max_torque_density,
+        context.mpc_solver,
+        observation_noise_std=context.observation_noise_std,
+    )
 
 
 register_agent(

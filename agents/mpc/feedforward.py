@@ -188,10 +188,14 @@ before it settled; with 1.0 it stayed within 1 cm (``docs/koopman-mpc.md``, tip 
 
 
 def fast_tip_agent(
-    model_path: Path | str, max_torque_density: float, solver: str | None = None
+    model_path: Path | str,
+    max_torque_density: float,
+    solver: str | None = None,
+    observation_noise_std: float = 0.0,
 ) -> FeedforwardAgent:
     """``koopman-mpc-strain-fast``: the adaptive strain agent of ``model_path`` (input
-    rate weight :data:`FAST_INPUT_RATE_WEIGHT`) after :func:`tip_feedforward`."""
+    rate weight :data:`FAST_INPUT_RATE_WEIGHT`, told the sensor model
+    ``observation_noise_std`` [m] for its Kalman filter) after :func:`tip_feedforward`."""
     from agents.koopman.lifts import lift_of
     from agents.mpc.agent import load_agent
 
@@ -201,6 +205,7 @@ def fast_tip_agent(
         adaptive=True,
         max_torque_density=max_torque_density,
         input_rate_weight=FAST_INPUT_RATE_WEIGHT,
+        observation_noise_std=float(observation_noise_std),
         **options,
     )
     if lift_of(agent.model).name != "strain":

@@ -20,7 +20,7 @@ from agents.mpc.feedforward import (
     tip_feedforward,
 )
 from agents.mpc.settings import MPCSettings
-from agents.registry import make_agent
+from agents.registry import AGENTS, make_agent
 
 GOAL = np.array([0.1, 0.2, 0.3])
 
@@ -125,3 +125,19 @@ def test_registered_fast_agent_wraps_the_adaptive_strain_agent(
     assert isinstance(agent, FeedforwardAgent)
     assert isinstance(agent.agent, AdaptiveStrainKoopmanMPCAgent)
     np.testing.assert_allclose(agent.feedforward.goal_m, GOAL, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", [n for n, s in AGENTS.items() if s.family == "koopman"])
+def test_every_koopman_agent_is_told_the_sensor_model(
+    name: str, small_arm_strain_model: KoopmanModel, tmp_path: Path
+) -> None:
+    """A grid cell with sensor noise states its sigma; each Koopman agent's Kalman
+    filter must get it (the fast agent once dropped it and ran on the raw measurement:
+    C 15.5 cm with 5 mm noise against the adaptive agent's 0.26)."""
+    path = tmp_path / "strain.npz"
+    small_arm_strain_model.save(path)
+    agent = make_agent(name, path, 1000.0, observation_noise_std=2e-3)
+    assert agent.settings.observation_noise_std == 2e-3
+    assert agent.settings.estimator.kalman
+    quiet = make_agent(name, path, 1000.0)
+    assert quiet.settings.observation_noise_std == 0.0 and not quiet.settings.estimator.kalman

@@ -725,3 +725,79 @@ def published_policies_table(
         "evaluated at",
     ]
     return markdown_table(header, table, ["left"] * 3 + ["right"] * 5 + ["left"])
+
+
+ROBUSTNESS_GOALS = (
+    ("letters, 5 mm noise (worst)", ("C", "S", "U"), ("noise 5 mm",), 0.01),
+    ("held-out, 1 mm noise (worst)", "heldout", ("noise 1 mm",), 0.01),
+    ("tip, E x0.85 / x1.15 / 0.05 kg", ("tip",), ("E x0.85", "E x1.15", "payload 0.05 kg"), 0.01),
+)
+"""The robustness goals of issue #29: a label, the tasks (``"heldout"``: every held-out
+target), the perturbations, and the bound on the worst cell [m]."""
+
+
+@macro
+def robustness_goals(
+    path: str = "results/robustness/robustness.json",
+    agents: tuple[str, ...] = (
+        "koopman-mpc-strain",
+        "koopman-mpc-strain-adaptive",
+        "koopman-mpc-strain-fast",
+    ),
+) -> str:
+    """Per agent, the worst cell [cm] of each robustness goal (met: below its bound),
+    and the grid's divergences."""
+    from soft_shape_envs.tables import markdown_table
+
+    cells = load_json(path)["rows"]
+    table = []
+    for agent in agents:
+        mine = [c for c in cells if c["agent"] == agent]
+        if not mine:
+            raise MacroError(f"{path}: no cell of {agent}")
+        row = [agent]
+        for _, tasks, perturbations, bound in ROBUSTNESS_GOALS:
+            errors = [
+                c["final_error_m"]
+                for c in mine
+                if c["perturbation"] in perturbations
+                and (c["task"].startswith("heldout-") if tasks == "heldout" else c["task"] in tasks)
+            ]
+            worst = max(errors)
+            row.append(f"{worst * 100:.2f} ({'met' if worst < bound else 'missed'})")
+        row.append(str(sum(int(c["diverged"]) for c in mine)))
+        table.append(row)
+    header = ["agent", *(label for label, *_ in ROBUSTNESS_GOALS), "diverged cells"]
+    return markdown_table(header, table, ["left"] + ["right"] * (len(ROBUSTNESS_GOALS) + 1))
+
+
+@macro
+def evaluations_table(folder: str) -> str:
+    """The ``softarm evaluate --json`` files of ``folder``: agent, the env arguments
+    beyond the target, episode length, the time from which the error stays below 1 cm
+    (- if it does not) and the final error [cm]."""
+    from soft_shape_envs.config import RodConfig
+    from soft_shape_envs.tables import markdown_table
+
+    files = sorted((ROOT / folder).glob("*.json"))
+    if not files:
+        raise MacroError(f"{folder}: no softarm evaluate --json file")
+    table = []
+    for file in files:
+        document = load_json(str(file.relative_to(ROOT)))
+        kwargs = dict(document["env_kwargs"])
+        steps = kwargs.pop("max_episode_steps", None)
+        kwargs.pop("target", None)
+        period_s = float(kwargs.get("control_period_s", RodConfig().control_period_s))
+        settled = document["time_to_1cm_s"]
+        table.append(
+            [
+                document["agent"],
+                ", ".join(f"{k}={v}" for k, v in kwargs.items()) or "nominal",
+                "-" if steps is None else f"{steps * period_s:g} s",
+                "-" if settled is None else f"{settled:.2f} s",
+                f"{document['final_error_m'] * 100:.2f}",
+            ]
+        )
+    header = ["agent", "arm", "episode", "within 1 cm from", "final error [cm]"]
+    return markdown_table(header, table, ["left", "left", "right", "right", "right"])

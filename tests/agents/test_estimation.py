@@ -232,7 +232,7 @@ def test_the_mpc_step_runs_on_one_blas_thread_and_gives_back_the_callers(
 ) -> None:
     """The filter's and QP's small products under load: threads only wait for cores
     (soft_shape_envs.blas); the caller's BLAS threads are restored after each step."""
-    from threadpoolctl import threadpool_info
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     def blas_threads() -> list[int]:
         return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
@@ -249,10 +249,13 @@ def test_the_mpc_step_runs_on_one_blas_thread_and_gives_back_the_callers(
     env = gym.make("SoftArmShape-v0", target="C", n_elements=20, observation_noise_std=1e-3)
     agent.set_task(env.unwrapped.tracked_points)
     obs, _ = env.reset(seed=0)
-    before = blas_threads()
-    for start in (True, False, False):
-        action, _ = agent.predict(obs, episode_start=np.array([start]))
-        obs, *_ = env.step(action)
+    with threadpool_limits(limits=2, user_api="blas"):  # a caller's, whatever make test set
+        before = blas_threads()
+        for start in (True, False, False):
+            action, _ = agent.predict(obs, episode_start=np.array([start]))
+            obs, *_ = env.step(action)
+        after = blas_threads()
     env.close()
+    assert set(before) == {2}
     assert seen and all(threads == [1] * len(threads) for threads in seen)
-    assert blas_threads() == before
+    assert after == before

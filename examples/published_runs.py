@@ -82,6 +82,8 @@ def main() -> None:
         "--results", type=Path, help="with --export: write the exported policies' result files"
     )
     args = parser.parse_args()
+    if args.results is not None and args.export is None:
+        parser.error("--results evaluates the exported policies: give --export too")
     runs = planned(args.best)
     if args.only:
         runs = [run for run in runs if "/".join(map(str, run)) in set(args.only)]

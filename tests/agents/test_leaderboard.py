@@ -16,6 +16,7 @@ from agents.cli import main
 from agents.evaluation import EpisodeRecord, RandomActionAgent
 from agents.experiments.leaderboard import run_leaderboard
 from agents.experiments.report import GENERATED_HEADER
+from agents.experiments.robustness import summary_table
 from agents.experiments.statistics import (
     ROW_FIELDS,
     AgentRun,
@@ -414,7 +415,13 @@ def test_run_leaderboard_writes_tables_and_figures(
         assert (out / name).read_bytes().startswith(PNG_MAGIC), name
     page = (out / "leaderboard.html").read_text()  # the page: every row, every figure
     board, grid = page.split('<table class="board grid" id="grid"')
-    assert board.count('<tbody class="entry"') == 9 and grid.count('<tbody class="entry"') == 39
+    grid_lines = {  # one per agent, run and task group of the committed grid
+        (entry["agent"], entry["run"], entry["group"])
+        for entry in summary_table(json.loads(GRID_JSON.read_text()))
+    }
+    assert len(grid_lines) >= 30
+    assert board.count('<tbody class="entry"') == 9
+    assert grid.count('<tbody class="entry"') == len(grid_lines)
     assert all(f'<img src="{name}"' in page for name in FIGURES)
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
 

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from agents.experiments.evaluate import evaluate_agent
-from agents.experiments.result_files import read_result
+from agents.experiments.result_files import board_env_kwargs, read_result
+from soft_shape_envs.tasks import training_task
 
 ROOT = Path(__file__).resolve().parents[2]
 BOARD = ROOT / "results" / "leaderboard"
@@ -48,13 +49,13 @@ def test_every_published_rl_policy_has_its_result_file() -> None:
 def test_a_published_rl_policy_reproduces_its_result_file(path: Path) -> None:
     published = read_result(path)
     algo, task, run = path.parts[-3], path.parts[-2], path.stem
-    folder = ROOT / "policies" / algo / ("random" if task == "heldout" else task) / run
+    folder = ROOT / "policies" / algo / training_task(task) / run
     assert published["run"]["source"].endswith(f"policies/{algo}/{folder.parts[-2]}/{run}")
     episodes = published["episodes"][:3]  # the held-out row's first 3 of its 20 targets
-    target = "random" if task == "heldout" else task
-    extra = {"random_target_split": "heldout"} if task == "heldout" else {}
+    env_kwargs = board_env_kwargs(task, {})  # the board's: the held-out split for heldout
+    target = env_kwargs.pop("target")
     for episode in episodes:
         evaluated = evaluate_agent(algo, target, model=folder, seed=episode["seed"],
-                                   env_kwargs=extra)  # fmt: skip
+                                   env_kwargs=env_kwargs)  # fmt: skip
         assert evaluated["final_error_m"] == episode["final_error_m"]
         assert evaluated["episodes_detail"][0]["errors_m"] == episode["errors_m"]

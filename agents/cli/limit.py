@@ -15,6 +15,7 @@ def cmd_limit(args: argparse.Namespace) -> int:
         LimitSettings,
         budget_table,
         find_limit,
+        start_actions_from_agent,
         start_from_agent,
         steady_action,
         write_limit,
@@ -24,6 +25,8 @@ def cmd_limit(args: argparse.Namespace) -> int:
     if args.n_elements:
         env_kwargs["n_elements"] = args.n_elements
     knots = {} if args.knots is None else {"knot_times_s": parse_knots(args.knots)}
+    if args.offsets and args.start_agent is None:
+        raise ValueError("--offsets searches around --start-agent's trajectory; name the agent")
     start = "steady" if args.start_agent is None else f"agent {args.start_agent} {args.start_model}"
     settings = LimitSettings(
         target=args.target,
@@ -37,11 +40,19 @@ def cmd_limit(args: argparse.Namespace) -> int:
         sigma0=args.sigma,
         start=start,
         env_kwargs=env_kwargs,
+        offsets=args.offsets,
         **knots,
     )
     out = Path(args.out)
     start_knots: Callable[[], Any] | None = None
-    if args.start_agent is not None:
+    start_actions: Callable[[], Any] | None = None
+    if args.offsets:
+
+        def actions_of_agent() -> Any:
+            return start_actions_from_agent(settings, args.start_agent, args.start_model)
+
+        start_actions = actions_of_agent
+    elif args.start_agent is not None:
 
         def from_agent() -> Any:  # run only if a restart is still to search
             return start_from_agent(settings, args.start_agent, args.start_model)
@@ -54,6 +65,7 @@ def cmd_limit(args: argparse.Namespace) -> int:
         steady_action(args.target, env_kwargs),
         show_progress=not args.no_progress,
         start_knots=start_knots,
+        start_actions=start_actions,
     )
     json_path, figure_path = write_limit(result, out)
     shown = "no candidate arrived" if result.best_time_s is None else f"{result.best_time_s:.2f} s"
@@ -98,6 +110,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="start CMA-ES at this registered agent's closed-loop actions (fitted to the knots)",
     )
     limit.add_argument("--start-model", help="the start agent's model file")
+    limit.add_argument(
+        "--offsets",
+        action="store_true",
+        help="search spline offsets added to --start-agent's exact actions (CMA-ES starts at "
+        "that trajectory, not at its fit to the knots)",
+    )
     limit.add_argument("--n-elements", type=int)
     limit.add_argument(
         "--env",

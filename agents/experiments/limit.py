@@ -10,6 +10,12 @@ allows. This module bounds it from above by direct shooting through the real phy
   knots at fixed times ``knot_times_s`` (denser early, where reaching happens); after the
   last knot the action stays at its last value. A candidate is the ``(n_knots, 10)``
   knot values, so every candidate is admissible by construction.
+- **Or offsets from a start trajectory** (``offsets=True``): the spline is added to a
+  given action sequence (an agent's exact closed-loop actions, :func:`agent_actions`)
+  and the sum clipped to the box. CMA-ES then starts *at* that trajectory (zero
+  offsets), not at its least-squares fit to the knots, which matters where the fit
+  loses what the trajectory does: a fitted MPC start misses the 2 s tip hold that the
+  MPC's own actions keep.
 - **The optimiser** is CMA-ES (the ``cma`` package) with the box as its bounds. Every
   generation's candidates run as one block of the native vector env
   (``gym.make_vec(..., vectorization_mode="vector_entry_point")``), one rod each.
@@ -83,6 +89,8 @@ class LimitSettings:
             for an agent's closed-loop actions fitted to the knots, :func:`fit_knots`).
         env_kwargs: further ``gym.make_vec`` keywords (``n_elements``, ``tip_target``,
             ``max_torque_density``, perturbations), JSON values.
+        offsets: the spline is an offset added to the start's action sequence (module
+            docstring; :func:`find_limit` needs ``start_actions``), not the actions.
     """
 
     target: str = "tip"
@@ -97,6 +105,7 @@ class LimitSettings:
     sigma0: float = 0.3
     start: str = "steady"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    offsets: bool = False
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -108,6 +117,8 @@ class LimitSettings:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.offsets and self.start == "steady":
+            raise ValueError("offsets=True searches around a start trajectory; label it in start")
         if self.population < 4:
             raise ValueError(f"population must be at least 4 for CMA-ES, got {self.population}")
         knots = np.asarray(self.knot_times_s, dtype=np.float64)
@@ -228,6 +239,17 @@ def agent_actions(
         env.close()
 
 
+def start_actions_from_agent(
+    settings: LimitSettings, agent: str, model: Path | str | None
+) -> NDArray[np.float64]:
+    """``agent``'s closed-loop actions (n_steps, 10) over one rollout of ``settings``:
+    the base trajectory of an ``offsets=True`` search."""
+    period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
+    return agent_actions(
+        agent, model, settings.target, settings.n_steps(period_s), settings.env_kwargs
+    )
+
+
 def start_from_agent(
     settings: LimitSettings, agent: str, model: Path | str | None
 ) -> NDArray[np.float64]:
@@ -274,15 +296,29 @@ class ShootingProblem:
 
     Args:
         settings: the problem.
+        base_actions: (n_steps, 10) the start trajectory the candidates are offsets
+            from; required with ``settings.offsets``, refused without.
     """
 
-    def __init__(self, settings: LimitSettings) -> None:
+    def __init__(
+        self, settings: LimitSettings, base_actions: NDArray[np.floating] | None = None
+    ) -> None:
         self.settings = settings
         period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
         self.period_s = period_s
         """The env's control period [s]."""
         self.n_steps = settings.n_steps(period_s)
         """Control steps of one rollout."""
+        if settings.offsets != (base_actions is not None):
+            raise ValueError("base_actions are required with settings.offsets and only then")
+        self.base_actions: NDArray[np.float64] | None = None
+        if base_actions is not None:
+            base = np.asarray(base_actions, dtype=np.float64)
+            if base.shape != (self.n_steps, ACTION_DIM):
+                raise ValueError(
+                    f"base_actions must be ({self.n_steps}, {ACTION_DIM}), got {base.shape}"
+                )
+            self.base_actions = np.clip(base, -1.0, 1.0)
         self.hold_steps = round(settings.hold_s / period_s)
         self.n_knots = len(settings.knot_times_s)
         self.goal_m: NDArray[np.float64] | None = None
@@ -299,6 +335,15 @@ class ShootingProblem:
     def close(self) -> None:
         self._env.close()
 
+    def actions(self, candidate: NDArray[np.floating]) -> NDArray[np.float64]:
+        """The admissible actions (n_steps, 10) that ``candidate`` (n_knots * 10,)
+        applies: its spline, or the base trajectory plus it, in the box."""
+        knots = np.reshape(candidate, (self.n_knots, ACTION_DIM))
+        spline = control_sequence(knots, self.settings.knot_times_s, self.n_steps, self.period_s)
+        if self.base_actions is None:
+            return spline
+        return np.clip(self.base_actions + spline, -1.0, 1.0)
+
     def rollout(self, candidates: NDArray[np.floating]) -> NDArray[np.float64]:
         """Error traces (n_candidates, n_steps) [m] of ``candidates`` (n, n_knots * 10);
         a diverged rod's error is ``inf`` from its divergence on."""
@@ -309,8 +354,7 @@ class ShootingProblem:
             raise ValueError(f"{count} candidates for a block of {population} rods")
         actions = np.zeros((population, self.n_steps, ACTION_DIM))
         for i, candidate in enumerate(candidates):
-            knots = np.reshape(candidate, (self.n_knots, ACTION_DIM))
-            actions[i] = control_sequence(knots, settings.knot_times_s, self.n_steps, self.period_s)
+            actions[i] = self.actions(candidate)
         # every rod the same episode: one target, also for tasks that draw one per reset
         observation, _ = self._env.reset(seed=[0] * population)  # type: ignore[arg-type]
         self.goal_m = np.asarray(observation["desired_goal"][0], dtype=np.float64)
@@ -419,7 +463,8 @@ class LimitResult:
     Attributes:
         settings: the problem.
         best_time_s: best arrival time found [s] (``None``: no candidate arrived).
-        best_knots: (n_knots, 10) its spline knots.
+        best_knots: (n_knots, 10) its spline knots (offsets with ``settings.offsets``).
+        actions: (n_steps, 10) the admissible actions it applies, one a control step.
         errors_m: (n_steps,) its error trace, re-simulated [m].
         evaluations: rollouts spent in all.
         period_s: the env's control period [s] (one sample of ``errors_m``).
@@ -434,6 +479,7 @@ class LimitResult:
     settings: LimitSettings
     best_time_s: float | None
     best_knots: NDArray[np.float64]
+    actions: NDArray[np.float64]
     errors_m: NDArray[np.float64]
     evaluations: int
     period_s: float
@@ -448,12 +494,16 @@ def find_limit(
     steady_action: NDArray[np.floating] | None = None,
     show_progress: bool = False,
     start_knots: NDArray[np.floating] | Callable[[], NDArray[np.floating]] | None = None,
+    start_actions: NDArray[np.floating] | Callable[[], NDArray[np.floating]] | None = None,
 ) -> LimitResult:
     """Run (or resume) the restarts of ``settings`` into ``out_dir`` and re-check the best.
 
     CMA-ES starts at ``start_knots`` (n_knots, 10) when given (label it in
     ``settings.start``; a callable is called only if a restart has to run, e.g.
     :func:`start_from_agent`), else at :func:`initial_knots` of ``steady_action``.
+    With ``settings.offsets`` it starts at zero offsets from ``start_actions``
+    (n_steps, 10) (a callable is called once, also on resume: the re-check of the best
+    needs the base; e.g. :func:`start_actions_from_agent`).
 
     Each restart writes ``restart_<seed>.json`` atomically; a restart whose file exists
     with the same settings (but for ``restarts``: a larger count extends the search) is
@@ -461,7 +511,13 @@ def find_limit(
     ``ValueError`` naming the folder (use another ``out_dir``).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    problem = ShootingProblem(settings)
+    base: NDArray[np.floating] | None = None
+    if settings.offsets:
+        if start_actions is None:
+            raise ValueError("settings.offsets needs start_actions, the trajectory to offset")
+        base = start_actions() if callable(start_actions) else start_actions
+        start_knots = np.zeros((len(settings.knot_times_s), ACTION_DIM))
+    problem = ShootingProblem(settings, base)
     key = _resume_key(_settings_document(settings))
     x0: NDArray[np.float64] | None = None
     restarts: list[dict[str, Any]] = []
@@ -529,6 +585,7 @@ def _best_of(problem: ShootingProblem, restarts: list[dict[str, Any]]) -> LimitR
         settings=settings,
         best_time_s=arrival if arrival is not None and arrival <= settings.horizon_s else None,
         best_knots=knots,
+        actions=problem.actions(knots.reshape(-1)),
         errors_m=errors,
         evaluations=spent,
         period_s=problem.period_s,
@@ -580,6 +637,7 @@ def result_document(result: LimitResult) -> dict[str, Any]:
         "settings": _settings_document(result.settings),
         "best_time_s": result.best_time_s,
         "best_knots": result.best_knots.tolist(),
+        "actions": result.actions.tolist(),
         "errors_m": result.errors_m.tolist(),
         "evaluations": result.evaluations,
         "period_s": result.period_s,
@@ -605,7 +663,7 @@ def write_limit(result: LimitResult, out_dir: Path) -> tuple[Path, Path]:
     period_s = result.period_s
     n_steps = len(result.errors_m)
     times = (np.arange(n_steps) + 1) * period_s
-    actions = control_sequence(result.best_knots, settings.knot_times_s, n_steps, period_s)
+    actions = result.actions
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     top.semilogy(times, np.maximum(result.errors_m, 1e-5), color="tab:blue")
     top.axhline(settings.threshold_m, color="k", linestyle="--", linewidth=0.8)

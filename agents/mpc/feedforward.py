@@ -75,6 +75,11 @@ class Feedforward:
         document = json.loads(Path(path).read_text())
         if "goal_m" not in document or "best_knots" not in document:
             raise ValueError(f"{path} is not a softarm limit result with goal_m and best_knots")
+        if document.get("settings", {}).get("offsets"):
+            raise ValueError(
+                f"{path} holds offsets from an agent's closed-loop trajectory (softarm limit "
+                "--offsets), not a spline that stands alone as a feedforward"
+            )
         if handover_s is None:
             handover_s = document.get("handover_s")
         if handover_s is None:

@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import soft_shape_envs
 from agents.experiments.limit import (
     LimitSettings,
     ShootingProblem,
@@ -20,6 +22,7 @@ from agents.experiments.limit import (
     find_limit,
     fit_knots,
     initial_knots,
+    steady_action,
     write_limit,
 )
 from agents.mpc.feedforward import Feedforward
@@ -173,3 +176,59 @@ def test_every_candidate_of_a_random_task_chases_the_same_target() -> None:
     assert traces.shape == (4, 5)
     np.testing.assert_array_equal(traces, np.broadcast_to(traces[0], traces.shape))
     assert traces[0, 0] > 0.0
+
+
+def test_an_offset_search_starts_at_the_start_trajectory_itself(tmp_path: Path) -> None:
+    settings = LimitSettings(
+        target="tip",
+        threshold_m=0.71,
+        horizon_s=0.6,
+        knot_times_s=(0.0, 0.2, 0.4),
+        generations=2,
+        population=4,
+        restarts=1,
+        start="actions of the test",
+        env_kwargs=SMALL,
+        offsets=True,
+    )
+    n_steps = settings.n_steps(0.01)
+    # a start no spline of these knots can follow: the boosted steady action of the tip
+    # target with another small kick every step
+    push = control_sequence(
+        np.reshape(initial_knots(settings, steady_action("tip", SMALL)), (3, 10)),
+        settings.knot_times_s,
+        n_steps,
+        0.01,
+    )
+    kicks = np.random.default_rng(3).uniform(-0.1, 0.1, (n_steps, 10))
+    base = np.clip(push + kicks, -1.0, 1.0)
+    problem = ShootingProblem(settings, base)
+    try:
+        trace = problem.rollout(np.zeros((1, 30)))[0]
+        np.testing.assert_array_equal(problem.actions(np.zeros(30)), base)
+        pushed = problem.actions(np.full(30, 0.5))
+    finally:
+        problem.close()
+    np.testing.assert_array_equal(pushed, np.clip(base + 0.5, -1.0, 1.0))  # in the box
+    # zero offsets are the start trajectory, step for step, as a plain env plays it
+    env = gym.make(soft_shape_envs.ENV_ID, target="tip", max_episode_steps=n_steps + 1, **SMALL)
+    env.reset(seed=0)
+    played = [env.step(a.astype(np.float32))[-1]["tracking_error_m"] for a in base]
+    env.close()
+    np.testing.assert_allclose(trace, played, rtol=1e-12)
+
+    result = find_limit(settings, tmp_path, start_actions=lambda: base)
+    start = arrival_times(trace, 0.01, 0.71, problem.hold_steps)
+    assert start.reach_s is not None and result.best_time_s is not None
+    assert result.best_time_s <= start.reach_s  # the start itself was a candidate
+    json_path, _ = write_limit(result, tmp_path)
+    document = json.loads(json_path.read_text())
+    assert np.asarray(document["actions"]).shape == (n_steps, 10)
+    with pytest.raises(ValueError, match="offsets"):
+        Feedforward.from_limit(json_path)
+    with pytest.raises(ValueError, match="start_actions"):
+        find_limit(settings, tmp_path / "again")
+    with pytest.raises(ValueError, match="base_actions"):
+        ShootingProblem(settings)
+    with pytest.raises(ValueError, match="start trajectory"):
+        LimitSettings(offsets=True)

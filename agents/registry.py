@@ -38,9 +38,10 @@ AGENT_NEEDS: tuple[str, ...] = ("nothing", "model file", "run folder")
 """What an agent is built from: nothing (a fixed baseline), a model file, a run folder."""
 AgentFamily = Literal["koopman", "rl", "distilled", "baseline", "other"]
 AGENT_FAMILIES: tuple[str, ...] = ("koopman", "rl", "distilled", "baseline", "other")
-"""The kinds of agent the leaderboard's rows and result files are filtered by:
-Koopman-MPC, reinforcement learning, a fixed baseline, anything else (a plugin's
-default)."""
+"""The kinds of agent, in the board's order: Koopman-MPC, reinforcement learning, a
+policy distilled from another agent, a fixed baseline, anything else (a plugin's
+default). The rows, the probability-of-improvement pairs and the page's filter all use
+:func:`agent_family`."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,15 @@ def register_agent(spec: AgentSpec) -> AgentSpec:
         raise ValueError(f"agent {spec.name!r} is already registered")
     AGENTS[spec.name] = spec
     return spec
+
+
+def agent_family(name: str) -> str:
+    """The family (:data:`AGENT_FAMILIES`) of the agent ``name``: its registered
+    ``family``, ``"other"`` for a name not registered (e.g. a row of an older board
+    file whose plugin is not installed). The one notion of family: the board's rows,
+    its probability-of-improvement pairs and the page's filter all read it."""
+    spec = AGENTS.get(name)
+    return "other" if spec is None else spec.family
 
 
 def get_agent_spec(name: str) -> AgentSpec:

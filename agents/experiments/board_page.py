@@ -44,17 +44,13 @@ from urllib.parse import quote
 
 from agents.experiments.report import _cm, _count, _seconds
 from agents.experiments.robustness import PERTURBATIONS, summary_table
-from agents.registry import AGENTS
-from agents.rl.hyperparams import ALGORITHMS
+from agents.registry import AGENT_FAMILIES, AGENTS
+from agents.registry import agent_family as registered_family
 from soft_shape_envs.provenance import atomic_write_bytes, atomic_write_text
 
 PAGE_NAME = "leaderboard.html"
 """The page's file name beside ``leaderboard.md``."""
 
-FAMILIES = ("rl", "koopman", "baseline", "other")
-"""The agent families the page filters by, in the order of its buttons."""
-
-BASELINE_AGENTS = ("zero", "random")
 
 FIGURE_ORDER = (
     "final_error",
@@ -82,18 +78,13 @@ CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 
 
 def agent_family(row: Mapping[str, Any]) -> str:
-    """The family of a row's agent: its ``family`` field, else inferred from its name
-    (the SB3 algorithms ppo, sac, td3 and their ``-`` variants: rl; ``koopman*``:
-    koopman; zero, random: baseline; anything else: other)."""
+    """The family of a row's agent: its ``family`` field (a result file's, which the
+    board checks against the registry), else the registry's
+    (:func:`agents.registry.agent_family`; ``"other"`` for an agent not registered)."""
     family = row.get("family")
     if isinstance(family, str) and family:
         return family
-    name = str(row.get("agent", ""))
-    if name.partition("-")[0] in ALGORITHMS:
-        return "rl"
-    if name.startswith("koopman"):
-        return "koopman"
-    return "baseline" if name in BASELINE_AGENTS else "other"
+    return registered_family(str(row.get("agent", "")))
 
 
 @dataclass(frozen=True)
@@ -666,7 +657,7 @@ def _filters(rows: Sequence[Mapping[str, Any]], config: Mapping[str, Any]) -> st
     listed: list[Any] = tasks_listed if isinstance(tasks_listed, list) else []
     tasks = list(dict.fromkeys(_general(t) for t in [*listed, *(r.get("task") for r in rows)]))
     present = {agent_family(row) for row in rows}
-    families = [f for f in FAMILIES if f in present] + sorted(present - set(FAMILIES))
+    families = [f for f in AGENT_FAMILIES if f in present] + sorted(present - set(AGENT_FAMILIES))
     return (
         '<div class="filters">'
         + _chips("task", "Task", [(t, t) for t in tasks])

@@ -72,7 +72,7 @@ from agents.experiments.statistics import (
     koopman_training_samples,
     learning_curve_plateau,
 )
-from agents.registry import AgentChoice, find_runs, get_agent_spec, make_agent
+from agents.registry import AgentChoice, agent_family, find_runs, get_agent_spec, make_agent
 from agents.rl.hyperparams import hyperparams_digest
 from agents.rl.run import RUN_FILE, read_run, run_algo, run_configuration
 from soft_shape_envs import ENV_ID
@@ -474,9 +474,7 @@ def run_leaderboard(
         for agent in order:
             group = [r for r in runs if r.task == task and r.agent == agent]
             if group:
-                rows.append(
-                    {**aggregate(group, n_bootstrap), "family": get_agent_spec(agent).family}
-                )
+                rows.append({**aggregate(group, n_bootstrap), "family": agent_family(agent)})
     document = _document(
         plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
     )

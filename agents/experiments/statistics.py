@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from agents.evaluation import EpisodeRecord, summarise
+from agents.registry import AGENT_FAMILIES, agent_family
 
 SNAPSHOTS_PER_TRAJECTORY = 2000
 """Identification samples per trajectory of the paper's protocol (20 s at 100 Hz)."""
@@ -89,14 +90,6 @@ FEW_RUNS = 5
 PROFILE_TAUS_M = tuple(float(t) for t in np.logspace(-5, 0, 51))
 """Thresholds of the performance profiles [m]: 10 um to 1 m, 10 per decade."""
 
-FAMILIES = {
-    "identification samples": "Koopman-MPC",
-    "env steps": "RL",
-    "none": "fixed baseline",
-}
-"""A row's family, from its ``training_samples_kind`` (any other kind: ``"other"``)."""
-
-FAMILY_ORDER = ("Koopman-MPC", "RL", "other", "fixed baseline")
 
 Statistic = Callable[..., Any]
 """A vectorised statistic of strata: ``statistic(*samples, axis=-1)``, each sample of
@@ -396,11 +389,6 @@ def aggregate(
     return row
 
 
-def family(training_samples_kind: str | None) -> str:
-    """A row's family (:data:`FAMILIES`) from its ``training_samples_kind``."""
-    return FAMILIES.get(training_samples_kind or "", "other")
-
-
 def run_scores(runs: Sequence[AgentRun]) -> dict[str, dict[str, list[float]]]:
     """``{agent: {task: final error [m] of each run}}``, in the order of ``runs``."""
     scores: dict[str, dict[str, list[float]]] = {}
@@ -430,14 +418,16 @@ def board_statistics(
         taus: thresholds of the performance profiles [m].
     """
     scores = run_scores(runs)
-    kinds = {run.agent: run.training_samples_kind for run in runs}
+    # the rows' family (the registry's, agents.registry.agent_family), else the registry's
+    families = {agent: agent_family(agent) for agent in scores}
+    families.update({row["agent"]: row["family"] for row in rows if row.get("family")})
     aggregates = []
     for agent, by_task in scores.items():
         iqm, low, high = iqm_with_ci(list(by_task.values()), n_bootstrap, seed)
         aggregates.append(
             {
                 "agent": agent,
-                "family": family(kinds[agent]),
+                "family": families[agent],
                 "tasks": list(by_task),
                 "runs_per_task": {task: len(v) for task, v in by_task.items()},
                 "final_error_m_iqm": iqm,
@@ -462,7 +452,7 @@ def board_statistics(
         "aggregate": aggregates,
         "performance_profiles": {"tau_m": [float(t) for t in taus], "agents": profiles},
         "probability_of_improvement": _improvements(
-            scores, kinds, rows, aggregates, n_bootstrap, seed
+            scores, families, rows, aggregates, n_bootstrap, seed
         ),
         "small_samples": [
             {"task": row["task"], "agent": row["agent"], "runs": row["runs"]}
@@ -473,20 +463,21 @@ def board_statistics(
 
 
 def _family_bests(
-    candidates: Sequence[tuple[str, float]], kinds: Mapping[str, str | None]
+    candidates: Sequence[tuple[str, float]], families: Mapping[str, str]
 ) -> list[str]:
-    """The agent of lowest error in each family, in :data:`FAMILY_ORDER`."""
+    """The agent of lowest error in each family, in the order of
+    :data:`agents.registry.AGENT_FAMILIES`."""
     best: dict[str, tuple[float, str]] = {}
     for agent, error in candidates:
-        name = family(kinds[agent])
+        name = families[agent]
         if name not in best or error < best[name][0]:
             best[name] = (error, agent)
-    return [best[name][1] for name in FAMILY_ORDER if name in best]
+    return [best[name][1] for name in AGENT_FAMILIES if name in best]
 
 
 def _improvements(
     scores: Mapping[str, Mapping[str, Sequence[float]]],
-    kinds: Mapping[str, str | None],
+    families: Mapping[str, str],
     rows: Sequence[Mapping[str, Any]],
     aggregates: Sequence[Mapping[str, Any]],
     n_bootstrap: int,
@@ -501,14 +492,15 @@ def _improvements(
             task,
             [task],
             _family_bests(
-                [(r["agent"], r["final_error_m_iqm"]) for r in rows if r["task"] == task], kinds
+                [(r["agent"], r["final_error_m_iqm"]) for r in rows if r["task"] == task],
+                families,
             ),
         )
         for task in tasks
     ]
     if len(tasks) > 1:  # over one task, "all" would repeat it
         overall = [(a["agent"], a["final_error_m_iqm"]) for a in aggregates]
-        groups.append(("all", tasks, _family_bests(overall, kinds)))
+        groups.append(("all", tasks, _family_bests(overall, families)))
     entries = []
     for label, group_tasks, bests in groups:
         for i, x in enumerate(bests):
@@ -527,10 +519,10 @@ def _improvements(
                         "task": label,
                         "tasks": common,
                         "x_agent": x,
-                        "x_family": family(kinds[x]),
+                        "x_family": families[x],
                         "x_runs": sum(len(scores[x][t]) for t in common),
                         "y_agent": y,
-                        "y_family": family(kinds[y]),
+                        "y_family": families[y],
                         "y_runs": sum(len(scores[y][t]) for t in common),
                         "probability": p,
                         "ci_low": low,

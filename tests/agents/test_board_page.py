@@ -130,17 +130,17 @@ def cm(value: float) -> str:
     return f"{value * 100:.2f}"
 
 
-def test_agent_families_come_from_the_field_else_the_name() -> None:
+def test_agent_families_come_from_the_field_else_the_registry() -> None:
     names = {
         "ppo": "rl",
         "sac": "rl",
         "td3": "rl",
-        "sac-her": "rl",
         "koopman-mpc-strain-adaptive": "koopman",
+        "distilled": "distilled",
         "zero": "baseline",
         "random": "baseline",
         "my-plugin": "other",
-        "ppolicy": "other",
+        "sac-her": "other",  # not registered: no guess from the name
     }
     assert {name: agent_family({"agent": name}) for name in names} == names
     assert agent_family({"agent": "my-plugin", "family": "rl"}) == "rl"

@@ -243,7 +243,7 @@ def test_board_statistics_compare_the_families_best_rows() -> None:
     pairs = {
         (e["task"], e["x_agent"], e["y_agent"]): e for e in stats["probability_of_improvement"]
     }
-    # the best of each family: strain (Koopman), PPO (RL), zero (fixed baseline)
+    # the best of each registered family: strain (koopman), PPO (rl), zero (baseline)
     assert set(pairs) == {
         (t, x, y)
         for t in ("C", "U", "all")
@@ -268,7 +268,7 @@ def test_board_statistics_compare_the_families_best_rows() -> None:
     markdown = format_markdown(document)
     assert "## Interval estimates over runs and tasks (rliable)" in markdown
     assert "Rows with fewer than 5 runs: koopman-mpc on C (3)" in markdown
-    assert "| all | koopman-mpc-strain (Koopman-MPC, 6 runs) | ppo (RL, 10 runs) | 1.00" in markdown
+    assert "| all | koopman-mpc-strain (koopman, 6 runs) | ppo (rl, 10 runs) | 1.00" in markdown
 
 
 def test_learning_curve_plateau_compares_the_last_tenth_with_70_to_80_percent() -> None:

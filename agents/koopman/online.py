@@ -138,11 +138,15 @@ class RecursiveLeastSquares:
         if lam < 1.0:
             p /= lam
         p = 0.5 * (p + p.T)  # keep it symmetric against round-off
-        if settings.max_trace is not None:
-            bound = settings.max_trace * trace_scale
-            trace = float(np.trace(p))
-            if trace > bound:
-                p *= bound / trace
         self.covariance_ = p
+        if settings.max_trace is not None:
+            self.bound_trace(settings.max_trace * trace_scale)
         self.n_updates += 1
         return True
+
+    def bound_trace(self, bound: float) -> None:
+        """Scale the covariance so that ``trace(P) <= bound`` (a no-op below it): the
+        constant-trace normalisation, which caps the gain in every direction."""
+        trace = float(np.trace(self.covariance_))
+        if trace > bound:
+            self.covariance_ = self.covariance_ * (bound / trace)

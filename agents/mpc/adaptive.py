@@ -121,8 +121,9 @@ class AdaptiveMixin:
         """Learn from the transition ``(z_{k-1}, u_{k-1}) -> z_k``, then the offset-free
         estimate (on the adapted model). With the Kalman filter (``estimator``) the
         states are the filtered ones and the covariance bound shrinks with their noise
-        (``LiftedStateEstimator.data_weight``); with its innovation gate only a
-        transition whose innovation the noise does not explain is learnt
+        (``LiftedStateEstimator.data_weight``), before the update as well as after it
+        (``AdaptationSettings.bound_prior_under_noise``); with its innovation gate only
+        a transition whose innovation the noise does not explain is learnt
         (``LiftedStateEstimator.unexplained``)."""
         online = self._online_model(env_index)
         online.steps_since_condense += 1
@@ -132,6 +133,13 @@ class AdaptiveMixin:
             u_prev = previous_action * self.max_torque_density
             x = np.concatenate([history.lifted, u_prev])
             weight = 1.0 if estimator is None else estimator.data_weight(env_index)
+            adaptation = self.settings.adaptation
+            if (
+                estimator is not None
+                and adaptation.bound_prior_under_noise
+                and adaptation.max_trace is not None
+            ):
+                online.rls.bound_trace(adaptation.max_trace * weight)
             if online.rls.update(x, np.asarray(z0)[self._regressed], weight):
                 theta = online.rls.theta_
                 nb = online.A.shape[0]

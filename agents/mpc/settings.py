@@ -150,6 +150,12 @@ class AdaptationSettings:
         recondense_every: rebuild the condensed QP from the adapted model every this
             many control steps, default 10 (each rebuild is a Hessian and a solver
             set-up; the warm start carries over).
+        bound_prior_under_noise: with the Kalman filter (a noisy sensor told), bound
+            ``trace(P)`` by the noise-weighted ``max_trace`` before each update as well
+            as after it, so the prior ``P_0`` never meets a noisy transition: with
+            ``P_0 = 1e4 I`` the first update fits one noisy transition almost exactly,
+            the entry point of the noise into the model. Default True. Without noise
+            ``P_0`` stays, which the tip hold needs (capped, 1 cm at 5.3 s, not 2.2 s).
     """
 
     forgetting: float = 0.99
@@ -157,6 +163,7 @@ class AdaptationSettings:
     dead_zone: float = 0.0
     max_trace: float | None = 10.0
     recondense_every: int = 10
+    bound_prior_under_noise: bool = True
 
     def __post_init__(self) -> None:
         if (
@@ -170,6 +177,11 @@ class AdaptationSettings:
         if self.max_trace is not None:
             _check_float("adaptation_max_trace", self.max_trace, True)
         _check_int("recondense_every", self.recondense_every, low=1)
+        if not isinstance(self.bound_prior_under_noise, bool):
+            raise ValueError(
+                "adaptation_bound_prior_under_noise must be a bool, "
+                f"got {self.bound_prior_under_noise!r}"
+            )
 
 
 STATE_ESTIMATORS = ("kalman", "measured")
@@ -317,6 +329,7 @@ FLAT_FIELDS: Mapping[str, tuple[str, str]] = {
     "adaptation_dead_zone": ("adaptation", "dead_zone"),
     "adaptation_max_trace": ("adaptation", "max_trace"),
     "recondense_every": ("adaptation", "recondense_every"),
+    "adaptation_bound_prior_under_noise": ("adaptation", "bound_prior_under_noise"),
     "state_estimator": ("estimator", "state_estimator"),
     "observation_noise_std": ("estimator", "observation_noise_std"),
     "process_noise_scale": ("estimator", "process_noise_scale"),
@@ -446,12 +459,16 @@ class MPCSettings:
         """The settings under the flat names of the first ``MPCSettings`` (what results
         recorded before the split), plus ``solver_options`` for options of another
         solver than OSQP or beyond :data:`OSQP_OPTIONS`; the names of
-        :data:`LATER_FLAT_FIELDS` only where they are not at their defaults."""
+        :data:`LATER_FLAT_FIELDS` only where they are not at their defaults, and
+        ``adaptation_bound_prior_under_noise`` only with the Kalman filter (the only
+        case in which it changes an agent)."""
         flat: dict[str, Any] = {name: self.flat_value(name) for name in FLAT_FIELDS}
         defaults = EstimatorSettings()
         for name in LATER_FLAT_FIELDS:
             if flat[name] == getattr(defaults, name):
                 flat.pop(name)
+        if not self.estimator.kalman:
+            flat.pop("adaptation_bound_prior_under_noise")
         flat["max_torque_density"] = self.max_torque_density
         if self.solver.name != "osqp":
             for name, (section, _) in FLAT_FIELDS.items():

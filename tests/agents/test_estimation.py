@@ -14,6 +14,8 @@ import scipy.linalg
 import soft_shape_envs  # noqa: F401  (registers the env)
 from agents.koopman.edmd import PROCESS_NOISE_KEY, KoopmanModel
 from agents.koopman.lifting import DelayLift
+from agents.koopman.online import RecursiveLeastSquares, RLSSettings
+from agents.mpc.adaptive import AdaptiveStrainKoopmanMPCAgent
 from agents.mpc.estimation import (
     LiftedKalmanFilter,
     disturbance_noise,
@@ -259,3 +261,52 @@ def test_the_mpc_step_runs_on_one_blas_thread_and_gives_back_the_callers(
     assert set(before) == {2}
     assert seen and all(threads == [1] * len(threads) for threads in seen)
     assert after == before
+
+
+def test_the_covariance_bound_scales_the_trace_down_and_leaves_a_smaller_one() -> None:
+    rls = RecursiveLeastSquares(np.zeros((2, 3)), np.ones(3), RLSSettings(prior_variance=1e4))
+    rls.bound_trace(6.0)
+    np.testing.assert_allclose(rls.covariance_, 2.0 * np.eye(3))
+    rls.bound_trace(60.0)  # below the bound: unchanged
+    np.testing.assert_allclose(rls.covariance_, 2.0 * np.eye(3))
+
+
+def test_told_a_noisy_sensor_the_first_transition_does_not_override_the_model(
+    small_arm_strain_model: KoopmanModel, episode_error: Callable[..., float]
+) -> None:
+    """With the prior P_0 = 1e4 I the first update fits one noisy transition almost
+    exactly; bounded before the update by the noise-weighted trace, the adapted model
+    stays near the identified one, and the letter holds better under 1 mm noise (this
+    20-element model, 2 s on S: 0.22 cm bounded against 0.72 cm; the adapted [A B]
+    0.0008 from the identified one against 0.0028, Frobenius). Told no noise, nothing
+    changes."""
+    errors, moved = {}, {}
+    for bound in (True, False):
+        agent = AdaptiveStrainKoopmanMPCAgent(
+            small_arm_strain_model,
+            MPCSettings(observation_noise_std=1e-3, adaptation_bound_prior_under_noise=bound),
+        )
+        errors[bound] = episode_error(agent, "S", 200, observation_noise_std=1e-3)
+        online = agent._online[0]
+        assert agent.settings.adaptation.max_trace is not None
+        assert np.trace(online.rls.covariance_) <= agent.settings.adaptation.max_trace + 1e-9
+        identified = np.concatenate([agent.model.A_, agent.model.B_], axis=1)
+        adapted = np.concatenate([online.A, online.B], axis=1)
+        moved[bound] = float(np.linalg.norm(adapted - identified))
+    assert moved[True] < 0.5 * moved[False]
+    assert errors[True] < 0.5 * errors[False]
+    nominal = [
+        episode_error(
+            AdaptiveStrainKoopmanMPCAgent(
+                small_arm_strain_model, MPCSettings(adaptation_bound_prior_under_noise=bound)
+            ),
+            "S",
+            50,
+        )
+        for bound in (True, False)
+    ]
+    assert nominal[0] == nominal[1]
+    # recorded only where it changes an agent: published noise-free cells stay current
+    assert "adaptation_bound_prior_under_noise" not in MPCSettings().to_flat()
+    told = MPCSettings(observation_noise_std=1e-3).to_flat()
+    assert told["adaptation_bound_prior_under_noise"] is True

@@ -254,10 +254,10 @@ def start_from_agent(
     settings: LimitSettings, agent: str, model: Path | str | None
 ) -> NDArray[np.float64]:
     """Start knots (n_knots, 10): ``agent``'s closed-loop actions on ``settings.target``
-    over one rollout, fitted to the spline (:func:`agent_actions`, :func:`fit_knots`)."""
+    over one rollout, fitted to the spline (:func:`start_actions_from_agent`,
+    :func:`fit_knots`)."""
     period_s = float(settings.env_kwargs.get("control_period_s", RodConfig.control_period_s))
-    n_steps = settings.n_steps(period_s)
-    actions = agent_actions(agent, model, settings.target, n_steps, settings.env_kwargs)
+    actions = start_actions_from_agent(settings, agent, model)
     return fit_knots(actions, settings.knot_times_s, period_s)
 
 

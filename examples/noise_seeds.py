@@ -39,8 +39,11 @@ STEPS = 300
 def cells(draws: int) -> list[tuple[str, float, list[int]]]:
     """``(task, noise std [m], reset seeds)`` of every cell (task ``heldout``: the
     random task's held-out split)."""
+    from soft_shape_envs.targets import N_HELDOUT_TARGETS
+    from soft_shape_envs.tasks import HELDOUT_TASK
+
     letters = [(task, noise, list(range(draws))) for noise in (1e-3, 5e-3) for task in "CSU"]
-    return letters + [("heldout", 1e-3, list(range(20)))]
+    return letters + [(HELDOUT_TASK, 1e-3, list(range(N_HELDOUT_TARGETS)))]
 
 
 def final_errors_cm(
@@ -51,14 +54,13 @@ def final_errors_cm(
 
     import soft_shape_envs
     from agents.evaluation import run_episode
+    from agents.experiments.result_files import board_env_kwargs
     from agents.mpc.agent import load_agent
 
-    kwargs = {"target": "random", "random_target_split": "heldout"} if task == "heldout" else {}
     env = gym.make(
         soft_shape_envs.ENV_ID,
-        observation_noise_std=noise,
         max_episode_steps=STEPS,
-        **(kwargs or {"target": task}),
+        **board_env_kwargs(task, {"observation_noise_std": noise}),
     )
     try:
         errors = []
@@ -79,6 +81,7 @@ def final_errors_cm(
 
 def main() -> None:
     from soft_shape_envs.executors import make_executor, run_jobs
+    from soft_shape_envs.tasks import HELDOUT_TASK
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("models", nargs="+", help="strain-lift model files")
@@ -96,7 +99,7 @@ def main() -> None:
     print("| model | cell | agent | median | mean | worst |")
     print("|---|---|---|---:|---:|---:|")
     for (model, agent, task, noise, seeds), errors in zip(jobs, results, strict=True):
-        cell = f"{'held-out (20)' if task == 'heldout' else task}, {noise * 1e3:g} mm"
+        cell = f"{f'held-out ({len(seeds)})' if task == HELDOUT_TASK else task}, {noise * 1e3:g} mm"
         values = np.asarray(errors)
         print(
             f"| {Path(model).stem} | {cell} x {len(seeds)} | {agent} | {np.median(values):.3f} "

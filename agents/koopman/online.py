@@ -47,12 +47,17 @@ class RLSSettings:
         dead_zone: prediction-error norm below which a transition is skipped (units
             of the targets, m for positions); 0 updates on every transition.
         max_trace: upper bound on trace(P) (None: unbounded).
+        bound_before_update: apply the bound before each update as well as after it,
+            so the prior ``P_0`` never meets a transition unbounded (the adaptive
+            agents' ``bound_prior_under_noise``: one noisy transition must not
+            override the offline model).
     """
 
     forgetting: float = 1.0
     prior_variance: float = 1.0
     dead_zone: float = 0.0
     max_trace: float | None = None
+    bound_before_update: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
@@ -124,6 +129,8 @@ class RecursiveLeastSquares:
             True if the estimate changed (False inside the dead-zone).
         """
         settings = self.settings
+        if settings.bound_before_update and settings.max_trace is not None:
+            self.bound_trace(settings.max_trace * trace_scale)
         scaled = np.asarray(x, dtype=np.float64) / self._scales
         error = np.asarray(target, dtype=np.float64) - self._theta_scaled @ scaled
         if settings.dead_zone > 0 and float(np.linalg.norm(error)) <= settings.dead_zone:

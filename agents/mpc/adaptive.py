@@ -71,6 +71,9 @@ class AdaptiveMixin:
             prior_variance=s.prior_variance,
             dead_zone=s.dead_zone,
             max_trace=s.max_trace,
+            # only with the Kalman filter: the prior the noise-free tip hold needs stays
+            bound_before_update=s.bound_prior_under_noise
+            and getattr(self, "estimator", None) is not None,
         )
         self._online: dict[int, _OnlineModel] = {}
 
@@ -133,13 +136,6 @@ class AdaptiveMixin:
             u_prev = previous_action * self.max_torque_density
             x = np.concatenate([history.lifted, u_prev])
             weight = 1.0 if estimator is None else estimator.data_weight(env_index)
-            adaptation = self.settings.adaptation
-            if (
-                estimator is not None
-                and adaptation.bound_prior_under_noise
-                and adaptation.max_trace is not None
-            ):
-                online.rls.bound_trace(adaptation.max_trace * weight)
             if online.rls.update(x, np.asarray(z0)[self._regressed], weight):
                 theta = online.rls.theta_
                 nb = online.A.shape[0]

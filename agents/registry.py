@@ -8,7 +8,8 @@ else that builds agents by name ask this table. A name that is not registered ra
 
 Every agent declares what it is built from (:attr:`AgentSpec.needs`):
 
-- ``"nothing"``: a fixed baseline (``zero``, ``random``); one run per task.
+- ``"nothing"``: a fixed baseline (``zero``, ``random``); one run per task, or one per
+  action seed for a seeded one (``random``, :attr:`AgentSpec.seeded`).
 - ``"model file"``: one file (a fitted Koopman model); ``SOURCE`` is that file.
 - ``"run folder"``: a trained run (an SB3 run folder); ``SOURCE`` is one run folder, a
   folder of seeds ``seed_<n>/``, the agent's folder ``<task>/seed_<n>/`` or a root of
@@ -85,6 +86,9 @@ class AgentSpec:
         family: its kind (:data:`AGENT_FAMILIES`): ``"koopman"``, ``"rl"``,
             ``"distilled"`` (a policy learnt from another agent), ``"baseline"`` or
             ``"other"`` (the default, e.g. a plugin's agent).
+        seeded: its actions are drawn from :attr:`AgentContext.seed` (a stochastic
+            baseline such as ``random``): the leaderboard runs it once per action seed,
+            each seed a run of its row, as an RL row's runs are its training seeds.
     """
 
     name: str
@@ -96,6 +100,7 @@ class AgentSpec:
     run_file: str = "run.json"
     variant_of: Callable[[Path], str] | None = None
     family: AgentFamily = "other"
+    seeded: bool = False
 
     def __post_init__(self) -> None:
         if self.needs is None:
@@ -103,6 +108,11 @@ class AgentSpec:
         if self.needs not in AGENT_NEEDS:
             raise ValueError(
                 f"agent {self.name!r}: needs must be one of {AGENT_NEEDS}, got {self.needs!r}"
+            )
+        if self.seeded and self.needs != "nothing":
+            raise ValueError(
+                f"agent {self.name!r}: only an agent that needs nothing is seeded (its runs "
+                f"are its action seeds); a {self.needs} agent's runs are its sources"
             )
         if self.family not in AGENT_FAMILIES:
             raise ValueError(
@@ -496,5 +506,6 @@ register_agent(
         "nothing",
         "tab:red",
         family="baseline",
+        seeded=True,
     )
 )

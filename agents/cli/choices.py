@@ -2,9 +2,10 @@
 robustness``: ``--agent NAME[=SOURCE]`` (repeatable; without it the default set of
 :func:`agents.registry.default_choices`: the RL runs under ``--rl-root`` and the
 baselines that need nothing), ``--koopman-model`` (each file's Koopman-MPC, either way),
-and ``--run-seeds`` for the training seeds of run-folder agents
+``--run-seeds`` for the training seeds of run-folder agents
 (``<rl-root>/<name>/<task>/seed_<n>/``, found by :func:`agents.registry.find_runs` for
-both commands); ``--tasks`` of the leaderboard and ``softarm evaluate --benchmark``."""
+both commands); ``--tasks`` and ``--action-seeds`` (a seeded baseline's runs) of the
+leaderboard and ``softarm evaluate --benchmark``."""
 
 from __future__ import annotations
 
@@ -50,6 +51,26 @@ def add_agent_options(parser: argparse.ArgumentParser, rl_root: str | None) -> N
         type=parse_run_seeds,
         help="comma-separated training seeds of run-folder agents (default: every seed)",
     )
+
+
+def add_action_seeds_option(parser: argparse.ArgumentParser) -> None:
+    """``--action-seeds N``: a seeded baseline's (``random``) runs, its action seeds
+    0 .. N - 1, for ``softarm leaderboard`` and ``softarm evaluate --benchmark`` alike."""
+    parser.add_argument(
+        "--action-seeds",
+        type=_positive_count,
+        default=5,
+        metavar="N",
+        help="runs of a seeded baseline (random): its action seeds 0 .. N-1, each a run "
+        "seed_<n> of its row (default 5, as RL's training seeds)",
+    )
+
+
+def _positive_count(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def parse_tasks(text: str) -> list[str]:

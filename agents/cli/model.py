@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.cli.choices import parse_run_seeds, parse_tasks
+from agents.cli.choices import add_action_seeds_option, parse_run_seeds, parse_tasks
 from agents.koopman.lifts import LIFTS
 from agents.registry import AGENTS
 from soft_shape_envs.tasks import get_task, task_names
@@ -136,7 +136,7 @@ def _benchmark(args: argparse.Namespace) -> int:
         tasks=parse_tasks(args.tasks) if args.tasks else None,
         seeds=[args.seed + i for i in range(args.episodes)],
         env_kwargs=env_kwargs,
-        random_seed=args.seed,
+        action_seeds=range(args.action_seeds),
         mpc_solver=mpc_solver(args),
         run_seeds=args.run_seeds,
         progress=True,
@@ -236,6 +236,7 @@ def register(sub: Any) -> None:
         type=parse_run_seeds,
         help="--benchmark: the training seeds of a run-folder agent (default: every seed)",
     )
+    add_action_seeds_option(ev)
     add_mpc_solver_option(ev)
     ev.set_defaults(func=cmd_evaluate)
 

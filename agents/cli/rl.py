@@ -17,7 +17,7 @@ from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
-from agents.cli.choices import add_agent_options, parse_tasks
+from agents.cli.choices import add_action_seeds_option, add_agent_options, parse_tasks
 from agents.cli.env import add_executor_options
 from agents.cli.model import add_mpc_solver_option, mpc_solver
 from agents.registry import AgentChoice
@@ -187,7 +187,7 @@ def _rank(
 
     plan = plan_board(choices, tasks, args.run_seeds)
     for choice in choices:
-        missing = [task for task in tasks if all(n != choice.name for n, _ in plan[task])]
+        missing = [task for task in tasks if all(e.name != choice.name for e in plan[task])]
         if missing and choice.source is not None and Path(choice.source).is_dir():
             print(
                 f"note: no {choice.name} runs under {choice.source} for {', '.join(missing)} "
@@ -202,6 +202,7 @@ def _rank(
         env_kwargs=env_kwargs,
         executor=executor,
         run_seeds=args.run_seeds,
+        action_seeds=range(args.action_seeds),
         progress=True,
         mpc_solver=mpc_solver(args),
         results=[Path(folder) for folder in args.results],
@@ -385,6 +386,7 @@ def register(sub: Any) -> None:
         help="the algorithm --timesteps trains",
     )
     board.add_argument("--rl-seeds", type=int, default=5, help="training seeds per task")
+    add_action_seeds_option(board)
     board.add_argument(
         "--results",
         nargs="+",

@@ -36,7 +36,7 @@ def run_benchmark(
     tasks: Sequence[str] | None = None,
     seeds: Sequence[int] = (0,),
     env_kwargs: Mapping[str, Any] | None = None,
-    random_seed: int = 0,
+    action_seeds: Sequence[int] = (0,),
     mpc_solver: str | None = None,
     run_seeds: Sequence[int] | None = None,
     executor: Executor | None = None,
@@ -53,7 +53,8 @@ def run_benchmark(
             always runs its 20 targets).
         env_kwargs: extra ``gym.make`` arguments (``n_elements``, ``max_episode_steps``,
             perturbations), as the board takes them.
-        random_seed: seed of a stochastic baseline.
+        action_seeds: the action seeds of a seeded baseline (``random``), each a run
+            ``seed_<n>``.
         mpc_solver: the QP solver of an MPC agent (None: OSQP).
         run_seeds: the training seeds of run-folder agents (None: every finished one).
         executor: where the per-task evaluations run (None: here, in turn).
@@ -70,19 +71,19 @@ def run_benchmark(
     tasks = leaderboard_task_names() if tasks is None else tuple(tasks)
     if not seeds:
         raise ValueError("seeds must name at least one evaluation episode")
-    plan = plan_board(agents, tasks, run_seeds)
+    plan = plan_board(agents, tasks, run_seeds, action_seeds)
     check_trained_runs(_run_folders(plan))  # an unfinished or mixed run, as the board does
     if not any(plan.values()):
         raise ValueError(f"no runs of {', '.join(c.name for c in agents)} on {', '.join(tasks)}")
     paths = [
-        Path(out_dir) / name / task / f"{_run_id(name, source)}.json"
+        Path(out_dir) / entry.name / task / f"{entry.run_id}.json"
         for task in tasks
-        for name, source in plan[task]
+        for entry in plan[task]
     ]
     clashes = sorted({str(p) for p in paths if paths.count(p) > 1})
     if clashes:
         raise ValueError(f"two runs would write the same result file: {', '.join(clashes)}")
-    jobs = [(task, plan[task], seeds, env_kwargs, random_seed, mpc_solver) for task in tasks]
+    jobs = [(task, plan[task], seeds, env_kwargs, mpc_solver) for task in tasks]
     per_task = run_jobs(
         _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="tasks"
     )
@@ -102,17 +103,13 @@ def run_benchmark(
     return paths
 
 
-def _run_id(name: str, source: str | None) -> str:
-    """A run's name, as the leaderboard's runs are named: the agent's for an agent that
-    needs nothing, else its source's file or folder name."""
-    return name if source is None else Path(source).name
-
-
 def _run_seeds(run: AgentRun) -> tuple[list[int], str | None]:
-    """The seeds behind a run and their kind: a ``seed_<n>`` folder's training seed, a
-    Koopman model's identification datasets' collection seeds, else none."""
+    """The seeds behind a run and their kind: a seeded baseline's action seed, a
+    ``seed_<n>`` folder's training seed, a Koopman model's identification datasets'
+    collection seeds, else none."""
     if run.source is None:
-        return [], None
+        seed = run_seed(run.run) if get_agent_spec(run.agent).seeded else None
+        return ([], None) if seed is None else ([seed], "action")
     seed = run_seed(run.source)
     if seed is not None:
         return [seed], "training"

@@ -23,7 +23,8 @@ Per (task, agent) the leaderboard reports:
   runs, and training wall-clock where known.
 
 The statistical unit is a run (RL: one per training seed; Koopman-MPC: one per
-identification seed, :mod:`agents.experiments.identification_seeds`); over runs x
+identification seed, :mod:`agents.experiments.identification_seeds`; a seeded baseline
+such as ``random``: one per action seed); over runs x
 tasks the board adds each agent's IQM, performance profile and the probability of
 improvement between the best rows (``leaderboard.json``'s ``statistics``); see
 :mod:`agents.experiments.statistics`. Submitted result files (``results=``, ``softarm
@@ -45,7 +46,7 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from agents.evaluation import evaluate
 from agents.experiments.board_page import PAGE_NAME, PageInput, read_page_input, write_board_page
@@ -99,18 +100,38 @@ def _koopman_wall_clock(metadata: Mapping[str, Any]) -> float | None:
     return None
 
 
-Entry = tuple[str, str | None]
-"""One evaluation of a task: a registered agent's name and its model file or run folder
-(None for an agent that needs nothing)."""
+class Entry(NamedTuple):
+    """One run of an agent on a task.
+
+    Attributes:
+        name: the registered agent.
+        source: its model file or run folder (None for an agent that needs nothing).
+        seed: the action seed of a seeded agent (:attr:`AgentSpec.seeded`), else None.
+    """
+
+    name: str
+    source: str | None
+    seed: int | None = None
+
+    @property
+    def run_id(self) -> str:
+        """The run's name in the board: ``seed_<n>`` for a seeded agent's action seed,
+        the agent's name for another agent that needs nothing, else the source's file or
+        folder name (a run folder's ``seed_<n>``, a model's file name)."""
+        if self.seed is not None:
+            return f"seed_{self.seed}"
+        return self.name if self.source is None else Path(self.source).name
 
 
 def plan_board(
     agents: Sequence[AgentChoice],
     tasks: Sequence[str],
     run_seeds: Sequence[int] | None = None,
+    action_seeds: Sequence[int] = (0,),
 ) -> dict[str, list[Entry]]:
     """What the leaderboard evaluates on each task: every chosen agent once, a run-folder
-    agent once per finished run of the task (:func:`agents.registry.find_runs`).
+    agent once per finished run of the task (:func:`agents.registry.find_runs`), a seeded
+    agent once per seed of ``action_seeds``.
 
     Raises:
         ValueError: an unregistered agent, or a source that does not fit its needs.
@@ -124,10 +145,12 @@ def plan_board(
             if spec.needs == "run folder":
                 assert choice.source is not None
                 runs = find_runs(choice.source, choice.name, task, run_seeds)
-                plan[task] += [(choice.name, str(run)) for run in runs]
+                plan[task] += [Entry(choice.name, str(run)) for run in runs]
+            elif spec.seeded:
+                plan[task] += [Entry(choice.name, None, int(seed)) for seed in action_seeds]
             else:
                 source = None if choice.source is None else str(choice.source)
-                plan[task].append((choice.name, source))
+                plan[task].append(Entry(choice.name, source))
     return plan
 
 
@@ -136,7 +159,6 @@ def _evaluate_task(
     entries: Sequence[Entry],
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
-    random_seed: int,
     mpc_solver: str | None = None,
 ) -> list[AgentRun]:
     """Every entry of one task on one env (a job of the leaderboard's grid)."""
@@ -151,33 +173,33 @@ def _evaluate_task(
     seeds = evaluation_seeds(task, seeds)  # the held-out task: one episode per target
     try:
         return [
-            _evaluate_entry(name, source, task, env, seeds, env_kwargs, random_seed, mpc_solver)
-            for name, source in entries
+            _evaluate_entry(Entry(*entry), task, env, seeds, env_kwargs, mpc_solver)
+            for entry in entries
         ]
     finally:
         env.close()
 
 
 def _evaluate_entry(
-    name: str,
-    source: str | None,
+    entry: Entry,
     task: str,
     env: Any,
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
-    random_seed: int,
     mpc_solver: str | None = None,
 ) -> AgentRun:
     """One agent on one task, with what its row reports of its training: an RL run's
     ``run.json``, a Koopman model's identification data, nothing for a fixed baseline,
     "not recorded" for any other agent."""
+    name, source = entry.name, entry.source
     max_torque = float(env.unwrapped.max_torque_density)
-    agent = make_agent(name, source, max_torque, seed=random_seed, mpc_solver=mpc_solver)
+    seed = 0 if entry.seed is None else entry.seed
+    agent = make_agent(name, source, max_torque, seed=seed, mpc_solver=mpc_solver)
     if source is None:
         return AgentRun(
             agent=name,
             task=task,
-            run=name,
+            run=entry.run_id,
             records=evaluate(agent, env, seeds),
             training_samples=0,
             training_samples_kind="none",
@@ -189,7 +211,7 @@ def _evaluate_entry(
     run = AgentRun(
         agent=name,
         task=task,
-        run=Path(source).name,
+        run=entry.run_id,
         records=evaluate(agent, env, seeds),
         source=source,
         training_samples_kind="not recorded",
@@ -399,7 +421,7 @@ def run_leaderboard(
     tasks: Sequence[str] | None = None,
     seeds: Sequence[int] = (0,),
     env_kwargs: Mapping[str, Any] | None = None,
-    random_seed: int = 0,
+    action_seeds: Sequence[int] = (0,),
     n_bootstrap: int = 2000,
     plots: bool = True,
     executor: Executor | None = None,
@@ -426,7 +448,7 @@ def run_leaderboard(
             benchmark tasks and the held-out targets).
         seeds: reset seeds of the evaluation episodes (the same for every agent).
         env_kwargs: extra ``gym.make`` kwargs, e.g. ``n_elements``, ``max_episode_steps``.
-        random_seed: seed of the random-action baseline.
+        action_seeds: the seeds of a seeded baseline (``random``), each a run of its row.
         n_bootstrap: bootstrap resamples of the 95 % CIs.
         plots: write the figures.
         executor: where the evaluations run, one job per task and entry (None: here, in
@@ -452,7 +474,9 @@ def run_leaderboard(
     tasks = leaderboard_task_names() if tasks is None else tuple(tasks)
     if not seeds:
         raise ValueError("seeds must name at least one evaluation episode")
-    plan = plan_board(agents, tasks, run_seeds)
+    if not action_seeds:
+        raise ValueError("action_seeds must name at least one seed of a seeded baseline")
+    plan = plan_board(agents, tasks, run_seeds, action_seeds)
     rl_dirs = _run_folders(plan)
     check_trained_runs(rl_dirs)
     submitted = _submitted(results, plan, tasks, seeds, env_kwargs)
@@ -460,9 +484,7 @@ def run_leaderboard(
     # one job per task and entry: a task's runs (the held-out task's 20 episodes each,
     # a Koopman row's identification seeds) spread over the workers
     jobs = [
-        (task, [entry], seeds, env_kwargs, random_seed, mpc_solver)
-        for task in tasks
-        for entry in plan[task]
+        (task, [entry], seeds, env_kwargs, mpc_solver) for task in tasks for entry in plan[task]
     ]
     per_job = run_jobs(
         _evaluate_task, jobs, executor or InlineExecutor(), progress=progress, label="evaluations"
@@ -476,7 +498,7 @@ def run_leaderboard(
             if group:
                 rows.append({**aggregate(group, n_bootstrap), "family": agent_family(agent)})
     document = _document(
-        plan, rl_dirs, rows, runs, seeds, env_kwargs, random_seed, n_bootstrap, mpc_solver
+        plan, rl_dirs, rows, runs, seeds, env_kwargs, action_seeds, n_bootstrap, mpc_solver
     )
     _record_submissions(document, runs, submitted, results)
     document["config"]["identification"] = None if identification is None else dict(identification)
@@ -498,11 +520,7 @@ def _submitted(
     if not results:
         return []
     submitted = submitted_runs(results, tasks, seeds, env_kwargs)
-    own = {
-        (name, task, name if source is None else Path(source).name)
-        for task, entries in plan.items()
-        for name, source in entries
-    }
+    own = {(entry.name, task, entry.run_id) for task, entries in plan.items() for entry in entries}
     for path, run in submitted:
         if (run.agent, run.task, run.run) in own:
             raise ValueError(
@@ -530,12 +548,13 @@ def _run_folders(plan: Mapping[str, Sequence[Entry]]) -> dict[str, dict[str, lis
     """``{agent: {task: run folders}}`` of the run-folder agents with at least one run."""
     names = [
         name
-        for name in dict.fromkeys(n for entries in plan.values() for n, _ in entries)
+        for name in dict.fromkeys(entry.name for entries in plan.values() for entry in entries)
         if get_agent_spec(name).needs == "run folder"
     ]
     return {
         name: {
-            task: [Path(str(s)) for n, s in entries if n == name] for task, entries in plan.items()
+            task: [Path(str(e.source)) for e in entries if e.name == name]
+            for task, entries in plan.items()
         }
         for name in names
     }
@@ -548,7 +567,7 @@ def _document(
     runs: Sequence[AgentRun],
     seeds: Sequence[int],
     env_kwargs: Mapping[str, Any],
-    random_seed: int,
+    action_seeds: Sequence[int],
     n_bootstrap: int,
     mpc_solver: str | None = None,
 ) -> dict[str, Any]:
@@ -560,10 +579,10 @@ def _document(
         return sorted(c for c in counts if c is not None)
 
     models = dict.fromkeys(
-        source
+        entry.source
         for entries in plan.values()
-        for name, source in entries
-        if source is not None and get_agent_spec(name).needs == "model file"
+        for entry in entries
+        if entry.source is not None and get_agent_spec(entry.name).needs == "model file"
     )
     koopman = {r.agent for r in runs if r.training_samples_kind == "identification samples"}
     return {
@@ -578,13 +597,13 @@ def _document(
             "env_kwargs": dict(env_kwargs),
             "tasks": tasks,
             "seeds": list(seeds),
-            "agents": registry_order(name for entries in plan.values() for name, _ in entries),
+            "agents": registry_order(e.name for entries in plan.values() for e in entries),
             "koopman_model": ", ".join(models) or None,
             "rl_dirs": {
                 algo: {task: [str(d) for d in dirs] for task, dirs in by_task.items()}
                 for algo, by_task in rl_dirs.items()
             },
-            "random_seed": random_seed,
+            "action_seeds": [int(seed) for seed in action_seeds],
             "n_bootstrap": n_bootstrap,
             "mpc_solver": mpc_solver or "osqp",
         },

@@ -82,7 +82,7 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "",
         f"- Config: env kwargs `{json_ready(config['env_kwargs'])}`, tasks "
         f"{', '.join(config['tasks'])}, evaluation seeds {config['seeds']}, Koopman model "
-        f"`{config['koopman_model']}`, random-action seed {config['random_seed']}.",
+        f"`{config['koopman_model']}`, {_action_seeds(config)}.",
         "- Budget: "
         + "".join(
             f"{algo.upper()} {', '.join(_count(s) for s in steps) or 'n/a'} env steps per run, "
@@ -127,6 +127,14 @@ def format_markdown(document: Mapping[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _action_seeds(config: Mapping[str, Any]) -> str:
+    """The random-action seeds of a board's config (a board before action seeds: one)."""
+    if "action_seeds" in config:
+        seeds = config["action_seeds"]
+        return f"random-action seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}"
+    return f"random-action seed {config['random_seed']}"
 
 
 def _statistics_line(statistics: Mapping[str, Any] | None) -> str:

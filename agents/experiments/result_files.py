@@ -274,7 +274,8 @@ def result_document(
         description: the agent's one-line description.
         seeds: the run's seeds (an RL training seed; the identification datasets'
             collection seeds), [] if none.
-        seed_kind: what ``seeds`` are (``"training"``, ``"identification"``, None).
+        seed_kind: what ``seeds`` are (``"training"``, ``"identification"``, a seeded
+            baseline's ``"action"`` seed, None).
         generated_by: the command that wrote it.
     """
     return {

@@ -297,6 +297,39 @@ def test_each_koopman_model_is_a_run_with_its_identification_seeds(
     assert rows["koopman-mpc"]["training_samples_kind"] == "identification samples"
 
 
+def test_a_seeded_baseline_is_a_run_per_action_seed_on_the_board_and_in_files(
+    tmp_path: Path,
+) -> None:
+    """random with --action-seeds 3: runs seed_0..2 with their own episodes, on the board
+    and in result files that give the same row; zero, deterministic, stays one run."""
+    small = ["--n-elements", "5", "--max-steps", "10", "--tasks", "C", "--action-seeds", "3"]
+    out = tmp_path / "board"
+    command = ["leaderboard", "--out", str(out), "--agent", "zero", "--agent", "random"]
+    assert main([*command, *small]) == 0
+    board = json.loads((out / "leaderboard.json").read_text())
+    rows = {r["agent"]: r for r in board["rows"]}
+    assert (rows["random"]["runs"], rows["zero"]["runs"]) == (3, 1)
+    assert board["config"]["action_seeds"] == [0, 1, 2]
+    runs = [r for r in board["runs"] if r["agent"] == "random"]
+    assert [r["run"] for r in runs] == ["seed_0", "seed_1", "seed_2"]
+    assert len({r["summary"]["final_error_m"] for r in runs}) == 3  # three action streams
+
+    files = tmp_path / "submitted"
+    assert main(["evaluate", "--agent", "random", *small, "--benchmark", str(files)]) == 0
+    documents = [read_result(files / "random" / "C" / f"seed_{k}.json") for k in range(3)]
+    assert [(d["run"]["seeds"], d["run"]["seed_kind"]) for d in documents] == [
+        ([k], "action") for k in range(3)
+    ]
+    resubmitted = tmp_path / "board_from_files"
+    command = ["leaderboard", "--out", str(resubmitted), "--agent", "zero"]
+    assert main([*command, *small, "--results", str(files)]) == 0
+    rows_from_files = {
+        r["agent"]: r for r in json.loads((resubmitted / "leaderboard.json").read_text())["rows"]
+    }
+    assert rows_from_files["random"]["runs"] == 3
+    assert rows_from_files["random"]["final_error_m"] == rows["random"]["final_error_m"]
+
+
 def test_an_rl_runs_file_gives_the_number_the_board_gets_itself(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -15,6 +15,12 @@ class Predictor(Protocol):
     (every array gains a leading ``n_envs`` axis). ``state`` is the recurrent state
     (``None`` for memoryless policies) and ``episode_start`` is ``(n_envs,)`` bool,
     True where an episode has just begun.
+
+    Optional, read where present: ``set_task(tracked_points)`` (the evaluator tells the
+    agent the env's task), and ``training_record``, a mapping ``{"samples": int,
+    "samples_kind": str, "wall_clock_s": float}`` of what an agent built from a file
+    learnt from, which fills its leaderboard row's training columns (the distilled
+    policy's expert labels; RL run folders and Koopman model files are read directly).
     """
 
     def predict(

@@ -1,13 +1,23 @@
 """A policy distilled from an expert controller (Koopman-MPC) by DAgger.
 
-The student is a small MLP from the env's observation and goal to the action,
+The student acts in increments: from the last applied action ``a_prev`` (in the
+observation) it adds a state-dependent gain times the feedback features,
 
-    a = tanh(W_L h_{L-1} + b_L),  h_l = tanh(W_l h_{l-1} + b_l),  h_0 = (x - mu) / sigma,
+    a = clip(a_prev + s_a * (G(x) @ (z / s_z)), -1, 1),
+    z = [g - p, v, w],   x = [observation (118,), g, g - p],
 
-with ``x = [observation (118,), desired_goal (3 n_tracked,)]`` and ``mu``, ``sigma`` the
-training inputs' mean and standard deviation. Training is PyTorch (Adam on the mean
-squared action error); inference is numpy (a few matrix products, no torch import), so
-the student's control time is a small fraction of the MPC's.
+where ``g`` and ``p`` are the desired and achieved goals (the task's tracked points,
+``3 n_tracked``), ``v`` and ``w`` the tracking points' velocities and angular
+velocities from the observation, ``s_a`` ``(10,)`` and ``s_z`` ``(n_z,)`` the
+training labels' and features' standard deviations, and ``G(x)`` ``(10, n_z)`` a small
+MLP (tanh hidden layers, linear output) of the standardised inputs, reshaped. The
+increment vanishes at rest on the target (``z = 0``) whatever the network's fit, so a
+student that settles settles on its target: the learnt policy has integral action,
+as the offset-free MPC it imitates has. A student that regressed the action itself
+(format 1) ended 1.02 cm off on the held-out targets where its expert ends 0.06 cm
+off; its regression error is the offset. Training is PyTorch (Adam with a one-cycle
+step size on the mean squared increment error, in units of ``s_a``); inference is
+numpy (a few matrix products, no torch import).
 
 :func:`distill` runs DAgger (Ross, Gordon & Bagnell, AISTATS 2011) with the expert's
 actions as labels: iteration 0 rolls the expert out (behaviour cloning); each further
@@ -17,9 +27,12 @@ labels so far. The expert is stateful (an MPC's estimator and delay history); it
 the applied previous action from the observation, so it labels the student's states
 as if it had been in control up to them. ``expert_samples`` counts the labels.
 
-A student file is ``.npz`` (no pickle): the layers' weights ``W<l>`` ``(n_in, n_out)``
-and biases ``b<l>``, ``input_mean``, ``input_std`` and ``metadata_json`` (format,
-expert, samples, iterations, env arguments, wall-clock).
+A student file is ``.npz`` (no pickle), format 2: the layers' weights ``W<l>``
+``(n_in, n_out)`` and biases ``b<l>`` (float32, as trained), ``input_mean``,
+``input_std``, ``feature_scale`` (``s_z``), ``increment_scale`` (``s_a``) and
+``metadata_json`` (format, expert, samples, iterations, env arguments, wall-clock).
+The student computes in float32, as it was trained and as the env's observations are:
+half the memory traffic of float64 in its matrix products, about half its control time.
 """
 
 from __future__ import annotations
@@ -37,59 +50,111 @@ from numpy.typing import NDArray
 
 from agents.evaluation import tell_task
 from soft_shape_envs import ENV_ID
+from soft_shape_envs.layout import ACTION_DIM, OBSERVATION_LAYOUT
 from soft_shape_envs.provenance import atomic_write_bytes
 
 FloatArray = NDArray[np.float64]
+Array32 = NDArray[np.float32]
 STUDENT_FORMAT = "softarm-distilled-policy"
-STUDENT_FORMAT_VERSION = 1
+STUDENT_FORMAT_VERSION = 2
+_SLICES = OBSERVATION_LAYOUT.slices
 
 
-def policy_inputs(observation: Mapping[str, Any]) -> FloatArray:
-    """The student's input ``[observation, desired_goal]``: ``(n_in,)`` or ``(n, n_in)``."""
-    obs = np.asarray(observation["observation"], np.float64)
-    goal = np.asarray(observation["desired_goal"], np.float64)
-    return np.concatenate([obs, goal], axis=-1)
+def _student_arrays(observation: Mapping[str, Any]) -> tuple[Array32, Array32, Array32]:
+    """The network's inputs ``x``, the feedback features ``z`` and the previous action
+    of a Dict observation, float32, each ``(..., n)``."""
+    obs = np.asarray(observation["observation"], np.float32)
+    goal = np.asarray(observation["desired_goal"], np.float32)
+    error = goal - np.asarray(observation["achieved_goal"], np.float32)
+    inputs = np.concatenate([obs, goal, error], axis=-1)
+    rates = (obs[..., _SLICES["velocities"]], obs[..., _SLICES["angular_velocities"]])
+    features = np.concatenate([error, *rates], axis=-1)
+    return inputs, features, obs[..., _SLICES["previous_action"]]
+
+
+def policy_inputs(observation: Mapping[str, Any]) -> Array32:
+    """The network's input ``x = [observation, desired_goal, desired - achieved]``:
+    ``(n_in,)`` or ``(n, n_in)``."""
+    return _student_arrays(observation)[0]
+
+
+def feedback_features(observation: Mapping[str, Any]) -> Array32:
+    """The features the gain multiplies, ``z = [desired - achieved, velocities, angular
+    velocities]`` (all zero at rest on the target): ``(n_z,)`` or ``(n, n_z)``."""
+    return _student_arrays(observation)[1]
 
 
 @dataclass(frozen=True)
 class MLPPolicy:
-    """The student network in numpy (see the module docstring).
+    """The student in numpy (see the module docstring).
 
     Attributes:
-        weights: per layer ``(n_in, n_out)``; the last maps to the 10 actions.
+        weights: per layer ``(n_in, n_out)``; the last maps to the ``10 x n_z`` gains.
         biases: per layer ``(n_out,)``.
         input_mean, input_std: ``(n_in,)`` standardisation of the inputs.
+        feature_scale: ``(n_z,)`` the feedback features' scale ``s_z``.
+        increment_scale: ``(10,)`` the action increments' scale ``s_a``.
         metadata: JSON-ready provenance (expert, samples, iterations, ...).
     """
 
-    weights: tuple[FloatArray, ...]
-    biases: tuple[FloatArray, ...]
-    input_mean: FloatArray
-    input_std: FloatArray
+    weights: tuple[Array32, ...]
+    biases: tuple[Array32, ...]
+    input_mean: Array32
+    input_std: Array32
+    feature_scale: Array32
+    increment_scale: Array32
     metadata: dict[str, Any] = field(default_factory=dict)
 
-    def __call__(self, inputs: FloatArray) -> FloatArray:
-        """Actions in [-1, 1] for inputs ``(..., n_in)``."""
-        h = (inputs - self.input_mean) / self.input_std
-        for W, b in zip(self.weights, self.biases, strict=True):
-            h = np.tanh(h @ W + b)
-        return h
+    def __post_init__(self) -> None:
+        for name in ("input_mean", "input_std", "feature_scale", "increment_scale"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), np.float32))
+        for name in ("weights", "biases"):
+            arrays = tuple(np.asarray(a, np.float32) for a in getattr(self, name))
+            object.__setattr__(self, name, arrays)
+
+    @property
+    def n_features(self) -> int:
+        """``n_z``, the number of feedback features."""
+        return int(self.feature_scale.shape[0])
+
+    def gains(self, inputs: Array32) -> Array32:
+        """``G(x)``: ``(..., 10, n_z)`` for inputs ``(..., n_in)``."""
+        h = (np.asarray(inputs, np.float32) - self.input_mean) / self.input_std
+        last = len(self.weights) - 1
+        for i, (W, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ W + b
+            if i < last:
+                h = np.tanh(h)
+        return h.reshape(*h.shape[:-1], ACTION_DIM, self.n_features)
+
+    def increment(self, inputs: Array32, features: Array32) -> Array32:
+        """``s_a * (G(x) @ (z / s_z))``: ``(..., 10)``."""
+        scaled = (np.asarray(features, np.float32) / self.feature_scale)[..., None]
+        return (self.gains(inputs) @ scaled)[..., 0] * self.increment_scale
+
+    def __call__(self, observation: Mapping[str, Any]) -> Array32:
+        """Actions in [-1, 1] for a Dict observation, single ``(10,)`` or batched."""
+        inputs, features, previous = _student_arrays(observation)
+        return np.clip(previous + self.increment(inputs, features), -1.0, 1.0)
 
     def save(self, path: Path | str) -> None:
-        """Write the ``.npz`` file atomically."""
+        """Write the ``.npz`` file atomically (weights as float32, the trained values)."""
         arrays: dict[str, Any] = {f"W{i}": W for i, W in enumerate(self.weights)}
         arrays |= {f"b{i}": b for i, b in enumerate(self.biases)}
         document = {"format": STUDENT_FORMAT, "format_version": STUDENT_FORMAT_VERSION}
         arrays |= {
             "input_mean": self.input_mean,
             "input_std": self.input_std,
+            "feature_scale": self.feature_scale,
+            "increment_scale": self.increment_scale,
             "metadata_json": np.array(json.dumps({**self.metadata, **document})),
         }
         atomic_write_bytes(Path(path), lambda handle: np.savez(handle, **arrays))
 
     @classmethod
     def load(cls, path: Path | str) -> MLPPolicy:
-        """Read a student file (``ValueError`` naming the file if it is not one)."""
+        """Read a student file (``ValueError`` naming the file if it is not one, or one of
+        another format version)."""
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"distilled policy file not found: {path}")
@@ -101,7 +166,8 @@ class MLPPolicy:
             if metadata.get("format_version") != STUDENT_FORMAT_VERSION:
                 raise ValueError(
                     f"{path}: format_version {metadata.get('format_version')}, this package "
-                    f"reads {STUDENT_FORMAT_VERSION}"
+                    f"reads {STUDENT_FORMAT_VERSION} (format 1 regressed the action itself; "
+                    "distil it again with softarm distill)"
                 )
             n_layers = sum(1 for name in files if name.startswith("W"))
             return cls(
@@ -109,6 +175,8 @@ class MLPPolicy:
                 biases=tuple(data[f"b{i}"] for i in range(n_layers)),
                 input_mean=data["input_mean"],
                 input_std=data["input_std"],
+                feature_scale=data["feature_scale"],
+                increment_scale=data["increment_scale"],
                 metadata=metadata,
             )
 
@@ -124,6 +192,18 @@ class DistilledAgent:
     def load(cls, path: Path | str) -> DistilledAgent:
         return cls(MLPPolicy.load(path))
 
+    @property
+    def training_record(self) -> dict[str, Any]:
+        """What the student learnt from, for the leaderboard's training columns (any
+        agent may offer this mapping, :class:`agents.base.Predictor`): its expert labels
+        and DAgger's wall-clock."""
+        metadata = self.policy.metadata
+        return {
+            "samples": metadata.get("expert_samples"),
+            "samples_kind": "expert labels",
+            "wall_clock_s": metadata.get("wall_clock_s"),
+        }
+
     def predict(
         self,
         observation: Mapping[str, Any],
@@ -132,14 +212,16 @@ class DistilledAgent:
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Actions ``(10,)`` or ``(n_envs, 10)`` float32 in [-1, 1]."""
-        inputs = policy_inputs(observation)
         expected = self.policy.input_mean.shape[0]
-        if inputs.shape[-1] != expected:
+        given = (
+            np.shape(observation["observation"])[-1] + 2 * np.shape(observation["desired_goal"])[-1]
+        )
+        if given != expected:
             raise ValueError(
-                f"the policy takes {expected} inputs (observation + desired_goal), got "
-                f"{inputs.shape[-1]}: was it distilled on a task with another goal size?"
+                f"the policy takes {expected} inputs (observation + desired_goal + tracking "
+                f"error), got {given}: was it distilled on a task with another goal size?"
             )
-        return self.policy(inputs).astype(np.float32), state
+        return self.policy(observation), state
 
 
 @dataclass(frozen=True)
@@ -161,7 +243,7 @@ class DistillConfig:
     episodes: int = 32
     iterations: int = 4
     hidden: tuple[int, ...] = (256, 256)
-    epochs: int = 30
+    epochs: int = 60
     batch_size: int = 256
     learning_rate: float = 1e-3
     seed: int = 0
@@ -185,50 +267,84 @@ def _rollout(
     student: MLPPolicy | None,
     seed: int,
     n_steps: int,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+) -> tuple[dict[str, Array32], FloatArray]:
     """One episode per arm from ``reset(seed=seed)``: the student acts (the expert if
-    None) and the expert labels. Returns inputs ``(n, n_in)``, labels ``(n, 10)`` and
+    None) and the expert labels. Returns the visited states' arrays (``inputs``,
+    ``features``, ``previous`` actions and the expert's ``labels``, ``(n, .)`` each) and
     the arms' final tracking errors ``(n_envs,)`` [m]."""
     obs, _ = envs.reset(seed=seed)
     starts = np.ones(envs.num_envs, dtype=bool)
-    inputs, labels = [], []
+    visited: dict[str, list[Array32]] = {
+        name: [] for name in ("inputs", "features", "previous", "labels")
+    }
     info: dict[str, Any] = {}
     for _ in range(n_steps):
         label, _ = expert.predict(obs, episode_start=starts, deterministic=True)
-        x = policy_inputs(obs)
-        inputs.append(x)
-        labels.append(np.asarray(label, np.float64))
-        action = label if student is None else student(x)
+        inputs, features, previous = _student_arrays(obs)
+        visited["inputs"].append(inputs)
+        visited["features"].append(features)
+        visited["previous"].append(previous)
+        visited["labels"].append(np.asarray(label, np.float32))
+        action = label if student is None else student(obs)
         obs, _, _, _, info = envs.step(np.asarray(action, np.float32))
         starts = np.zeros(envs.num_envs, dtype=bool)
-    return np.concatenate(inputs), np.concatenate(labels), np.asarray(info["tracking_error_m"])
+    arrays = {name: np.concatenate(values) for name, values in visited.items()}
+    return arrays, np.asarray(info["tracking_error_m"])
 
 
-def _fit(inputs: FloatArray, labels: FloatArray, config: DistillConfig) -> MLPPolicy:
-    """Train the student on all labels so far (PyTorch, Adam, mean squared error)."""
+def _fit(data: Mapping[str, Array32], config: DistillConfig) -> tuple[MLPPolicy, float]:
+    """Train the student on all labels so far (PyTorch, Adam with a one-cycle step size,
+    mean squared increment error in units of ``s_a``). Returns it and the last epoch's
+    mean loss."""
     import torch
 
     torch.manual_seed(config.seed)
-    mean, std = inputs.mean(axis=0), inputs.std(axis=0) + 1e-6
+    inputs, features = data["inputs"], data["features"]
+    increments = data["labels"] - data["previous"]
+    mean = inputs.mean(axis=0, dtype=np.float64).astype(np.float32)
+    std = (inputs.std(axis=0, dtype=np.float64) + 1e-6).astype(np.float32)
+    feature_scale = (features.std(axis=0, dtype=np.float64) + 1e-6).astype(np.float32)
+    increment_scale = (increments.std(axis=0, dtype=np.float64) + 1e-6).astype(np.float32)
     x = torch.as_tensor((inputs - mean) / std, dtype=torch.float32)
-    y = torch.as_tensor(labels, dtype=torch.float32)
-    sizes = [x.shape[1], *config.hidden, y.shape[1]]
+    z = torch.as_tensor(features / feature_scale, dtype=torch.float32)
+    y = torch.as_tensor(increments / increment_scale, dtype=torch.float32)
+    n_z = z.shape[1]
+    sizes = [x.shape[1], *config.hidden, ACTION_DIM * n_z]
     layers = [torch.nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
-    network = torch.nn.Sequential(*[m for layer in layers for m in (layer, torch.nn.Tanh())])
+    with torch.no_grad():  # small initial gains: the first increments stay small
+        layers[-1].weight.mul_(0.1)
+        layers[-1].bias.zero_()
+    modules: list[torch.nn.Module] = []
+    for layer in layers[:-1]:
+        modules += [layer, torch.nn.Tanh()]
+    network = torch.nn.Sequential(*modules, layers[-1])
     optimizer = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
+    n_batches = -(-len(x) // config.batch_size)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer, max_lr=config.learning_rate, total_steps=config.epochs * n_batches
+    )
     generator = torch.Generator().manual_seed(config.seed)
+    loss_sum = 0.0
     for _ in range(config.epochs):
+        loss_sum = 0.0
         for batch in torch.randperm(len(x), generator=generator).split(config.batch_size):
             optimizer.zero_grad()
-            loss = torch.mean((network(x[batch]) - y[batch]) ** 2)
+            gains = network(x[batch]).view(-1, ACTION_DIM, n_z)
+            predicted = torch.einsum("baz,bz->ba", gains, z[batch])
+            loss = torch.mean((predicted - y[batch]) ** 2)
             loss.backward()
             optimizer.step()
-    return MLPPolicy(
-        weights=tuple(layer.weight.detach().double().numpy().T.copy() for layer in layers),
-        biases=tuple(layer.bias.detach().double().numpy().copy() for layer in layers),
+            schedule.step()
+            loss_sum += loss.item() * len(batch)
+    student = MLPPolicy(
+        weights=tuple(layer.weight.detach().numpy().T.copy() for layer in layers),
+        biases=tuple(layer.bias.detach().numpy().copy() for layer in layers),
         input_mean=mean,
         input_std=std,
+        feature_scale=feature_scale,
+        increment_scale=increment_scale,
     )
+    return student, loss_sum / len(x)
 
 
 def distill(
@@ -268,23 +384,23 @@ def distill(
         **{**kwargs, "max_episode_steps": n_steps + 1},
     )
     started = time.perf_counter()
-    inputs: list[FloatArray] = []
-    labels: list[FloatArray] = []
+    visited: list[dict[str, Array32]] = []
     records: list[dict[str, Any]] = []
     student: MLPPolicy | None = None
     try:
         for iteration in range(config.iterations + 1):
             seed = config.seed + iteration * config.episodes
-            x, y, final = _rollout(envs, expert, student, seed, n_steps)
-            inputs.append(x)
-            labels.append(y)
-            student = _fit(np.concatenate(inputs), np.concatenate(labels), config)
+            arrays, final = _rollout(envs, expert, student, seed, n_steps)
+            visited.append(arrays)
+            data = {name: np.concatenate([v[name] for v in visited]) for name in arrays}
+            student, loss = _fit(data, config)
             record = {
                 "iteration": iteration,
                 "actor": "expert" if iteration == 0 else "student",
                 "reset_seeds": [seed, seed + config.episodes - 1],
                 "rollout_final_error_m_median": float(np.median(final)),
-                "expert_samples": int(sum(len(v) for v in labels)),
+                "expert_samples": int(len(data["labels"])),
+                "training_loss": loss,
                 "wall_clock_s": time.perf_counter() - started,
             }
             records.append(record)
@@ -301,5 +417,11 @@ def distill(
         "wall_clock_s": records[-1]["wall_clock_s"],
     }
     return MLPPolicy(
-        student.weights, student.biases, student.input_mean, student.input_std, metadata
+        student.weights,
+        student.biases,
+        student.input_mean,
+        student.input_std,
+        student.feature_scale,
+        student.increment_scale,
+        metadata,
     )

@@ -122,15 +122,27 @@ def register(sub: Any) -> None:
     student = sub.add_parser(
         "distill", help="distill an expert (Koopman-MPC) into an MLP policy by DAgger"
     )
+    from agents.imitation import DistillConfig  # numpy only: no torch until training
+
+    defaults = DistillConfig()
     student.add_argument("--expert", choices=sorted(AGENTS), default="koopman-mpc-strain")
     student.add_argument("--model", help="the expert's model file or run folder")
     student.add_argument("--out", required=True, help="the student file (.npz)")
-    student.add_argument("--episodes", type=int, default=32, help="arms (episodes) per iteration")
     student.add_argument(
-        "--iterations", type=int, default=4, help="DAgger iterations after the expert's rollouts"
+        "--episodes", type=int, default=defaults.episodes, help="arms (episodes) per iteration"
     )
-    student.add_argument("--hidden", default="256,256", help="hidden layer widths")
-    student.add_argument("--epochs", type=int, default=30, help="training passes per iteration")
+    student.add_argument(
+        "--iterations",
+        type=int,
+        default=defaults.iterations,
+        help="DAgger iterations after the expert's rollouts",
+    )
+    student.add_argument(
+        "--hidden", default=",".join(map(str, defaults.hidden)), help="hidden layer widths"
+    )
+    student.add_argument(
+        "--epochs", type=int, default=defaults.epochs, help="training passes per iteration"
+    )
     student.add_argument("--seed", type=int, default=0, help="torch seed and first reset seed")
     student.add_argument(
         "--env",

@@ -153,6 +153,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
             adaptive=args.adaptive,
         )
         print(format_mpc_table(document))
+    elif args.what == "control":
+        from agents.experiments.bench import bench_control, format_control_table
+        from agents.registry import AgentChoice
+
+        if not args.agent:
+            raise ValueError("softarm bench control needs --agent NAME[=SOURCE] (repeatable)")
+        chosen = [AgentChoice.parse(text) for text in args.agent]
+        document = bench_control(
+            [(c.name, c.source) for c in chosen],
+            task=args.task,
+            episodes=args.episodes,
+            n_elements=args.n_elements,
+        )
+        print(format_control_table(document))
     else:
         from agents.experiments.bench import bench_koopman, format_koopman_table
 
@@ -200,7 +214,17 @@ def register(sub: Any) -> None:
     coll.set_defaults(func=cmd_collect)
 
     bench = sub.add_parser("bench", help="benchmarks that print tables")
-    bench.add_argument("what", choices=["env", "vector", "compile", "koopman", "mpc"])
+    bench.add_argument("what", choices=["env", "vector", "compile", "koopman", "mpc", "control"])
+    bench.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="NAME[=SOURCE]",
+        help="(control) a registered agent with its model file or run folder, repeatable; "
+        "the first is the baseline",
+    )
+    bench.add_argument("--task", default="heldout", help="(control) the task (default heldout)")
+    bench.add_argument("--episodes", type=int, default=5, help="(control) episodes per agent")
     bench.add_argument("--model", help="(koopman, mpc) a fitted model file")
     bench.add_argument(
         "--mpc-solver",
@@ -208,7 +232,7 @@ def register(sub: Any) -> None:
         "(default osqp,proxsuite)",
     )
     bench.add_argument("--steps", type=int, default=100, help="(mpc) control steps per task")
-    bench.add_argument("--n-elements", type=int, help="(mpc) rod elements (default 50)")
+    bench.add_argument("--n-elements", type=int, help="(mpc, control) rod elements (default 50)")
     bench.add_argument("--adaptive", action="store_true", help="(mpc) the model's adaptive agent")
     bench.add_argument("--repeats", type=int, default=7)
     bench.add_argument("--json", help="also write the rows as JSON")

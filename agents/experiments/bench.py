@@ -3,7 +3,9 @@ solvers compared, as rows and tables.
 
 :func:`bench_koopman` times and returns rows; :func:`format_koopman_table` turns them
 into the Markdown ``softarm bench koopman`` prints and ``reproduce.md`` embeds.
-:func:`bench_mpc` / :func:`format_mpc_table` do the same for ``softarm bench mpc``.
+:func:`bench_mpc` / :func:`format_mpc_table` do the same for ``softarm bench mpc``, and
+:func:`bench_control` / :func:`format_control_table` for ``softarm bench control`` (any
+registered agents' control time per step, interleaved in one run).
 """
 
 from __future__ import annotations
@@ -233,6 +235,95 @@ def format_mpc_table(document: dict[str, Any]) -> str:
             f"{row['ratio_to_first']:.2f}x",
             row["failures"],
             f"{row['final_error_m'] * 100:.2f} cm",
+        ]
+        for row in document["rows"]
+    ]
+    align = ["left", "left"] + ["right"] * 5
+    return "\n".join([title, markdown_table(headers, rows, align)])
+
+
+def bench_control(
+    agents: Sequence[tuple[str, Path | str | None]],
+    task: str = "heldout",
+    episodes: int = 5,
+    n_elements: int | None = None,
+) -> dict[str, Any]:
+    """Time each agent's ``predict`` per control step in closed loop, interleaved.
+
+    Episode ``k`` (reset seed ``k``; on ``"heldout"``, held-out target ``k``) runs every
+    agent in turn before episode ``k + 1``, so a load on the shared machine falls on all
+    of them alike; a step's time is the board's ``control_ms`` (one ``predict`` call,
+    :func:`agents.evaluation.evaluate`).
+
+    Args:
+        agents: ``(name, source)`` of registered agents; the first is the baseline.
+        task: a registered task or ``"heldout"``.
+        episodes: episodes per agent.
+        n_elements: rod elements (None: the env's 50).
+
+    Returns:
+        ``{"bench": "control", "task", "episodes", "rows"}``: per agent its episodes'
+        median control time (``control_ms_median``, the median of the episodes' medians,
+        and ``control_ms_spread``, their max - min), ``control_ms_p95`` (median of the
+        episodes' 95th percentiles), ``final_error_m`` (mean) and ``ratio_to_first``
+        (this agent's median over the first's: below 1 is faster).
+    """
+    import gymnasium as gym
+
+    import soft_shape_envs  # noqa: F401  (registers the env)
+    from agents.evaluation import evaluate
+    from agents.experiments.result_files import board_env_kwargs
+    from agents.registry import make_agent
+    from soft_shape_envs import ENV_ID
+
+    if not agents or episodes < 1:
+        raise ValueError(f"bench control needs agents and episodes >= 1, got {agents}, {episodes}")
+    env_kwargs: dict[str, Any] = {} if n_elements is None else {"n_elements": n_elements}
+    env = gym.make(ENV_ID, **board_env_kwargs(task, env_kwargs))
+    try:
+        scale = float(env.unwrapped.max_torque_density)  # type: ignore[attr-defined]
+        built = [make_agent(name, source, scale) for name, source in agents]
+        records: list[list[Any]] = [[] for _ in agents]
+        for seed in range(episodes):
+            for agent, runs in zip(built, records, strict=True):
+                runs += evaluate(agent, env, [seed])
+    finally:
+        env.close()
+    rows: list[dict[str, Any]] = []
+    for (name, source), runs in zip(agents, records, strict=True):
+        medians = [r.control_ms_median for r in runs]
+        rows.append(
+            {
+                "agent": name,
+                "source": None if source is None else str(source),
+                "control_ms_median": float(np.median(medians)),
+                "control_ms_spread": float(np.max(medians) - np.min(medians)),
+                "control_ms_p95": float(np.median([r.control_ms_p95 for r in runs])),
+                "final_error_m": float(np.mean([r.final_error_m for r in runs])),
+            }
+        )
+    for row in rows:
+        row["ratio_to_first"] = row["control_ms_median"] / rows[0]["control_ms_median"]
+    return {"bench": "control", "task": task, "episodes": episodes, "rows": rows}
+
+
+def format_control_table(document: dict[str, Any]) -> str:
+    """The Markdown table of :func:`bench_control`'s document."""
+    first = document["rows"][0]["agent"] if document["rows"] else ""
+    title = (
+        f"Control time per step on {document['task']}, {document['episodes']} episodes per "
+        "agent, interleaved (median of the episodes' medians, their spread max - min)"
+    )
+    headers = ("agent", "source", "median", "spread", "p95", f"time vs {first}", "final error")
+    rows = [
+        [
+            row["agent"],
+            Path(row["source"]).name if row["source"] else "",
+            f"{row['control_ms_median']:.3f} ms",
+            f"{row['control_ms_spread']:.3f} ms",
+            f"{row['control_ms_p95']:.3f} ms",
+            f"{row['ratio_to_first']:.3f}x",
+            f"{row['final_error_m'] * 100:.3f} cm",
         ]
         for row in document["rows"]
     ]

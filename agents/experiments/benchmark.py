@@ -105,14 +105,19 @@ def run_benchmark(
 
 def _run_seeds(run: AgentRun) -> tuple[list[int], str | None]:
     """The seeds behind a run and their kind: a seeded baseline's action seed, a
-    ``seed_<n>`` folder's training seed, a Koopman model's identification datasets'
-    collection seeds, else none."""
+    ``seed_<n>`` folder's training seed, a distilled student's DAgger seed, a Koopman
+    model's identification datasets' collection seeds, else none."""
     if run.source is None:
         seed = run_seed(run.run) if get_agent_spec(run.agent).seeded else None
         return ([], None) if seed is None else ([seed], "action")
     seed = run_seed(run.source)
     if seed is not None:
         return [seed], "training"
+    if run.training_samples_kind == "expert labels":  # a distilled student's DAgger seed
+        from agents.imitation import MLPPolicy
+
+        seed = (MLPPolicy.load(run.source).metadata.get("config") or {}).get("seed")
+        return ([], None) if seed is None else ([int(seed)], "training")
     if run.training_samples_kind == "identification samples":
         from agents.koopman.edmd import KoopmanModel
 

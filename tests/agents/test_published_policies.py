@@ -16,16 +16,32 @@ ROOT = Path(__file__).resolve().parents[2]
 BOARD = ROOT / "results" / "leaderboard"
 
 
-def test_the_published_distilled_policy_reproduces_its_board_row() -> None:
-    submitted = read_result(BOARD / "submitted" / "distilled" / "C" / "distilled.npz.json")
-    [episode] = submitted["episodes"]
-    evaluated = evaluate_agent("distilled", "C", model=ROOT / "policies" / "distilled.npz",
-                               seed=episode["seed"])  # fmt: skip
-    assert evaluated["final_error_m"] == episode["final_error_m"]
-    assert evaluated["episodes_detail"][0]["errors_m"] == episode["errors_m"]
+STUDENTS = sorted((ROOT / "policies" / "distilled").glob("*.npz"))
+"""The published distilled students (``softarm distill``, one per DAgger seed)."""
+
+
+def test_every_published_student_has_its_result_files_and_a_board_run() -> None:
+    assert len(STUDENTS) >= 5, f"fewer than 5 published students in {ROOT / 'policies'}"
     board = json.loads((BOARD / "leaderboard.json").read_text())
-    [row] = [r for r in board["rows"] if (r["task"], r["agent"]) == ("C", "distilled")]
-    assert row["final_error_m_iqm"] == episode["final_error_m"]
+    for task in ("C", "S", "U", "heldout"):
+        files = sorted((BOARD / "submitted" / "distilled" / task).glob("*.json"))
+        assert [f.name for f in files] == [f"{s.name}.json" for s in STUDENTS]
+        [row] = [r for r in board["rows"] if (r["task"], r["agent"]) == (task, "distilled")]
+        assert row["runs"] == len(STUDENTS)
+
+
+@pytest.mark.parametrize("student", STUDENTS, ids=lambda p: p.name)
+def test_a_published_student_reproduces_its_board_episodes(student: Path) -> None:
+    """Its C episode and the first 3 of its 20 held-out targets, bit for bit."""
+    for task, count in (("C", 1), ("heldout", 3)):
+        submitted = read_result(BOARD / "submitted" / "distilled" / task / f"{student.name}.json")
+        env_kwargs = board_env_kwargs(task, {})
+        target = env_kwargs.pop("target")
+        for episode in submitted["episodes"][:count]:
+            evaluated = evaluate_agent("distilled", target, model=student, seed=episode["seed"],
+                                       env_kwargs=env_kwargs)  # fmt: skip
+            assert evaluated["final_error_m"] == episode["final_error_m"]
+            assert evaluated["episodes_detail"][0]["errors_m"] == episode["errors_m"]
 
 
 PUBLISHED = ROOT / "results" / "policies"

@@ -146,7 +146,7 @@ def test_bench_control_times_the_student_beside_its_expert_on_the_same_episodes(
     assert all(r["control_ms_p95"] >= r["control_ms_median"] > 0 for r in rows)
     options = {"episodes": 2, "env_kwargs": {"random_target_split": "heldout", "n_elements": 20}}
     for row, (name, model) in zip(
-        rows, [("koopman-mpc-strain", strain_model_file), ("distilled", path)]
+        rows, [("koopman-mpc-strain", strain_model_file), ("distilled", path)], strict=True
     ):
         evaluated = evaluate_agent(name, "random", model=model, **options)
         assert row["final_error_m"] == pytest.approx(evaluated["final_error_m"], rel=1e-12)

@@ -727,6 +727,43 @@ def published_policies_table(
     return markdown_table(header, table, ["left"] * 3 + ["right"] * 5 + ["left"])
 
 
+@macro
+def distilled_table(path: str = "results/leaderboard/submitted/distilled") -> str:
+    """The published distilled students (``policies/distilled/*.npz``), one row each from
+    their result files: the final error [cm] on the held-out targets (IQM, mean and
+    worst of the 20) and on the letters, the expert labels and DAgger's wall-clock."""
+    from scipy import stats
+
+    from soft_shape_envs.tables import markdown_table
+
+    heldout = sorted((ROOT / path / "heldout").glob("*.json"))
+    if not heldout:
+        raise MacroError(f"{path}/heldout: no result file")
+    table = []
+    for file in heldout:
+        document = load_json(str(file.relative_to(ROOT)))
+        errors = [e["final_error_m"] * 100 for e in document["episodes"]]
+        letters = []
+        for task in ("C", "S", "U"):
+            letter = load_json(str((ROOT / path / task / file.name).relative_to(ROOT)))
+            letters.append(f"{letter['summary']['final_error_m'] * 100:.2f}")
+        training = document["training"]
+        table.append(
+            [
+                file.name.removesuffix(".json"),
+                f"{stats.trim_mean(errors, 0.25):.3f}",
+                f"{sum(errors) / len(errors):.3f}",
+                f"{max(errors):.2f}",
+                *letters,
+                f"{training['samples']:,}",
+                f"{training['wall_clock_s'] / 60:.0f}",
+            ]
+        )
+    header = ["student", "held-out IQM", "mean", "worst", "C", "S", "U"]
+    header += ["expert labels", "DAgger [min]"]
+    return markdown_table(header, table, ["left"] + ["right"] * 8)
+
+
 ROBUSTNESS_GOALS = (
     ("letters, 5 mm noise (worst)", ("C", "S", "U"), ("noise 5 mm",), 0.01),
     ("held-out, 1 mm noise (worst)", "heldout", ("noise 1 mm",), 0.01),

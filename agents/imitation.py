@@ -61,8 +61,10 @@ _SLICES = OBSERVATION_LAYOUT.slices
 
 
 def _student_arrays(observation: Mapping[str, Any]) -> tuple[Array32, Array32, Array32]:
-    """The network's inputs ``x``, the feedback features ``z`` and the previous action
-    of a Dict observation, float32, each ``(..., n)``."""
+    """Of a Dict observation, float32: the network's inputs ``x = [observation,
+    desired_goal, desired - achieved]`` ``(..., n_in)``, the feedback features ``z =
+    [desired - achieved, velocities, angular velocities]`` ``(..., n_z)`` (all zero at
+    rest on the target) and the previous action ``(..., 10)``."""
     obs = np.asarray(observation["observation"], np.float32)
     goal = np.asarray(observation["desired_goal"], np.float32)
     error = goal - np.asarray(observation["achieved_goal"], np.float32)
@@ -70,18 +72,6 @@ def _student_arrays(observation: Mapping[str, Any]) -> tuple[Array32, Array32, A
     rates = (obs[..., _SLICES["velocities"]], obs[..., _SLICES["angular_velocities"]])
     features = np.concatenate([error, *rates], axis=-1)
     return inputs, features, obs[..., _SLICES["previous_action"]]
-
-
-def policy_inputs(observation: Mapping[str, Any]) -> Array32:
-    """The network's input ``x = [observation, desired_goal, desired - achieved]``:
-    ``(n_in,)`` or ``(n, n_in)``."""
-    return _student_arrays(observation)[0]
-
-
-def feedback_features(observation: Mapping[str, Any]) -> Array32:
-    """The features the gain multiplies, ``z = [desired - achieved, velocities, angular
-    velocities]`` (all zero at rest on the target): ``(n_z,)`` or ``(n, n_z)``."""
-    return _student_arrays(observation)[1]
 
 
 @dataclass(frozen=True)

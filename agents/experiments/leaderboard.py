@@ -216,12 +216,12 @@ def _evaluate_entry(
         source=source,
         training_samples_kind="not recorded",
     )
-    record = getattr(agent, "training_record", None)
     if isinstance(metadata, Mapping):  # a Koopman model file
         run.training_samples = koopman_training_samples(metadata)
         run.training_samples_kind = "identification samples"
         run.training_wall_clock_s = _koopman_wall_clock(metadata)
-    elif isinstance(record, Mapping):  # an agent that says what it learnt from
+    elif isinstance(record := getattr(agent, "training_record", None), Mapping):
+        # an agent that says what it learnt from (a distilled student's expert labels)
         run.training_samples = record.get("samples")
         run.training_samples_kind = record.get("samples_kind", "not recorded")
         run.training_wall_clock_s = record.get("wall_clock_s")

@@ -741,12 +741,12 @@ def distilled_table(path: str = "results/leaderboard/submitted/distilled") -> st
         raise MacroError(f"{path}/heldout: no result file")
     table = []
     for file in heldout:
-        document = load_json(str(file.relative_to(ROOT)))
+        document = load_json(f"{path}/heldout/{file.name}")
         errors = [e["final_error_m"] * 100 for e in document["episodes"]]
-        letters = []
-        for task in ("C", "S", "U"):
-            letter = load_json(str((ROOT / path / task / file.name).relative_to(ROOT)))
-            letters.append(f"{letter['summary']['final_error_m'] * 100:.2f}")
+        letters = [
+            f"{load_json(f'{path}/{task}/{file.name}')['summary']['final_error_m'] * 100:.2f}"
+            for task in ("C", "S", "U")
+        ]
         training = document["training"]
         table.append(
             [

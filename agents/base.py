@@ -18,9 +18,11 @@ class Predictor(Protocol):
 
     Optional, read where present: ``set_task(tracked_points)`` (the evaluator tells the
     agent the env's task), and ``training_record``, a mapping ``{"samples": int,
-    "samples_kind": str, "wall_clock_s": float}`` of what an agent built from a file
-    learnt from, which fills its leaderboard row's training columns (the distilled
-    policy's expert labels; RL run folders and Koopman model files are read directly).
+    "samples_kind": str, "wall_clock_s": float, "seeds": list[int], "seed_kind": str}``
+    of what an agent built from a file learnt from and the seeds that made it, which
+    fills its leaderboard row's training columns and its result files' run seeds (the
+    distilled policy's expert labels and DAgger seed; RL run folders and Koopman model
+    files are read directly).
     """
 
     def predict(

@@ -185,13 +185,16 @@ class DistilledAgent:
     @property
     def training_record(self) -> dict[str, Any]:
         """What the student learnt from, for the leaderboard's training columns (any
-        agent may offer this mapping, :class:`agents.base.Predictor`): its expert labels
-        and DAgger's wall-clock."""
+        agent may offer this mapping, :class:`agents.base.Predictor`): its expert labels,
+        DAgger's wall-clock and seed."""
         metadata = self.policy.metadata
+        seed = (metadata.get("config") or {}).get("seed")
         return {
             "samples": metadata.get("expert_samples"),
             "samples_kind": "expert labels",
             "wall_clock_s": metadata.get("wall_clock_s"),
+            "seeds": [] if seed is None else [int(seed)],
+            "seed_kind": "training",
         }
 
     def predict(

@@ -24,8 +24,7 @@ from agents.experiments.leaderboard import (
     plan_board,
 )
 from agents.experiments.result_files import result_document, task_protocol, write_result
-from agents.experiments.statistics import AgentRun
-from agents.registry import AgentChoice, get_agent_spec, run_seed
+from agents.registry import AgentChoice, get_agent_spec
 from soft_shape_envs.executors import InlineExecutor, run_jobs
 from soft_shape_envs.tasks import leaderboard_task_names
 
@@ -90,38 +89,8 @@ def run_benchmark(
     runs = [run for task_runs in per_task for run in task_runs]
     for path, run in zip(paths, runs, strict=True):
         spec = get_agent_spec(run.agent)
-        seeds_of_run, kind = _run_seeds(run)
         document = result_document(
-            run,
-            task_protocol(run.task, seeds, env_kwargs),
-            family=spec.family,
-            description=spec.description,
-            seeds=seeds_of_run,
-            seed_kind=kind,
+            run, task_protocol(run.task, seeds, env_kwargs), spec.family, spec.description
         )
         write_result(path, document)
     return paths
-
-
-def _run_seeds(run: AgentRun) -> tuple[list[int], str | None]:
-    """The seeds behind a run and their kind: a seeded baseline's action seed, a
-    ``seed_<n>`` folder's training seed, a distilled student's DAgger seed, a Koopman
-    model's identification datasets' collection seeds, else none."""
-    if run.source is None:
-        seed = run_seed(run.run) if get_agent_spec(run.agent).seeded else None
-        return ([], None) if seed is None else ([seed], "action")
-    seed = run_seed(run.source)
-    if seed is not None:
-        return [seed], "training"
-    if run.training_samples_kind == "expert labels":  # a distilled student's DAgger seed
-        from agents.imitation import MLPPolicy
-
-        seed = (MLPPolicy.load(run.source).metadata.get("config") or {}).get("seed")
-        return ([], None) if seed is None else ([int(seed)], "training")
-    if run.training_samples_kind == "identification samples":
-        from agents.koopman.edmd import KoopmanModel
-
-        dataset = KoopmanModel.load(run.source).metadata.get("dataset") or {}
-        seeds = dataset.get("seeds", [dataset["seed"]] if "seed" in dataset else [])
-        return [int(s) for s in seeds], "identification"
-    return [], None

@@ -73,7 +73,14 @@ from agents.experiments.statistics import (
     koopman_training_samples,
     learning_curve_plateau,
 )
-from agents.registry import AgentChoice, agent_family, find_runs, get_agent_spec, make_agent
+from agents.registry import (
+    AgentChoice,
+    agent_family,
+    find_runs,
+    get_agent_spec,
+    make_agent,
+    run_seed,
+)
 from agents.rl.hyperparams import hyperparams_digest
 from agents.rl.run import RUN_FILE, read_run, run_algo, run_configuration
 from soft_shape_envs import ENV_ID
@@ -190,7 +197,8 @@ def _evaluate_entry(
 ) -> AgentRun:
     """One agent on one task, with what its row reports of its training: an RL run's
     ``run.json``, a Koopman model's identification data, nothing for a fixed baseline,
-    "not recorded" for any other agent."""
+    an agent's ``training_record``, else "not recorded"; and the seeds that made the run
+    (training, identification or action seeds)."""
     name, source = entry.name, entry.source
     max_torque = float(env.unwrapped.max_torque_density)
     seed = 0 if entry.seed is None else entry.seed
@@ -204,6 +212,8 @@ def _evaluate_entry(
             training_samples=0,
             training_samples_kind="none",
             training_wall_clock_s=0.0,
+            seeds=[] if entry.seed is None else [entry.seed],
+            seed_kind=None if entry.seed is None else "action",
         )
     if getattr(agent, "run_info", None) is not None:
         return _evaluate_rl_run(name, task, Path(source), agent, env, seeds, env_kwargs)
@@ -220,11 +230,18 @@ def _evaluate_entry(
         run.training_samples = koopman_training_samples(metadata)
         run.training_samples_kind = "identification samples"
         run.training_wall_clock_s = _koopman_wall_clock(metadata)
+        dataset = metadata.get("dataset") or {}
+        run.seeds = [int(s) for s in dataset.get("seeds", [dataset.get("seed")]) if s is not None]
+        run.seed_kind = "identification" if run.seeds else None
     elif isinstance(record := getattr(agent, "training_record", None), Mapping):
         # an agent that says what it learnt from (a distilled student's expert labels)
         run.training_samples = record.get("samples")
         run.training_samples_kind = record.get("samples_kind", "not recorded")
         run.training_wall_clock_s = record.get("wall_clock_s")
+        run.seeds = [int(s) for s in record.get("seeds", [])]
+        run.seed_kind = record.get("seed_kind") if run.seeds else None
+    elif (seed_of_folder := run_seed(source)) is not None:  # a plugin's seed_<n> run folder
+        run.seeds, run.seed_kind = [seed_of_folder], "training"
     return run
 
 
@@ -275,6 +292,8 @@ def _evaluate_rl_run(
         hyperparams=recorded["hyperparams"],
         hyperparams_file=recorded["hyperparams_file"],
         n_envs=recorded["n_envs"],
+        seeds=[] if (seed := run_seed(directory)) is None else [seed],
+        seed_kind=None if seed is None else "training",
     )
 
 

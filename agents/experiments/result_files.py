@@ -261,8 +261,6 @@ def result_document(
     protocol: Mapping[str, Any],
     family: str,
     description: str,
-    seeds: Sequence[int] = (),
-    seed_kind: str | None = None,
     generated_by: str = "softarm evaluate --benchmark",
 ) -> dict[str, Any]:
     """The result file of one evaluated run.
@@ -272,10 +270,6 @@ def result_document(
         protocol: :func:`task_protocol` of its task.
         family: the agent's family (:data:`agents.registry.AGENT_FAMILIES`).
         description: the agent's one-line description.
-        seeds: the run's seeds (an RL training seed; the identification datasets'
-            collection seeds), [] if none.
-        seed_kind: what ``seeds`` are (``"training"``, ``"identification"``, a seeded
-            baseline's ``"action"`` seed, None).
         generated_by: the command that wrote it.
     """
     return {
@@ -284,8 +278,8 @@ def result_document(
         "agent": {"name": run.agent, "family": family, "description": description},
         "run": {
             "id": run.run,
-            "seeds": [int(s) for s in seeds],
-            "seed_kind": seed_kind,
+            "seeds": [int(s) for s in run.seeds],
+            "seed_kind": run.seed_kind,
             "source": run.source,
         },
         "protocol": dict(protocol),
@@ -326,6 +320,8 @@ def agent_run(document: Mapping[str, Any]) -> AgentRun:
         hyperparams=training["hyperparams"],
         hyperparams_file=training["hyperparams_file"],
         n_envs=training["n_envs"],
+        seeds=[int(s) for s in document["run"]["seeds"]],
+        seed_kind=document["run"]["seed_kind"],
     )
 
 

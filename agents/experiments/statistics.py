@@ -291,6 +291,10 @@ class AgentRun:
     """The name of the file they were read from."""
     n_envs: int | None = None
     """An RL run's number of training arms (``run.json``'s ``config.n_envs``)."""
+    seeds: list[int] = field(default_factory=list)
+    """The seeds that made this run (its training, identification or action seeds)."""
+    seed_kind: str | None = None
+    """Their kind: ``"training"``, ``"identification"``, ``"action"`` or None."""
 
     @property
     def final_error_m(self) -> float:
@@ -311,6 +315,8 @@ class AgentRun:
             "hyperparams": self.hyperparams,
             "hyperparams_file": self.hyperparams_file,
             "n_envs": self.n_envs,
+            "seeds": self.seeds,
+            "seed_kind": self.seed_kind,
             "episodes": [
                 {k: v for k, v in r.to_dict().items() if k != "errors_m"} for r in self.records
             ],

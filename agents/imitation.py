@@ -225,7 +225,10 @@ class DistillConfig:
         episodes: episodes per iteration (one vector-env block of this many arms).
         iterations: DAgger iterations after the expert's own rollouts (0: plain
             behaviour cloning).
-        hidden: hidden layer widths.
+        hidden: hidden layer widths. 128-128 is as close to the expert on the held-out
+            targets as 256-256 was (0.040-0.044 cm IQM against 0.038-0.040 cm, two
+            seeds each) at 0.43x its weights' bytes, which set the control step's time
+            once a physics step has evicted them from the caches.
         epochs: passes over the aggregated labels after each iteration.
         batch_size: minibatch size.
         learning_rate: Adam's step size.
@@ -235,7 +238,7 @@ class DistillConfig:
 
     episodes: int = 32
     iterations: int = 4
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = (128, 128)
     epochs: int = 60
     batch_size: int = 256
     learning_rate: float = 1e-3

@@ -226,9 +226,10 @@ class DistillConfig:
         iterations: DAgger iterations after the expert's own rollouts (0: plain
             behaviour cloning).
         hidden: hidden layer widths. 128-128 is as close to the expert on the held-out
-            targets as 256-256 was (0.040-0.044 cm IQM against 0.038-0.040 cm, two
+            targets as 256-256 was (0.036-0.044 cm IQM against 0.035-0.043 cm, five
             seeds each) at 0.43x its weights' bytes, which set the control step's time
-            once a physics step has evicted them from the caches.
+            once a physics step has evicted them from the caches; it is further off
+            the U letter (docs/datasets.md).
         epochs: passes over the aggregated labels after each iteration.
         batch_size: minibatch size.
         learning_rate: Adam's step size.

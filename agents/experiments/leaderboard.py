@@ -240,9 +240,15 @@ def _evaluate_entry(
         run.training_wall_clock_s = record.get("wall_clock_s")
         run.seeds = [int(s) for s in record.get("seeds", [])]
         run.seed_kind = record.get("seed_kind") if run.seeds else None
-    elif (seed_of_folder := run_seed(source)) is not None:  # a plugin's seed_<n> run folder
-        run.seeds, run.seed_kind = [seed_of_folder], "training"
+    else:  # a plugin's seed_<n> run folder
+        run.seeds, run.seed_kind = _folder_seeds(source)
     return run
+
+
+def _folder_seeds(folder: Path | str) -> tuple[list[int], str | None]:
+    """The training seed of a ``seed_<n>`` run folder and its kind (none otherwise)."""
+    seed = run_seed(folder)
+    return ([], None) if seed is None else ([seed], "training")
 
 
 def _evaluate_rl_run(
@@ -279,6 +285,7 @@ def _evaluate_rl_run(
             stacklevel=3,
         )
     recorded = run_configuration(info)
+    run_seeds, seed_kind = _folder_seeds(directory)
     return AgentRun(
         agent=algo,
         task=task,
@@ -292,8 +299,8 @@ def _evaluate_rl_run(
         hyperparams=recorded["hyperparams"],
         hyperparams_file=recorded["hyperparams_file"],
         n_envs=recorded["n_envs"],
-        seeds=[] if (seed := run_seed(directory)) is None else [seed],
-        seed_kind=None if seed is None else "training",
+        seeds=run_seeds,
+        seed_kind=seed_kind,
     )
 
 

@@ -322,7 +322,7 @@ def cmd_export_policy(args: argparse.Namespace) -> int:
             if args.root
             else Path(args.out)
         )
-        export_run(run, out, overwrite=args.overwrite)
+        export_run(run, out, overwrite=args.overwrite, env_steps=args.env_steps)
         size = sum(path.stat().st_size for path in out.iterdir() if path.is_file())
         print(f"{run} -> {out} ({size / 1e6:.2f} MB)")
     return 0
@@ -342,6 +342,12 @@ def _add_export_command(sub: Any) -> None:
         help="keep each run's path below ROOT under --out (runs/ppo/C/seed_0 -> OUT/ppo/C/seed_0)",
     )
     export.add_argument("--overwrite", action="store_true", help="replace an earlier export")
+    export.add_argument(
+        "--env-steps",
+        type=int,
+        help="export the checkpoint after N env steps as the run of an N-step budget "
+        "(a 600k SAC run's 300k checkpoint is its 300k row)",
+    )
     export.set_defaults(func=cmd_export_policy)
 
 

@@ -4,6 +4,7 @@ checkpoints."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,12 @@ class ProgressBar(BaseCallback):
 class TrackingEvalCallback(EvalCallback):
     """SB3's ``EvalCallback`` that also records the final tracking error of each
     evaluation episode (the task's metric), keeps the learning curve, logs it to
-    TensorBoard and saves the model with the lowest error (with its VecNormalize)."""
+    TensorBoard and saves the model with the lowest error (with its VecNormalize).
+
+    ``clock`` gives the run's wall-clock so far (s, resumed sessions included); each
+    curve point records it after its evaluation as ``wall_clock_s``, so a checkpoint
+    exported on its own (``export_run(..., env_steps=...)``) keeps its training time.
+    """
 
     def __init__(
         self,
@@ -52,6 +58,7 @@ class TrackingEvalCallback(EvalCallback):
         log_path: Path,
         best_dir: Path,
         on_evaluation: Any,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         super().__init__(
             eval_env,
@@ -64,6 +71,7 @@ class TrackingEvalCallback(EvalCallback):
         self._final_errors: list[float] = []
         self._best_dir = best_dir
         self._on_evaluation = on_evaluation
+        self._clock = clock
         self.best_error_m = float("inf")
         self.curve: list[dict[str, Any]] = []
         self.eval_time_s = 0.0
@@ -103,6 +111,8 @@ class TrackingEvalCallback(EvalCallback):
             "episode_return": float(self.last_mean_reward),
             "episodes": len(errors),
         }
+        if self._clock is not None:
+            point["wall_clock_s"] = float(self._clock())
         self.curve.append(point)
         self.logger.record("eval/final_tracking_error_m", point["final_error_m"])
         self.logger.dump(self.num_timesteps)

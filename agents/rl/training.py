@@ -314,10 +314,13 @@ class RLExperiment:
         previous_s = point.wall_clock_s if point else 0.0
         start = time.perf_counter()
 
+        def clock() -> float:
+            return previous_s + time.perf_counter() - start
+
         def write_progress() -> None:
             assert self.evaluation is not None
             self.document["learning_curve"] = list(self.evaluation.curve)
-            self.document["wall_clock_s"] = previous_s + time.perf_counter() - start
+            self.document["wall_clock_s"] = clock()
             write_json(self.out / RUN_FILE, self.document, sort_keys=True)
             if config.on_evaluation is not None:
                 config.on_evaluation(list(self.evaluation.curve))
@@ -329,6 +332,7 @@ class RLExperiment:
             log_path=self.out,
             best_dir=self.out / "best",
             on_evaluation=write_progress,
+            clock=clock,
         )
         if point is not None:
             self.evaluation.restore(self.out, point.curve)

@@ -18,6 +18,7 @@ from agents.cli import main
 from agents.experiments.evaluate import evaluate_agent
 from agents.rl import RLAgent
 from agents.rl.export import export_run
+from agents.rl.run import run_configuration
 from agents.rl.training import train_rl
 
 torch.set_num_threads(1)
@@ -111,3 +112,38 @@ def test_export_policy_cli_keeps_the_leaderboard_layout_below_root(
     assert "MB)" in capsys.readouterr().out
     assert main(["export-policy", str(trained), str(trained), "--out", str(tmp_path / "x")]) == 2
     assert "need --root" in capsys.readouterr().err
+
+
+def _policy_state(model_zip: Path) -> dict[str, torch.Tensor]:
+    with zipfile.ZipFile(model_zip) as archive:
+        return torch.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+
+
+def test_a_longer_runs_checkpoint_exports_as_the_run_of_its_budget(tmp_path: Path) -> None:
+    """SAC's schedules do not depend on the budget: after 64 env steps a 128-step run is
+    the 64-step run (bitwise), and its exported checkpoint is ranked as a 64-step run."""
+    short = train_rl("sac", "C", 64, 0, 1, tmp_path / "short", hyperparams=SAC_TINY, **OPTIONS)
+    long = train_rl("sac", "C", 128, 0, 1, tmp_path / "long", hyperparams=SAC_TINY, **OPTIONS)
+    out = export_run(long, tmp_path / "at_64", env_steps=64)
+
+    expected = _policy_state(short / "checkpoints" / "sac_64_steps.zip")
+    exported = _policy_state(out / "model.zip")
+    assert set(exported) == set(expected)
+    for name, tensor in exported.items():
+        torch.testing.assert_close(tensor, expected[name], rtol=0, atol=0)
+
+    record = json.loads((out / "run.json").read_text())
+    original = json.loads((long / "run.json").read_text())
+    assert record["budget"] == {"timesteps": 64, "env_steps": 64}
+    assert [p["env_steps"] for p in record["learning_curve"]] == [32, 64]
+    assert record["wall_clock_s"] == original["learning_curve"][1]["wall_clock_s"] > 0
+    assert "final_evaluation" not in record and record["status"] == "complete"
+    assert record["export"]["snapshot"]["run_budget"]["env_steps"] == 128
+    short_record = json.loads((short / "run.json").read_text())
+    assert run_configuration(record) == run_configuration(short_record)  # one board row
+    with np.load(out / "evaluations.npz") as saved:
+        assert saved["timesteps"].tolist() == [32, 64]
+
+    with pytest.raises(ValueError, match=r"no checkpoint after 50 env steps.*\[32, 64, 96, 128\]"):
+        export_run(long, tmp_path / "never", env_steps=50)
+    assert not (tmp_path / "never").exists()

@@ -361,7 +361,8 @@ def test_an_rl_runs_file_gives_the_number_the_board_gets_itself(
         1,
     )
     assert training["hyperparams"]["n_steps"] == 32 and training["learning_curve"]
-    assert document["run"]["seeds"] == [0] and document["agent"]["family"] == "rl"
+    assert (document["run"]["seeds"], document["run"]["seed_kind"]) == ([0], "training")
+    assert document["agent"]["family"] == "rl"
 
     board = ["leaderboard", "--agent", "zero", *small]
     assert main([*board, "--out", str(tmp_path / "own"), "--agent", f"ppo={runs}"]) == 0

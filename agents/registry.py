@@ -17,12 +17,19 @@ Every agent declares what it is built from (:attr:`AgentSpec.needs`):
   that resolves it, for the leaderboard and the robustness grid alike; a run is
   finished when it holds the agent's :attr:`AgentSpec.run_file`.
 
+One agent may give several rows: ``NAME@LABEL`` (``--agent sac@600k=runs600``) is the
+registered agent ``NAME`` under a row of its own, for another training budget or
+hyperparameter file beside the published row. A labelled name is accepted wherever a
+name is; :func:`base_agent` gives its registered agent, whose spec, family and colour
+it has.
+
 Factories import their agent's package when called: looking a name up never imports
 torch (RL baselines) or a QP solver (Koopman-MPC).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -137,19 +144,48 @@ def register_agent(spec: AgentSpec) -> AgentSpec:
     return spec
 
 
+LABEL_SEPARATOR = "@"
+"""``NAME@LABEL``: the registered agent ``NAME`` in a row of its own (module docstring)."""
+_LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def base_agent(name: str) -> str:
+    """The registered agent of a row name: ``NAME`` of ``NAME@LABEL``, else ``name``.
+
+    Raises:
+        ValueError: the label is empty or holds other characters than letters,
+            digits, ``.``, ``_`` and ``-``.
+    """
+    base, sep, label = name.partition(LABEL_SEPARATOR)
+    if sep and not _LABEL.fullmatch(label):
+        raise ValueError(
+            f"agent {name!r}: the label after {LABEL_SEPARATOR!r} must be letters, digits, "
+            f"'.', '_' or '-' (e.g. {base}{LABEL_SEPARATOR}600k), got {label!r}"
+        )
+    return base
+
+
+def agent_label(name: str) -> str | None:
+    """The ``LABEL`` of a row name ``NAME@LABEL`` (None for a plain name)."""
+    base_agent(name)
+    _, sep, label = name.partition(LABEL_SEPARATOR)
+    return label if sep else None
+
+
 def agent_family(name: str) -> str:
     """The family (:data:`AGENT_FAMILIES`) of the agent ``name``: its registered
     ``family``, ``"other"`` for a name not registered (e.g. a row of an older board
     file whose plugin is not installed). The one notion of family: the board's rows,
     its probability-of-improvement pairs and the page's filter all read it."""
-    spec = AGENTS.get(name)
+    spec = AGENTS.get(name.partition(LABEL_SEPARATOR)[0])
     return "other" if spec is None else spec.family
 
 
 def get_agent_spec(name: str) -> AgentSpec:
-    """The registered agent ``name`` (``ValueError`` listing the registered ones)."""
+    """The registered agent ``name``, or ``NAME``'s for ``NAME@LABEL`` (``ValueError``
+    listing the registered ones)."""
     try:
-        return AGENTS[name]
+        return AGENTS[base_agent(name)]
     except KeyError:
         raise ValueError(f"unknown agent {name!r}; registered: {', '.join(AGENTS)}") from None
 
@@ -187,7 +223,7 @@ class AgentChoice:
     """An agent chosen for a leaderboard or a robustness grid: ``--agent NAME[=SOURCE]``.
 
     Attributes:
-        name: a registered agent.
+        name: a registered agent, or ``NAME@LABEL`` for a row of its own.
         source: its model file or run folder(s) (see the module docstring); None for an
             agent that needs nothing.
     """
@@ -197,7 +233,8 @@ class AgentChoice:
 
     @classmethod
     def parse(cls, text: str) -> AgentChoice:
-        """``NAME`` or ``NAME=SOURCE`` (``ValueError`` for an unregistered name)."""
+        """``NAME[@LABEL]`` or ``NAME[@LABEL]=SOURCE`` (``ValueError`` for an
+        unregistered name or a bad label)."""
         name, sep, source = text.partition("=")
         get_agent_spec(name.strip())
         if sep and not source.strip():
@@ -210,7 +247,9 @@ class AgentChoice:
         spec = get_agent_spec(self.name)
         if spec.variant_of is None or self.source is None:
             return self
-        return AgentChoice(spec.variant_of(self.source), self.source)
+        label = agent_label(self.name)
+        variant = spec.variant_of(self.source)
+        return AgentChoice(variant if label is None else f"{variant}@{label}", self.source)
 
     def check(self) -> AgentSpec:
         """The agent's spec, once its source fits what it needs.
@@ -267,7 +306,7 @@ def run_seed(folder: Path | str) -> int | None:
 def runs_root(source: Path | str, name: str) -> Path:
     """The folder of agent ``name``'s runs: ``source/name`` when ``source`` is a root of
     several agents' runs, else ``source`` itself."""
-    source = Path(source)
+    source, name = Path(source), base_agent(name)
     return source / name if (source / name).is_dir() else source
 
 

@@ -42,9 +42,9 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from agents.experiments.report import _cm, _count, _seconds
+from agents.experiments.report import _cm, _count, _seconds, labelled_colour
 from agents.experiments.robustness import PERTURBATIONS, summary_table
-from agents.registry import AGENT_FAMILIES, AGENTS
+from agents.registry import AGENT_FAMILIES, AGENTS, LABEL_SEPARATOR
 from agents.registry import agent_family as registered_family
 from soft_shape_envs.provenance import atomic_write_bytes, atomic_write_text
 
@@ -242,9 +242,12 @@ def _agent_colour(name: str) -> str:
     """The agent's registered figure colour as ``#rrggbb`` (grey if unregistered)."""
     from matplotlib.colors import to_hex
 
-    spec = AGENTS.get(name)
+    spec = AGENTS.get(name.partition(LABEL_SEPARATOR)[0])
     try:
-        return to_hex(spec.colour) if spec is not None else "#9aa0a6"
+        if spec is None:
+            return "#9aa0a6"
+        labelled = LABEL_SEPARATOR in name
+        return to_hex(labelled_colour(spec.colour) if labelled else spec.colour)
     except ValueError:
         return "#9aa0a6"
 

@@ -76,6 +76,7 @@ from agents.experiments.statistics import (
 from agents.registry import (
     AgentChoice,
     agent_family,
+    base_agent,
     find_runs,
     get_agent_spec,
     make_agent,
@@ -268,7 +269,7 @@ def _evaluate_rl_run(
     if trained_on is not None and trained_on != expected:
         raise ValueError(f"{directory}: {algo} run trained on task {trained_on!r}, not {task!r}")
     trained_algo = run_algo(info)
-    if trained_algo != algo:
+    if trained_algo != base_agent(algo):  # a labelled row (sac@600k) holds its agent's runs
         raise ValueError(f"{directory}: a {trained_algo} run, listed as {algo}")
     trained_kwargs = config.get("env_kwargs") or {}
     differing = sorted(
@@ -329,7 +330,8 @@ def check_rl_runs(rl_dirs: Mapping[str, Mapping[str, Sequence[Path | str]]]) -> 
                 raise ValueError(
                     f"the {algo} runs on {task} trained with different hyperparameters, arms or "
                     "budgets "
-                    f"({listed}); rank each configuration from its own --rl-root"
+                    f"({listed}); rank each configuration as a row of its own: "
+                    f"--agent {base_agent(algo)}@LABEL=DIR"
                 )
 
 

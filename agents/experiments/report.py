@@ -20,7 +20,7 @@ from agents.experiments.statistics import (
     STILL_IMPROVING_RATIO,
     AgentRun,
 )
-from agents.registry import AGENTS, get_agent_spec
+from agents.registry import AGENTS, agent_label, base_agent, get_agent_spec
 from agents.rl.hyperparams import hyperparams_digest
 from soft_shape_envs.provenance import atomic_write_bytes, json_ready
 from soft_shape_envs.tables import Align, markdown_table
@@ -440,17 +440,33 @@ def _configurations(runs: Sequence[Mapping[str, Any]]) -> list[str]:
     return [*lines, *markdown_table(headers, table, ["left"] * 4 + ["right"] * 2).splitlines()]
 
 
-def _colour(agent: str) -> str:
-    return get_agent_spec(agent).colour
+def _colour(agent: str) -> Any:
+    """The agent's registered colour; a labelled row's (``NAME@LABEL``) a lighter one."""
+    colour = get_agent_spec(agent).colour
+    return colour if agent_label(agent) is None else labelled_colour(colour)
+
+
+def labelled_colour(colour: str) -> tuple[float, float, float]:
+    """``colour`` blended halfway to white: a labelled row beside its agent's own."""
+    from matplotlib.colors import to_rgb
+
+    return tuple(0.5 + 0.5 * channel for channel in to_rgb(colour))  # type: ignore[return-value]
 
 
 def registry_order(names: Iterable[str]) -> list[str]:
-    """``names`` once each, in the agent registry's order (``ValueError`` for a name
+    """``names`` once each, in the agent registry's order, a labelled row
+    (``NAME@LABEL``) after its agent's own, labels sorted (``ValueError`` for a name
     that is not registered: a row is never dropped silently)."""
     present = set(names)
     for name in sorted(present):
         get_agent_spec(name)
-    return [name for name in AGENTS if name in present]
+    return [
+        name
+        for registered in AGENTS
+        for name in sorted(
+            (n for n in present if base_agent(n) == registered), key=lambda n: (n != registered, n)
+        )
+    ]
 
 
 def _save_figure(figure: Any, path: Path) -> None:

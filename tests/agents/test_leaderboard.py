@@ -579,6 +579,17 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
         run_leaderboard(tmp_path / "c", [AgentChoice("sac", tmp_path / "sac")], tasks=("C",),
                         env_kwargs=ENV_KWARGS, plots=False)  # fmt: skip
     assert other.parent == sac_run.parent  # seeds 0 and 1 of one row
+    # ... but ranks as a row of its own under a label: --agent sac@LABEL=DIR
+    labelled = [AgentChoice.parse(f"sac@bs8={other}"), AgentChoice("sac", sac_run)]
+    document = run_leaderboard(
+        tmp_path / "labelled", labelled, tasks=("C",), env_kwargs=ENV_KWARGS, n_bootstrap=50
+    )
+    rows = [(r["agent"], r["family"], r["runs"]) for r in document["rows"]]
+    assert rows == [("sac", "rl", 1), ("sac@bs8", "rl", 1)]  # after its agent's own row
+    assert [r["source"] for r in document["runs"] if r["agent"] == "sac@bs8"] == [str(other)]
+    assert "| C | sac@bs8 |" in (tmp_path / "labelled" / "leaderboard.md").read_text()
+    with pytest.raises(ValueError, match="label after '@' must be letters"):
+        AgentChoice.parse(f"sac@={other}")
     # ... nor does one with the same values on another number of arms, and an unfinished
     # run is refused: both from run.json, before anything is evaluated
     for name, edit, message in [

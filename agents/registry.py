@@ -13,7 +13,8 @@ Every agent declares what it is built from (:attr:`AgentSpec.needs`):
 - ``"model file"``: one file (a fitted Koopman model); ``SOURCE`` is that file.
 - ``"run folder"``: a trained run (an SB3 run folder); ``SOURCE`` is one run folder, a
   folder of seeds ``seed_<n>/``, the agent's folder ``<task>/seed_<n>/`` or a root of
-  several agents ``<name>/<task>/seed_<n>/``. :func:`find_runs` is the one function
+  several agents ``<name>/<task>/seed_<n>/`` (a labelled row ``NAME@LABEL``: its own
+  ``NAME@LABEL/`` there, else ``NAME/``). :func:`find_runs` is the one function
   that resolves it, for the leaderboard and the robustness grid alike; a run is
   finished when it holds the agent's :attr:`AgentSpec.run_file`.
 
@@ -305,9 +306,13 @@ def run_seed(folder: Path | str) -> int | None:
 
 def runs_root(source: Path | str, name: str) -> Path:
     """The folder of agent ``name``'s runs: ``source/name`` when ``source`` is a root of
-    several agents' runs, else ``source`` itself."""
-    source, name = Path(source), base_agent(name)
-    return source / name if (source / name).is_dir() else source
+    several agents' runs (a labelled row's ``source/NAME@LABEL``, else its agent's
+    ``source/NAME``), else ``source`` itself."""
+    source = Path(source)
+    for folder in dict.fromkeys((name, base_agent(name))):
+        if (source / folder).is_dir():
+            return source / folder
+    return source
 
 
 def find_runs(

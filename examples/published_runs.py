@@ -15,6 +15,11 @@ or checkpoints). Training uses one process at a time; run two copies with disjoi
 ``--results`` evaluates every exported policy by the leaderboard's protocol (``softarm
 evaluate --benchmark``; the goal task's run on the held-out targets) and writes its
 result file, the number ``tests/agents/test_published_policies.py`` reproduces.
+
+The tip task has a second SAC row at 600k env steps (``sac@600k``, its runs in
+``<root>/sac@600k/tip/seed_<n>``). Its runs also give the 300k row: a missing
+``<root>/sac/tip/seed_<n>`` is the 600k run's checkpoint after 300k steps (``softarm
+export-policy --env-steps 300000``), which is what a 300k run is before its last update.
 """
 
 from __future__ import annotations
@@ -24,9 +29,15 @@ import json
 import subprocess
 from pathlib import Path
 
-BUDGETS = {"ppo": (1_000_000, "ppo_native8"), "sac": (300_000, "sac")}
-"""Algorithm -> (env steps per run, shipped hyperparameter file), as published."""
-TASKS = ("C", "S", "U", "tip")
+BUDGETS = {
+    "ppo": (1_000_000, "ppo_native8"),
+    "sac": (300_000, "sac"),
+    "sac@600k": (600_000, "sac"),
+}
+"""Row agent -> (env steps per run, shipped hyperparameter file), as published."""
+TASKS = {"ppo": ("C", "S", "U", "tip"), "sac": ("C", "S", "U", "tip"), "sac@600k": ("tip",)}
+SNAPSHOTS = {("sac", "tip"): "sac@600k"}
+"""Rows whose missing runs are a longer row's runs at this row's budget."""
 BEST_SEEDS = {
     ("ppo", "C"): 0,
     ("ppo", "S"): 0,
@@ -45,25 +56,40 @@ BEST_SEEDS = {
 def planned(best: bool) -> list[tuple[str, str, int]]:
     if best:
         return [(algo, task, seed) for (algo, task), seed in BEST_SEEDS.items()]
-    runs = [(algo, task, seed) for algo in BUDGETS for task in TASKS for seed in range(5)]
+    runs = [(algo, task, seed) for algo in BUDGETS for task in TASKS[algo] for seed in range(5)]
     return runs + [("sac", "random", 0)]
 
 
-def is_complete(folder: Path) -> bool:
+def is_complete(folder: Path, env_steps: int) -> bool:
+    """Whether ``folder`` holds a finished run of ``env_steps`` (a shorter finished run
+    is continued: ``--resume`` with the longer budget)."""
     record = folder / "run.json"
-    return record.is_file() and json.loads(record.read_text()).get("status") == "complete"
+    if not record.is_file():
+        return False
+    document = json.loads(record.read_text())
+    steps = (document.get("budget") or {}).get("env_steps")
+    return document.get("status") == "complete" and steps == env_steps
 
 
 def train(root: Path, algo: str, task: str, seed: int) -> None:
     out = root / algo / task / f"seed_{seed}"
-    if is_complete(out):
+    if is_complete(out, BUDGETS[algo][0]):
         print(f"complete: {out}")
         return
     timesteps, hyperparams = BUDGETS[algo]
-    command = ["softarm", "train", "--algo", algo, "--target", task, "--seed", str(seed)]
+    longer = SNAPSHOTS.get((algo, task))
+    if longer is not None:  # the longer run first, then its checkpoint at this budget
+        train(root, longer, task, seed)
+        source = root / longer / task / f"seed_{seed}"
+        command = ["softarm", "export-policy", str(source), "--env-steps", str(timesteps)]
+        print(" ".join(command + ["--out", str(out)]), flush=True)
+        subprocess.run([*command, "--out", str(out)], check=True)
+        return
+    command = ["softarm", "train", "--algo", algo.partition("@")[0], "--target", task]
+    command += ["--seed", str(seed)]
     command += ["--timesteps", str(timesteps), "--n-envs", "8", "--vector", "native"]
     command += ["--hyperparams", hyperparams, "--out", str(out), "--no-progress"]
-    resumable = (out / "checkpoints").is_dir() and any((out / "checkpoints").glob("*.zip"))
+    resumable = (out / "model.zip").is_file() or any((out / "checkpoints").glob("*.zip"))
     if out.exists() and not resumable:
         command.append("--overwrite")  # started, but interrupted before its first checkpoint
     elif resumable:
@@ -92,7 +118,9 @@ def main() -> None:
             train(args.root, algo, task, seed)
         return
     complete = [args.root / a / t / f"seed_{s}" for a, t, s in runs]
-    complete = [folder for folder in complete if is_complete(folder)]
+    complete = [
+        f for f, (a, _, _) in zip(complete, runs, strict=True) if is_complete(f, BUDGETS[a][0])
+    ]
     if not complete:
         raise SystemExit(f"no complete run below {args.root} to export")
     command = ["softarm", "export-policy", *map(str, complete), "--root", str(args.root)]

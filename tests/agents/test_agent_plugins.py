@@ -7,6 +7,7 @@ its runs: the ``plugin`` fixture of ``conftest.py``)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -82,6 +83,13 @@ def test_find_runs_reads_every_documented_source(plugin: Path) -> None:
     assert find_runs(root, "plugin-policy", "C", seeds=[1]) == seeds[1:]
     assert find_runs(root, "plugin-policy", "U") == []
     assert find_runs(seeds[0], "plugin-policy", "U") == [seeds[0]]  # one run: any task
+    # a labelled row reads its own NAME@LABEL/ folder below a root, else its agent's
+    assert find_runs(root, "plugin-policy@long", "C") == seeds
+    shutil.copytree(seeds[1], root / "plugin-policy@long" / "C" / "seed_1")
+    assert find_runs(root, "plugin-policy@long", "C") == [
+        root / "plugin-policy@long" / "C" / "seed_1"
+    ]
+    assert find_runs(root, "plugin-policy", "C") == seeds
     with pytest.raises(ValueError, match="not a run-folder agent .it needs nothing."):
         find_runs(root, "zero", "C")
     with pytest.raises(ValueError, match="needs a run folder: --agent plugin-policy=PATH"):

@@ -18,7 +18,7 @@ Every agent declares what it is built from (:attr:`AgentSpec.needs`):
   that resolves it, for the leaderboard and the robustness grid alike; a run is
   finished when it holds the agent's :attr:`AgentSpec.run_file`.
 
-One agent may give several rows: ``NAME@LABEL`` (``--agent sac@600k=runs600``) is the
+One agent may give several rows: ``NAME@LABEL`` (``--agent sac@600k=runs``) is the
 registered agent ``NAME`` under a row of its own, for another training budget or
 hyperparameter file beside the published row. A labelled name is accepted wherever a
 name is; :func:`base_agent` gives its registered agent, whose spec, family and colour

@@ -286,15 +286,16 @@ def default_choices(
 ) -> list[AgentChoice]:
     """The agents ranked when none is chosen: each model file's Koopman-MPC (and its
     adaptive variant), every registered run-folder agent with its runs under
-    ``rl_root`` (``<rl_root>/<name>/<task>/seed_<n>/``), and every registered agent
-    that needs nothing, in registry order within each group."""
+    ``rl_root`` (``<rl_root>/<name>/<task>/seed_<n>/``) and each labelled row there
+    (``<rl_root>/<name>@<label>/``), and every registered agent that needs nothing, in
+    registry order within each group."""
     choices = koopman_choices(models, adaptive)
     if rl_root is not None:
-        choices += [
-            AgentChoice(spec.name, Path(rl_root))
-            for spec in AGENTS.values()
-            if spec.needs == "run folder"
-        ]
+        root = Path(rl_root)
+        for spec in AGENTS.values():
+            if spec.needs == "run folder":
+                labelled = sorted(p.name for p in root.glob(f"{spec.name}@*") if p.is_dir())
+                choices += [AgentChoice(name, root) for name in [spec.name, *labelled]]
     return choices + [AgentChoice(s.name) for s in AGENTS.values() if s.needs == "nothing"]
 
 

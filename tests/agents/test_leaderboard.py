@@ -32,7 +32,7 @@ from agents.experiments.statistics import (
     stratified_bootstrap_ci,
 )
 from agents.koopman.edmd import KoopmanModel
-from agents.registry import AgentChoice, default_choices
+from agents.registry import AgentChoice, default_choices, find_runs
 from agents.rl import train_ppo
 
 torch.set_num_threads(1)
@@ -590,6 +590,14 @@ def test_the_leaderboard_ranks_sac_next_to_ppo_with_its_own_equal_sample_entry(
     assert "| C | sac@bs8 |" in (tmp_path / "labelled" / "leaderboard.md").read_text()
     with pytest.raises(ValueError, match="label after '@' must be letters"):
         AgentChoice.parse(f"sac@={other}")
+    # below an --rl-root, a NAME@LABEL/ folder is a row of its own by default
+    shutil.copytree(other, tmp_path / "rl" / "sac@bs8" / "C" / "seed_1")
+    shutil.copytree(sac_run, tmp_path / "rl" / "sac" / "C" / "seed_0")
+    chosen = [c.name for c in default_choices(rl_root=tmp_path / "rl") if c.source is not None]
+    assert chosen[chosen.index("sac") :][:2] == ["sac", "sac@bs8"]  # right after its agent
+    assert find_runs(tmp_path / "rl", "sac@bs8", "C") == [
+        tmp_path / "rl" / "sac@bs8" / "C" / "seed_1"
+    ]
     # ... nor does one with the same values on another number of arms, and an unfinished
     # run is refused: both from run.json, before anything is evaluated
     for name, edit, message in [

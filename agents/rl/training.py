@@ -372,13 +372,21 @@ class RLExperiment:
         # An EvalCallback evaluation at the last env step runs before the last rollout's
         # update; the final point is the saved model, evaluated by the project's evaluator.
         steps = int(model.num_timesteps)
+        wall_clock_s = (point.wall_clock_s if point else 0.0) + self.wall_clock_s
         curve = [p for p in evaluation.curve if p["env_steps"] != steps]
-        curve.append({"env_steps": steps, **final["curve_point"], "final": True})
+        curve.append(
+            {
+                "env_steps": steps,
+                **final["curve_point"],
+                "final": True,
+                "wall_clock_s": wall_clock_s,
+            }
+        )
         train_s = self.wall_clock_s - evaluation.eval_time_s
         trained_steps = steps - self.start_steps
         self.document.update(
             status="complete",
-            wall_clock_s=(point.wall_clock_s if point else 0.0) + self.wall_clock_s,
+            wall_clock_s=wall_clock_s,
             eval_wall_clock_s=(point.eval_wall_clock_s if point else 0.0) + evaluation.eval_time_s,
             env_steps_per_s=trained_steps / train_s if train_s > 0 else None,
             learning_curve=curve,

@@ -152,8 +152,13 @@ def test_training_is_reproducible_from_its_seed(run_dir: Path, tmp_path: Path) -
         strict=True,
     ):
         assert torch.equal(a, b)
-    curve = json.loads((run_dir / RUN_FILE).read_text())["learning_curve"]
-    assert json.loads((again / RUN_FILE).read_text())["learning_curve"] == curve
+
+    def curve(run: Path) -> list[dict]:  # all but the wall-clock of each point
+        points = json.loads((run / RUN_FILE).read_text())["learning_curve"]
+        assert all(p["wall_clock_s"] > 0 for p in points)
+        return [{k: v for k, v in p.items() if k != "wall_clock_s"} for p in points]
+
+    assert curve(again) == curve(run_dir)
 
 
 def test_train_ppo_refuses_to_overwrite_a_model(run_dir: Path) -> None:

@@ -167,7 +167,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
                 env_kwargs,
                 adaptive=not args.no_adaptive,
                 executor=executor,
-                progress=True,
+                progress=not args.no_progress,
             )
             choices = [*fitted, *choices]
         return _rank(args, tasks, choices, env_kwargs, executor, identification)
@@ -203,7 +203,7 @@ def _rank(
         executor=executor,
         run_seeds=args.run_seeds,
         action_seeds=range(args.action_seeds),
-        progress=True,
+        progress=not args.no_progress,
         mpc_solver=mpc_solver(args),
         results=[Path(folder) for folder in args.results],
         robustness=args.robustness,

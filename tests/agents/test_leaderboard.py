@@ -426,7 +426,9 @@ def test_run_leaderboard_writes_tables_and_figures(
     assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
 
 
-def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_path: Path) -> None:
+def test_leaderboard_cli_trains_missing_runs_then_ranks(
+    tmp_path: Path, koopman_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     hyperparams = tmp_path / "tiny.yml"
     hyperparams.write_text(json.dumps({"default": TINY}))
     root, out = tmp_path / "runs", tmp_path / "board"
@@ -435,6 +437,7 @@ def test_leaderboard_cli_trains_missing_runs_then_ranks(tmp_path: Path, koopman_
     argv += ["--max-steps", "10", "--timesteps", "32", "--rl-seeds", "2"]
     argv += ["--hyperparams", str(hyperparams), "--eval-freq", "32", "--no-progress"]
     assert main(argv) == 0
+    assert "evaluations:" not in capsys.readouterr().err  # --no-progress: no bar at all
     assert sorted(p.name for p in (root / "ppo" / "U").iterdir()) == ["seed_0", "seed_1"]
     document = json.loads((out / "leaderboard.json").read_text())
     ppo = [row for row in document["rows"] if row["agent"] == "ppo"]

@@ -173,12 +173,18 @@ def agent_label(name: str) -> str | None:
     return label if sep else None
 
 
+def registered_spec(name: str) -> AgentSpec | None:
+    """The spec of a row name's agent (``NAME`` of ``NAME@LABEL``), None where it is not
+    registered (e.g. a row of an older board file whose plugin is not installed)."""
+    return AGENTS.get(name.partition(LABEL_SEPARATOR)[0])
+
+
 def agent_family(name: str) -> str:
     """The family (:data:`AGENT_FAMILIES`) of the agent ``name``: its registered
-    ``family``, ``"other"`` for a name not registered (e.g. a row of an older board
-    file whose plugin is not installed). The one notion of family: the board's rows,
-    its probability-of-improvement pairs and the page's filter all read it."""
-    spec = AGENTS.get(name.partition(LABEL_SEPARATOR)[0])
+    ``family``, ``"other"`` for a name not registered (:func:`registered_spec`). The
+    one notion of family: the board's rows, its probability-of-improvement pairs and
+    the page's filter all read it."""
+    spec = registered_spec(name)
     return "other" if spec is None else spec.family
 
 

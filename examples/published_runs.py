@@ -29,6 +29,8 @@ import json
 import subprocess
 from pathlib import Path
 
+from agents.registry import base_agent
+
 BUDGETS = {
     "ppo": (1_000_000, "ppo_native8"),
     "sac": (300_000, "sac"),
@@ -85,7 +87,7 @@ def train(root: Path, algo: str, task: str, seed: int) -> None:
         print(" ".join(command + ["--out", str(out)]), flush=True)
         subprocess.run([*command, "--out", str(out)], check=True)
         return
-    command = ["softarm", "train", "--algo", algo.partition("@")[0], "--target", task]
+    command = ["softarm", "train", "--algo", base_agent(algo), "--target", task]
     command += ["--seed", str(seed)]
     command += ["--timesteps", str(timesteps), "--n-envs", "8", "--vector", "native"]
     command += ["--hyperparams", hyperparams, "--out", str(out), "--no-progress"]

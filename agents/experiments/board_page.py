@@ -44,7 +44,7 @@ from urllib.parse import quote
 
 from agents.experiments.report import _cm, _count, _seconds, labelled_colour
 from agents.experiments.robustness import PERTURBATIONS, summary_table
-from agents.registry import AGENT_FAMILIES, AGENTS, LABEL_SEPARATOR
+from agents.registry import AGENT_FAMILIES, LABEL_SEPARATOR, registered_spec
 from agents.registry import agent_family as registered_family
 from soft_shape_envs.provenance import atomic_write_bytes, atomic_write_text
 
@@ -242,7 +242,7 @@ def _agent_colour(name: str) -> str:
     """The agent's registered figure colour as ``#rrggbb`` (grey if unregistered)."""
     from matplotlib.colors import to_hex
 
-    spec = AGENTS.get(name.partition(LABEL_SEPARATOR)[0])
+    spec = registered_spec(name)
     try:
         if spec is None:
             return "#9aa0a6"

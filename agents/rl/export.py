@@ -96,13 +96,10 @@ def _sha256(path: Path) -> str:
 
 def _checkpoint_sources(run: Path, record: dict[str, Any], env_steps: int) -> tuple[Path, Path]:
     """The model and statistics of ``run``'s checkpoint after ``env_steps`` env steps."""
-    files = CheckpointFiles.of(run / CHECKPOINT_DIR, run_algo(record), env_steps)
+    algo = run_algo(record)
+    files = CheckpointFiles.of(run / CHECKPOINT_DIR, algo, env_steps)
     if not (files.model.is_file() and files.normalizer.is_file()):
-        saved = sorted(
-            int(label)
-            for path in (run / CHECKPOINT_DIR).glob("*_steps.zip")
-            if (label := path.stem.split("_")[-2]).isdigit()
-        )
+        saved = CheckpointFiles.saved_steps(run / CHECKPOINT_DIR, algo)
         raise ValueError(
             f"{run}: no checkpoint after {env_steps} env steps ({files.model.name} with "
             f"{files.normalizer.name}); its checkpoints are at {saved or 'no step'}"

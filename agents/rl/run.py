@@ -48,6 +48,12 @@ class CheckpointFiles:
         )
 
     @staticmethod
+    def saved_steps(directory: Path, algo: str) -> list[int]:
+        """The env steps of every checkpoint model of ``algo`` in ``directory``, sorted."""
+        labels = (path.stem.split("_")[1] for path in directory.glob(f"{algo}_*_steps.zip"))
+        return sorted(int(label) for label in labels if label.isdigit())
+
+    @staticmethod
     def replay_buffers(directory: Path, algo: str) -> list[Path]:
         """Every checkpoint replay buffer of ``algo`` in ``directory``."""
         return sorted(directory.glob(f"{algo}_replay_buffer_*_steps.pkl"))

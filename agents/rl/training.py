@@ -546,14 +546,11 @@ def _resume_point(
         buffer = out / REPLAY_BUFFER_FILE if off_policy else None
         if model.is_file() and normalizer.is_file() and (buffer is None or buffer.is_file()):
             candidates.append((int(previous["budget"]["env_steps"]), model, normalizer, buffer))
-    for model in (out / CHECKPOINT_DIR).glob(f"{algo}_*_steps.zip"):
-        label = model.stem.split("_")[1]
-        if not label.isdigit():
-            continue
-        files = CheckpointFiles.of(out / CHECKPOINT_DIR, algo, label)
+    for steps in CheckpointFiles.saved_steps(out / CHECKPOINT_DIR, algo):
+        files = CheckpointFiles.of(out / CHECKPOINT_DIR, algo, steps)
         buffer = files.replay_buffer if off_policy else None
         if files.normalizer.is_file() and (buffer is None or buffer.is_file()):
-            candidates.append((int(label), model, files.normalizer, buffer))
+            candidates.append((steps, files.model, files.normalizer, buffer))
     if not candidates:
         extra = f" and {algo}_replay_buffer_<steps>_steps.pkl" if off_policy else ""
         raise RLRunError(

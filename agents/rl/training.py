@@ -239,9 +239,13 @@ class RLExperiment:
     def start(self) -> None:
         """Seed everything, clear a replaced run's files and open the run record."""
         config, out = self.config, self.out
-        if config.overwrite:  # the replaced run's final files must not stand beside the new record
-            for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE):
+        if config.overwrite:  # the replaced run's files must not stand beside the new record
+            for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE, "evaluations.npz"):
                 (out / name).unlink(missing_ok=True)
+            # its checkpoints too: a later resume would continue the old run under the new
+            # record, whose learning curve and wall-clock start again from nothing
+            for checkpoint in (out / CHECKPOINT_DIR).glob("*"):
+                checkpoint.unlink()
         if config.torch_threads is not None:
             torch.set_num_threads(config.torch_threads)
         out.mkdir(parents=True, exist_ok=True)

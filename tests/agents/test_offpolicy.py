@@ -113,6 +113,16 @@ def test_an_interrupted_sac_run_keeps_one_replay_buffer_and_resumes_from_it(
     with pytest.raises(RLRunError, match=r"nothing to resume from.*--overwrite"):
         train_rl("sac", "C", 128, 0, 1, early, hyperparams=TINY, resume=True, **options)
 
+    # replaced, then killed before its first checkpoint: the replaced run's checkpoints go
+    # with it, so a resume cannot continue the old run under the new record's empty curve
+    with pytest.raises(_Killed):
+        train_rl("sac", "C", 128, 0, 1, out, hyperparams=TINY, overwrite=True,
+                 on_evaluation=kill, **options)  # fmt: skip
+    assert not list((out / "checkpoints").glob("*"))
+    assert np.load(out / "evaluations.npz")["timesteps"].tolist() == [16]  # the new run's
+    with pytest.raises(RLRunError, match=r"nothing to resume from"):
+        train_rl("sac", "C", 128, 0, 1, out, hyperparams=TINY, resume=True, **options)
+
 
 def test_sac_uses_her_on_the_goal_task_and_td3_trains_on_a_fixed_target(tmp_path: Path) -> None:
     her_run = train_rl("sac", "random", 48, 1, 1, tmp_path / "her", hyperparams=TINY, **OPTIONS)

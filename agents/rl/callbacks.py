@@ -13,7 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.rl.agent import RLAgent, save_normalizer
-from agents.rl.run import CheckpointFiles
+from agents.rl.run import EVALUATIONS_FILE, CheckpointFiles
 from soft_shape_envs.provenance import atomic_write_bytes
 
 
@@ -80,7 +80,7 @@ class TrackingEvalCallback(EvalCallback):
         """Continue the learning curve and ``evaluations.npz`` of a resumed run."""
         self.curve = list(curve)
         self.best_error_m = min((p["final_error_m"] for p in curve), default=float("inf"))
-        path = out / "evaluations.npz"
+        path = out / EVALUATIONS_FILE
         if not path.is_file() or not curve:
             return
         with np.load(path) as saved:

@@ -43,6 +43,7 @@ import torch
 
 from agents.rl.run import (
     CHECKPOINT_DIR,
+    EVALUATIONS_FILE,
     MODEL_FILE,
     RUN_FILE,
     VECNORMALIZE_FILE,
@@ -52,7 +53,6 @@ from agents.rl.run import (
 )
 from soft_shape_envs.provenance import atomic_write_bytes, write_json
 
-EVALUATIONS_FILE = "evaluations.npz"
 EXPORT_FORMAT_VERSION = 1
 OPTIMIZER_SUFFIX = "optimizer.pth"
 """SB3 stores each optimizer's ``state_dict`` as ``<attribute>.optimizer.pth`` in the zip

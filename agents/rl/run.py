@@ -25,6 +25,8 @@ REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 """Off-policy runs (SAC, TD3): the replay buffer at the end, for ``--resume``."""
 RUN_FILE = "run.json"
 CHECKPOINT_DIR = "checkpoints"
+EVALUATIONS_FILE = "evaluations.npz"
+"""SB3's ``EvalCallback`` log: the evaluation returns and episode lengths."""
 
 
 @dataclasses.dataclass(frozen=True)

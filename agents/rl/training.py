@@ -46,6 +46,7 @@ from agents.rl.hyperparams import (
 from agents.rl.hyperparams import hyperparams_path as hyperparams_path_of
 from agents.rl.run import (
     CHECKPOINT_DIR,
+    EVALUATIONS_FILE,
     MODEL_FILE,
     REPLAY_BUFFER_FILE,
     RUN_FILE,
@@ -240,7 +241,7 @@ class RLExperiment:
         """Seed everything, clear a replaced run's files and open the run record."""
         config, out = self.config, self.out
         if config.overwrite:  # the replaced run's files must not stand beside the new record
-            for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE, "evaluations.npz"):
+            for name in (MODEL_FILE, VECNORMALIZE_FILE, REPLAY_BUFFER_FILE, EVALUATIONS_FILE):
                 (out / name).unlink(missing_ok=True)
             # its checkpoints too: a later resume would continue the old run under the new
             # record, whose learning curve and wall-clock start again from nothing

@@ -37,7 +37,14 @@ BUDGETS = {
     "sac@600k": (600_000, "sac"),
 }
 """Row agent -> (env steps per run, shipped hyperparameter file), as published."""
-TASKS = {"ppo": ("C", "S", "U", "tip"), "sac": ("C", "S", "U", "tip"), "sac@600k": ("tip",)}
+TASKS = {
+    "ppo": ("C", "S", "U", "tip"),
+    "sac": ("C", "S", "U", "tip", "random"),
+    "sac@600k": ("tip",),
+}
+SEEDS = {("sac", "random"): (1, 2, 3, 4, 5)}
+"""Rows whose training seeds are not 0-4: the goal task's configuration was tuned on
+seed 0 (results/tuning/sac_random), so its row leaves that seed out."""
 SNAPSHOTS = {("sac", "tip"): "sac@600k"}
 """Rows whose missing runs are a longer row's runs at this row's budget."""
 BEST_SEEDS = {
@@ -58,8 +65,12 @@ BEST_SEEDS = {
 def planned(best: bool) -> list[tuple[str, str, int]]:
     if best:
         return [(algo, task, seed) for (algo, task), seed in BEST_SEEDS.items()]
-    runs = [(algo, task, seed) for algo in BUDGETS for task in TASKS[algo] for seed in range(5)]
-    return runs + [("sac", "random", 0)]
+    return [
+        (algo, task, seed)
+        for algo in BUDGETS
+        for task in TASKS[algo]
+        for seed in SEEDS.get((algo, task), range(5))
+    ]
 
 
 def is_complete(folder: Path, env_steps: int) -> bool:

@@ -38,16 +38,21 @@ SoftArmShapeTip-v0: *sac
 SoftArmShapeC-v0: *sac
 SoftArmShapeS-v0: *sac
 SoftArmShapeU-v0: *sac
-# The goal task: the first guess, kept. The search on C says nothing about HER on the
-# goal task, and the published HER run (runs/sac/random/seed_0) trained with these values.
+# The goal task: the best of the SAC+HER search on its training split (results/tuning/
+# sac_random: trial 11 of `softarm tune --algo sac --target random --trials 10 --timesteps
+# 100000`, 3.75 cm there and 2.73 cm IQM on the 20 held-out targets, against 11.50 and
+# 7.49 cm for the first guess: lr 3e-4, tau 0.005, gamma 0.99, one gradient step,
+# learning_starts 4800). The values are best.yml's, digit for digit, so a run from either
+# file records the same configuration.
 SoftArmShapeRandom-v0:
   <<: *sac
-  learning_rate: 3.0e-4
-  tau: 0.005
-  gamma: 0.99
-  gradient_steps: 1
+  learning_rate: 5.302132653308523e-04
+  batch_size: 512
+  tau: 0.02
+  gamma: 0.95
+  gradient_steps: 4
   policy_kwargs: "dict(net_arch=[256, 256], activation_fn=nn.ReLU)"
-  learning_starts: 4800  # HER samples finished episodes: > 8 arms x 300 steps
+  learning_starts: 5000  # HER samples finished episodes: > 8 arms x 300 steps
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs:
     n_sampled_goal: 4

@@ -56,8 +56,8 @@ def test_choices_come_from_the_registries(capsys: pytest.CaptureFixture[str]) ->
         main(["evaluate", "--agent", "dqn"])
     from agents.registry import AGENTS
 
-    assert f"choose from {', '.join(AGENTS)}" in " ".join(capsys.readouterr().err.split()).replace(
-        "'", ""
+    assert f"unknown agent 'dqn'; registered: {', '.join(AGENTS)}" in " ".join(
+        capsys.readouterr().err.split()
     )
     assert "koopman-mpc-adaptive" in AGENTS
 

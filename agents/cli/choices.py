@@ -91,6 +91,16 @@ def parse_run_seeds(text: str) -> list[int]:
     return [int(item) for item in items]
 
 
+def parse_agent_name(text: str) -> str:
+    """``--agent NAME[@LABEL]`` of one agent: a registered name, or one with a label for
+    a row of its own (``sac@600k``)."""
+    try:
+        get_agent_spec(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
 def agent_choices(args: argparse.Namespace) -> list[AgentChoice]:
     """The agents chosen by the options (each checked against what it needs).
 

@@ -7,7 +7,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.cli.choices import add_action_seeds_option, parse_run_seeds, parse_tasks
+from agents.cli.choices import (
+    add_action_seeds_option,
+    parse_agent_name,
+    parse_run_seeds,
+    parse_tasks,
+)
 from agents.koopman.lifts import LIFTS
 from agents.registry import AGENTS
 from soft_shape_envs.tasks import get_task, task_names
@@ -189,8 +194,11 @@ def register(sub: Any) -> None:
     ev.add_argument(
         "--agent",
         default="koopman-mpc",
-        choices=list(AGENTS),
-        help="; ".join(f"{name}: {spec.description}" for name, spec in AGENTS.items()),
+        type=parse_agent_name,
+        metavar="NAME[@LABEL]",
+        help="a registered agent; with --benchmark, NAME@LABEL files its runs as a row of "
+        "their own (e.g. sac@600k). Registered: "
+        + "; ".join(f"{name}: {spec.description}" for name, spec in AGENTS.items()),
     )
     ev.add_argument(
         "--model",

@@ -376,3 +376,14 @@ def test_an_rl_runs_file_gives_the_number_the_board_gets_itself(
     both = [*board, "--out", str(tmp_path / "both"), "--agent", f"ppo={runs}"]
     assert main([*both, "--results", str(files)]) == 2
     assert "the board evaluates run 'seed_0' of ppo on C itself" in capsys.readouterr().err
+
+    # NAME@LABEL files the same run as a row of its own, as --agent sac@600k=... ranks one
+    run = runs / "ppo" / "C" / "seed_0"
+    labelled = ["evaluate", "--agent", "ppo@long", "--model", str(run), "--benchmark"]
+    assert main([*labelled, str(tmp_path / "labelled"), *small]) == 0
+    relabelled = read_result(tmp_path / "labelled" / "ppo@long" / "C" / "seed_0.json")
+    assert relabelled["agent"]["name"] == "ppo@long"
+    assert relabelled["summary"]["final_error_m"] == document["summary"]["final_error_m"]
+    with pytest.raises(SystemExit):
+        main([*labelled[:2], "ppo@", *labelled[3:], str(tmp_path / "bad"), *small])
+    assert "the label after '@' must be letters" in capsys.readouterr().err

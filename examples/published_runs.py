@@ -12,9 +12,15 @@ or checkpoints). Training uses one process at a time; run two copies with disjoi
     python examples/published_runs.py --root runs --export policies
     python examples/published_runs.py --root runs --export policies --results results/policies
 
-``--results`` evaluates every exported policy by the leaderboard's protocol (``softarm
-evaluate --benchmark``; the goal task's run on the held-out targets) and writes its
-result file, the number ``tests/agents/test_published_policies.py`` reproduces.
+``--results`` writes result files by the leaderboard's protocol (``softarm evaluate
+--benchmark``; the goal task's run on the held-out targets): with ``--export``, of every
+exported policy, the number ``tests/agents/test_published_policies.py`` reproduces;
+without it, of every run as soon as it is complete (a file already there is kept), so
+a machine that loses its run folders keeps what they scored, and ``softarm leaderboard
+--results`` ranks the rows from the files:
+
+    python examples/published_runs.py --root runs --only sac@600k/tip/2 \
+        --results results/leaderboard/submitted
 
 The tip task has a second SAC row at 600k env steps (``sac@600k``, its runs in
 ``<root>/sac@600k/tip/seed_<n>``). Its runs also give the 300k row: a missing
@@ -84,20 +90,29 @@ def is_complete(folder: Path, env_steps: int) -> bool:
     return document.get("status") == "complete" and steps == env_steps
 
 
-def train(root: Path, algo: str, task: str, seed: int) -> None:
+def train(root: Path, algo: str, task: str, seed: int, results: Path | None = None) -> None:
+    """Train (or resume, or skip) one run; then, given ``results``, write its result file."""
     out = root / algo / task / f"seed_{seed}"
     if is_complete(out, BUDGETS[algo][0]):
         print(f"complete: {out}")
-        return
-    timesteps, hyperparams = BUDGETS[algo]
-    longer = SNAPSHOTS.get((algo, task))
-    if longer is not None:  # the longer run first, then its checkpoint at this budget
-        train(root, longer, task, seed)
+    elif (longer := SNAPSHOTS.get((algo, task))) is not None:
+        # the longer run first, then its checkpoint at this budget
+        train(root, longer, task, seed, results)
         source = root / longer / task / f"seed_{seed}"
-        command = ["softarm", "export-policy", str(source), "--env-steps", str(timesteps)]
+        command = ["softarm", "export-policy", str(source), "--env-steps", str(BUDGETS[algo][0])]
         print(" ".join(command + ["--out", str(out)]), flush=True)
         subprocess.run([*command, "--out", str(out)], check=True)
-        return
+    else:
+        _train(out, algo, task, seed)
+    if (
+        results is not None
+        and not (results / algo / board_task(task) / f"{out.name}.json").exists()
+    ):
+        evaluate(out, results, agent=algo)
+
+
+def _train(out: Path, algo: str, task: str, seed: int) -> None:
+    timesteps, hyperparams = BUDGETS[algo]
     command = ["softarm", "train", "--algo", base_agent(algo), "--target", task]
     command += ["--seed", str(seed)]
     command += ["--timesteps", str(timesteps), "--n-envs", "8", "--vector", "native"]
@@ -118,17 +133,18 @@ def main() -> None:
     parser.add_argument("--only", nargs="*", default=[], help="ALGO/TASK/SEED entries to run")
     parser.add_argument("--export", type=Path, help="publish the complete runs to this folder")
     parser.add_argument(
-        "--results", type=Path, help="with --export: write the exported policies' result files"
+        "--results",
+        type=Path,
+        help="write result files here: of each run once complete, or with --export of the "
+        "exported policies",
     )
     args = parser.parse_args()
-    if args.results is not None and args.export is None:
-        parser.error("--results evaluates the exported policies: give --export too")
     runs = planned(args.best)
     if args.only:
         runs = [run for run in runs if "/".join(map(str, run)) in set(args.only)]
     if args.export is None:
         for algo, task, seed in runs:
-            train(args.root, algo, task, seed)
+            train(args.root, algo, task, seed, args.results)
         return
     complete = [args.root / a / t / f"seed_{s}" for a, t, s in runs]
     complete = [
@@ -143,12 +159,18 @@ def main() -> None:
             evaluate(args.export / folder.relative_to(args.root), args.results)
 
 
-def evaluate(policy: Path, results: Path) -> None:
-    """Write the result file of the exported run ``policy`` (``<algo>/<task>/seed_<n>``)."""
+def board_task(task: str) -> str:
+    """The board's task of a run's training task: the goal task's row is its held-out
+    targets."""
+    return "heldout" if task == "random" else task
+
+
+def evaluate(policy: Path, results: Path, agent: str | None = None) -> None:
+    """Write the result file of the run ``policy`` (``<algo>/<task>/seed_<n>``) as a run
+    of the row ``agent`` (default: its algorithm's)."""
     algo, task = policy.parts[-3], policy.parts[-2]
-    board_task = "heldout" if task == "random" else task  # the goal task's row
-    command = ["softarm", "evaluate", "--agent", algo, "--model", str(policy)]
-    command += ["--benchmark", str(results), "--tasks", board_task]
+    command = ["softarm", "evaluate", "--agent", agent or algo, "--model", str(policy)]
+    command += ["--benchmark", str(results), "--tasks", board_task(task)]
     print(" ".join(command), flush=True)
     subprocess.run(command, check=True)
 

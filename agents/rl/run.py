@@ -25,6 +25,8 @@ REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 """Off-policy runs (SAC, TD3): the replay buffer at the end, for ``--resume``."""
 RUN_FILE = "run.json"
 CHECKPOINT_DIR = "checkpoints"
+BEST_DIR = "best"
+"""The policy of the run's lowest evaluation error so far (the evaluation callback's)."""
 EVALUATIONS_FILE = "evaluations.npz"
 """SB3's ``EvalCallback`` log: the evaluation returns and episode lengths."""
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import time
 import warnings
 from collections.abc import Callable, Mapping
@@ -45,6 +46,7 @@ from agents.rl.hyperparams import (
 )
 from agents.rl.hyperparams import hyperparams_path as hyperparams_path_of
 from agents.rl.run import (
+    BEST_DIR,
     CHECKPOINT_DIR,
     EVALUATIONS_FILE,
     MODEL_FILE,
@@ -247,6 +249,7 @@ class RLExperiment:
             # record, whose learning curve and wall-clock start again from nothing
             for checkpoint in (out / CHECKPOINT_DIR).glob("*"):
                 checkpoint.unlink()
+            shutil.rmtree(out / BEST_DIR, ignore_errors=True)  # the old run's best policy
         if config.torch_threads is not None:
             torch.set_num_threads(config.torch_threads)
         out.mkdir(parents=True, exist_ok=True)
@@ -335,7 +338,7 @@ class RLExperiment:
             eval_freq=max(config.eval_freq // plan.n_envs, 1),
             n_eval_episodes=plan.n_eval_episodes,
             log_path=self.out,
-            best_dir=self.out / "best",
+            best_dir=self.out / BEST_DIR,
             on_evaluation=write_progress,
             clock=clock,
         )

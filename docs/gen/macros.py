@@ -676,10 +676,11 @@ def mpc_settings_table() -> str:
 def published_policies_table(
     path: str = "results/policies", lost_from: str | None = PREVIOUS_RL_BOARD
 ) -> str:
-    """The published RL policies (``policies/<algo>/<task>/seed_<n>/``): each one's
-    final error [cm] from its result file, beside the final error of the run of the
-    same seed and configuration behind ``lost_from``'s row (lost, retrained) and that
-    row's IQM over its 5 seeds."""
+    """The RL runs of the result files ``path/<algo>/<task>/seed_<n>.json`` (by default
+    the published policies', ``policies/<algo>/<task>/seed_<n>/``): each one's final
+    error [cm], beside the final error of the run of the same seed and configuration
+    behind ``lost_from``'s row (lost, retrained) and that row's IQM over its 5 seeds
+    (None: without those two columns)."""
     from soft_shape_envs.tables import markdown_table
 
     files = sorted((ROOT / path).glob("*/*/seed_*.json"))
@@ -706,8 +707,12 @@ def published_policies_table(
                 task,
                 run,
                 f"{document['summary']['final_error_m'] * 100:.2f}",
-                "-" if lost is None else f"{lost * 100:.2f}",
-                "-" if row is None else f"{row * 100:.2f}",
+                *(
+                    ["-" if lost is None else f"{lost * 100:.2f}"]
+                    + ["-" if row is None else f"{row * 100:.2f}"]
+                    if lost_from is not None
+                    else []
+                ),
                 f"{training['samples']:,}",
                 "-" if training["wall_clock_s"] is None else f"{training['wall_clock_s'] / 60:.0f}",
                 document["provenance"]["commit"],
@@ -718,13 +723,12 @@ def published_policies_table(
         "task",
         "run",
         "final error [cm]",
-        "lost run's [cm]",
-        "its row's IQM [cm]",
+        *(["lost run's [cm]", "its row's IQM [cm]"] if lost_from is not None else []),
         "env steps",
         "training [min]",
         "evaluated at",
     ]
-    return markdown_table(header, table, ["left"] * 3 + ["right"] * 5 + ["left"])
+    return markdown_table(header, table, ["left"] * 3 + ["right"] * (len(header) - 4) + ["left"])
 
 
 @macro

@@ -241,9 +241,9 @@ def test_bad_training_options_are_refused_before_a_study_is_recorded(tmp_path: P
         tune("ppo", "C", out, 1, 64, eval_freq=0)
     with pytest.raises(ValueError, match="vector must be one of"):
         tune("ppo", "C", out, 1, 64, vector="bogus")
-    # HER's baseline must start learning after one episode of every arm (16 x 300 here)
-    with pytest.raises(ValueError, match="learning_starts 4800 must exceed"):
-        tune("sac", "random", out, 1, 64, n_envs=16)
+    # HER's baseline must start learning after one episode of every arm (17 x 300 here)
+    with pytest.raises(ValueError, match="learning_starts 5000 must exceed"):
+        tune("sac", "random", out, 1, 64, n_envs=17)
     assert not out.exists()  # nothing recorded: the corrected call starts afresh
 
 

@@ -57,3 +57,40 @@ def limit_blas_threads(threads: int) -> None:
 def worker_blas_threads(workers: int, cores: int) -> int:
     """The BLAS threads of each of ``workers`` processes on ``cores`` cores."""
     return max(1, cores // max(1, workers))
+
+
+def numeric_platform() -> dict[str, str]:
+    """What decides this process's floating-point results beyond the packages' versions:
+    the CPU and the kernels each BLAS chose for it, e.g. ``{"machine": "x86_64", "cpu":
+    "Intel(R) Xeon(R) Processor (GenuineIntel family 6 model 167)", "blas": "openblas
+    SkylakeX"}``.
+
+    A closed-loop episode is reproducible to the bit only where these match: OpenBLAS's
+    SkylakeX and Haswell kernels round a product differently, and a policy's episode
+    amplifies that. ``OPENBLAS_CORETYPE`` picks the kernels, so it shows here.
+    """
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:  # Linux: the first core's model, with its vendor, family and model numbers
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            fields: dict[str, str] = {}
+            for line in info:
+                if not line.strip():
+                    break
+                key, _, value = line.partition(":")
+                fields[key.strip()] = value.strip()
+        cpu = (
+            f"{fields['model name']} ({fields['vendor_id']} family {fields['cpu family']} "
+            f"model {fields['model']})"
+        )
+    except (OSError, KeyError):
+        pass
+    blas = sorted(
+        {f"{lib['internal_api']} {lib.get('architecture') or '?'}" for lib in _blas_info()}
+    )
+    return {"machine": platform.machine(), "cpu": cpu, "blas": ", ".join(blas) or "none"}
+
+
+def _blas_info() -> list[dict[str, Any]]:
+    return [lib for lib in _controller().info() if lib.get("user_api") == "blas"]

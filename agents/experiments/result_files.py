@@ -20,7 +20,7 @@ Layout (every key required unless marked optional)::
                      hyperparams, hyperparams_file, n_envs}
     episodes        [one agents.evaluation.EpisodeRecord each, errors_m included]
     summary         agents.evaluation.summarise(episodes)
-    provenance      {commit, versions, created_utc, generated_by}
+    provenance      {commit, versions, created_utc, generated_by, platform}
 
 ``protocol`` is what a board compares (:func:`protocol_mismatches`): the env id and
 version, the env's resolved arguments (every ``EnvSettings`` and ``RodConfig`` field
@@ -51,6 +51,7 @@ from typing import Any
 from agents.evaluation import EARLY_ERROR_TIME_S, SETTLE_THRESHOLD_M, EpisodeRecord, summarise
 from agents.experiments.statistics import AgentRun
 from soft_shape_envs import ENV_ID
+from soft_shape_envs.blas import numeric_platform
 from soft_shape_envs.provenance import git_commit, package_versions, write_json
 from soft_shape_envs.settings import json_ready
 from soft_shape_envs.tasks import HELDOUT_TASK
@@ -299,6 +300,7 @@ def result_document(
             "versions": package_versions(),
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "generated_by": generated_by,
+            "platform": numeric_platform(),
         },
     }
 

@@ -2,14 +2,21 @@
 the ones recorded at commit 27fbab2 (before lifts, solvers and settings were reworked).
 
 The reference file holds, per case, the actions of a few closed-loop steps with the
-default solver (OSQP). The adaptive cases run past several re-condensings, so a lost
-warm start on a rebuild changes them. Regenerate (only when a changed default is the
-point) with ``SOFTARM_RECORD_MPC_REFERENCE=1 pytest tests/agents/test_mpc_regression.py``;
-``SOFTARM_MPC_REFERENCE_BITWISE=1`` compares bitwise (on the machine that recorded it).
+default solver (OSQP), and the platform it was recorded on
+(:func:`soft_shape_envs.blas.numeric_platform`). The adaptive cases run past several
+re-condensings, so a lost warm start on a rebuild changes them. On the recording
+platform the actions must be bitwise equal; on another, within 1e-4: the first
+machine's recording (27fbab2, OpenBLAS Haswell kernels) and today's code on an
+AVX-512 Xeon (SkylakeX kernels) differed by 0 in the paper-lift cases, 1.4e-6 in the
+fixed strain case and 3.1e-5 in the adaptive one (its recursive least squares carries
+the difference on), and the file was recorded again there, at 75d3a43's code.
+Regenerate (only when a changed default or a new platform is the point) with
+``SOFTARM_RECORD_MPC_REFERENCE=1 pytest tests/agents/test_mpc_regression.py``.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -23,6 +30,7 @@ from agents.koopman.edmd import KoopmanModel
 from agents.mpc.adaptive import AdaptiveKoopmanMPCAgent, AdaptiveStrainKoopmanMPCAgent
 from agents.mpc.agent import KoopmanMPCAgent
 from agents.mpc.strain_agent import StrainKoopmanMPCAgent
+from soft_shape_envs.blas import numeric_platform
 
 REFERENCE = Path(__file__).parent / "data" / "mpc_reference_actions.npz"
 CASES: dict[str, tuple[str, type[Any], str, int]] = {
@@ -55,14 +63,15 @@ def test_default_solver_actions_match_the_recorded_reference(
         name: _actions(agent_class(models[lift]), target, steps)
         for name, (lift, agent_class, target, steps) in CASES.items()
     }
+    platform = json.dumps(numeric_platform(), sort_keys=True)
     if os.environ.get("SOFTARM_RECORD_MPC_REFERENCE"):
-        np.savez(REFERENCE, **recorded)
+        np.savez(REFERENCE, **recorded, platform=np.array(platform))
         pytest.skip(f"recorded {REFERENCE}")
     with np.load(REFERENCE) as reference:
-        assert sorted(reference.files) == sorted(CASES)
+        assert sorted(reference.files) == sorted([*CASES, "platform"])
+        same_platform = str(reference["platform"]) == platform
         for name, actions in recorded.items():
-            # 1e-6 leaves room for another BLAS; on the machine that recorded it, bitwise
-            if os.environ.get("SOFTARM_MPC_REFERENCE_BITWISE"):
+            if same_platform:
                 np.testing.assert_array_equal(actions, reference[name], err_msg=name)
-            np.testing.assert_allclose(actions, reference[name], rtol=0, atol=1e-6, err_msg=name)
+            np.testing.assert_allclose(actions, reference[name], rtol=0, atol=1e-4, err_msg=name)
             assert np.abs(actions).max() > 0.05, name  # the loop did move the arm

@@ -10,10 +10,21 @@ import pytest
 
 from agents.experiments.evaluate import evaluate_agent
 from agents.experiments.result_files import board_env_kwargs, read_result
+from soft_shape_envs.blas import numeric_platform
 from soft_shape_envs.tasks import training_task
 
 ROOT = Path(__file__).resolve().parents[2]
 BOARD = ROOT / "results" / "leaderboard"
+
+
+def require_its_platform(document: dict) -> None:
+    """Skip unless this process runs on the platform the file was made on: episodes are
+    bitwise equal only there (docs/protocol.md: PPO's final errors moved by up to a
+    third between two CPUs' BLAS kernels). A file without a platform predates the
+    record and counts as another platform."""
+    recorded = document["provenance"].get("platform")
+    if recorded != numeric_platform():
+        pytest.skip(f"made on {recorded}, this machine is {numeric_platform()}: re-make it here")
 
 
 STUDENTS = sorted((ROOT / "policies" / "distilled").glob("*.npz"))
@@ -35,6 +46,7 @@ def test_a_published_student_reproduces_its_board_episodes(student: Path) -> Non
     """Its C episode and the first 3 of its 20 held-out targets, bit for bit."""
     for task, count in (("C", 1), ("heldout", 3)):
         submitted = read_result(BOARD / "submitted" / "distilled" / task / f"{student.name}.json")
+        require_its_platform(submitted)
         env_kwargs = board_env_kwargs(task, {})
         target = env_kwargs.pop("target")
         for episode in submitted["episodes"][:count]:
@@ -51,6 +63,15 @@ task>/seed_<n>/`` (the goal task's run is ``random``, its row the held-out targe
 RESULT_FILES = sorted(PUBLISHED.glob("*/*/seed_*.json"))
 
 
+def test_every_published_result_file_records_the_platform_it_was_made_on() -> None:
+    """So the bitwise checks below run wherever a file was made, and say why elsewhere."""
+    files = [*RESULT_FILES, *(BOARD / "submitted" / "distilled").glob("*/*.json")]
+    assert len(files) >= len(RESULT_FILES) + 4 * len(STUDENTS)
+    for path in files:
+        platform = read_result(path)["provenance"].get("platform")
+        assert platform is not None and set(platform) == {"machine", "cpu", "blas"}, path
+
+
 def test_every_published_rl_policy_has_its_result_file() -> None:
     assert RESULT_FILES, f"no published RL policy result file below {PUBLISHED}"
     folders = sorted((ROOT / "policies").glob("*/*/seed_*"))
@@ -64,6 +85,7 @@ def test_every_published_rl_policy_has_its_result_file() -> None:
 @pytest.mark.parametrize("path", RESULT_FILES, ids=lambda p: "/".join(p.parts[-3:]))
 def test_a_published_rl_policy_reproduces_its_result_file(path: Path) -> None:
     published = read_result(path)
+    require_its_platform(published)
     algo, task, run = path.parts[-3], path.parts[-2], path.stem
     folder = ROOT / "policies" / algo / training_task(task) / run
     assert published["run"]["source"].endswith(f"policies/{algo}/{folder.parts[-2]}/{run}")

@@ -384,6 +384,11 @@ def test_an_rl_runs_file_gives_the_number_the_board_gets_itself(
     relabelled = read_result(tmp_path / "labelled" / "ppo@long" / "C" / "seed_0.json")
     assert relabelled["agent"]["name"] == "ppo@long"
     assert relabelled["summary"]["final_error_m"] == document["summary"]["final_error_m"]
+    beside = [*board, "--out", str(tmp_path / "beside"), "--agent", f"ppo={runs}"]
+    assert main([*beside, "--results", str(tmp_path / "labelled")]) == 0
+    rows = json.loads((tmp_path / "beside" / "leaderboard.json").read_text())["rows"]
+    ranked = {r["agent"]: r["final_error_m"] for r in rows}
+    assert ranked["ppo@long"] == ranked["ppo"] == own["ppo"]["final_error_m"]
     with pytest.raises(SystemExit):
         main([*labelled[:2], "ppo@", *labelled[3:], str(tmp_path / "bad"), *small])
     assert "the label after '@' must be letters" in capsys.readouterr().err

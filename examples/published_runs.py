@@ -62,10 +62,12 @@ BEST_SEEDS = {
     ("sac", "S"): 2,
     ("sac", "U"): 4,
     ("sac", "tip"): 0,
-    ("sac", "random"): 0,
+    ("sac", "random"): 1,
+    ("sac@600k", "tip"): 1,
 }
 """The seed of each published row with the lowest final error (results/leaderboard at
-10e085c); ``sac``/``random`` is the goal task's one HER run."""
+10e085c); for the rows still being trained (the goal task's tuned HER and the tip
+task's ``sac@600k``), their first seed retrained, until the row has its 5."""
 
 
 def planned(best: bool) -> list[tuple[str, str, int]]:

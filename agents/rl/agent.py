@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import copy
 import pickle
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -204,13 +205,37 @@ class RLAgent:
             normalised = self.obs_normalizer.normalize_obs(obs)
             assert isinstance(normalised, dict)
             obs = normalised
-        action, state = self.model.predict(
-            obs,  # type: ignore[arg-type]
-            state=state,
-            episode_start=episode_start,
-            deterministic=deterministic,
-        )
+        with _torch_threads(PREDICT_TORCH_THREADS):
+            action, state = self.model.predict(
+                obs,  # type: ignore[arg-type]
+                state=state,
+                episode_start=episode_start,
+                deterministic=deterministic,
+            )
         return np.asarray(action, dtype=np.float32), state
+
+
+PREDICT_TORCH_THREADS = 1
+"""torch's intra-op threads for a prediction. Fixed, so an episode does not depend on
+the machine's core count or on what else set torch's threads in the process: a SAC tip
+episode ended 0.0519109607 m off with 1 thread and 0.0519109495 m with 2 on the same
+machine (its matrix products split across threads round differently). The policy's
+small MLP gains nothing from more."""
+
+
+@contextmanager
+def _torch_threads(threads: int) -> Iterator[None]:
+    import torch
+
+    before = torch.get_num_threads()
+    if before == threads:
+        yield
+        return
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def __getattr__(name: str) -> Any:

@@ -97,3 +97,27 @@ def test_a_published_rl_policy_reproduces_its_result_file(path: Path) -> None:
                                    env_kwargs=env_kwargs)  # fmt: skip
         assert evaluated["final_error_m"] == episode["final_error_m"]
         assert evaluated["episodes_detail"][0]["errors_m"] == episode["errors_m"]
+
+
+def test_a_policys_episode_does_not_depend_on_torchs_threads() -> None:
+    """RLAgent predicts on one torch thread whatever the process set, so a file made in
+    a fresh process reproduces inside a test suite that changed the thread count."""
+    import torch
+
+    path = PUBLISHED / "sac" / "tip" / "seed_0.json"
+    published = read_result(path)
+    require_its_platform(published)
+    env_kwargs = board_env_kwargs("tip", {})
+    target = env_kwargs.pop("target")
+    before = torch.get_num_threads()
+    finals = []
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        try:
+            evaluated = evaluate_agent("sac", target, model=ROOT / "policies/sac/tip/seed_0",
+                                       env_kwargs=env_kwargs)  # fmt: skip
+            assert torch.get_num_threads() == threads  # restored after each prediction
+        finally:
+            torch.set_num_threads(before)
+        finals.append(evaluated["final_error_m"])
+    assert finals == [published["summary"]["final_error_m"]] * 2

@@ -86,11 +86,6 @@ def numeric_platform() -> dict[str, str]:
         )
     except (OSError, KeyError):
         pass
-    blas = sorted(
-        {f"{lib['internal_api']} {lib.get('architecture') or '?'}" for lib in _blas_info()}
-    )
+    libraries = _controller().select(user_api="blas").info()
+    blas = sorted({f"{lib['internal_api']} {lib.get('architecture') or '?'}" for lib in libraries})
     return {"machine": platform.machine(), "cpu": cpu, "blas": ", ".join(blas) or "none"}
-
-
-def _blas_info() -> list[dict[str, Any]]:
-    return [lib for lib in _controller().info() if lib.get("user_api") == "blas"]

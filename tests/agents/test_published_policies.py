@@ -10,6 +10,7 @@ import pytest
 
 from agents.experiments.evaluate import evaluate_agent
 from agents.experiments.result_files import board_env_kwargs, read_result
+from agents.registry import make_agent
 from soft_shape_envs.blas import numeric_platform
 from soft_shape_envs.tasks import training_task
 
@@ -109,15 +110,21 @@ def test_a_policys_episode_does_not_depend_on_torchs_threads() -> None:
     require_its_platform(published)
     env_kwargs = board_env_kwargs("tip", {})
     target = env_kwargs.pop("target")
+    policy = ROOT / "policies" / "sac" / "tip" / "seed_0"
     before = torch.get_num_threads()
     finals = []
-    for threads in (1, 2):
-        torch.set_num_threads(threads)
-        try:
-            evaluated = evaluate_agent("sac", target, model=ROOT / "policies/sac/tip/seed_0",
-                                       env_kwargs=env_kwargs)  # fmt: skip
-            assert torch.get_num_threads() == threads  # restored after each prediction
-        finally:
-            torch.set_num_threads(before)
-        finals.append(evaluated["final_error_m"])
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            evaluated = evaluate_agent("sac", target, model=policy, env_kwargs=env_kwargs)
+            finals.append(evaluated["final_error_m"])
+        # a prediction leaves the process's count as it found it (the physics' numba
+        # threads may change torch's between steps, as they share the OpenMP runtime)
+        agent = make_agent("sac", policy)
+        observation = agent.observation_space.sample()
+        torch.set_num_threads(2)
+        agent.predict(observation, deterministic=True)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
     assert finals == [published["summary"]["final_error_m"]] * 2

@@ -352,6 +352,19 @@ def test_the_learning_curves_table_has_every_filed_run_with_its_numbers() -> Non
         macros.learning_curves_table("Z", 100000)
 
 
+def test_the_training_budget_table_sums_each_rows_wall_clock() -> None:
+    folder = ROOT / "results/leaderboard/submitted"
+    [header, _, *lines] = macros.training_budget_table().splitlines()
+    rows = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): line for line in lines}
+    for (row, task), line in rows.items():
+        documents = [json.loads(f.read_text()) for f in folder.glob(f"{row}/{task}/*.json")]
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert int(cells[3]) == len(documents) > 0
+        total_h = sum(d["training"]["wall_clock_s"] for d in documents) / 3600
+        assert cells[6] == f"{total_h:.2f}"
+    assert len(rows) == len({f.parent for f in folder.glob("*/*/*.json")})
+
+
 def test_the_discretisation_is_first_order() -> None:
     """The committed discretisation check: each doubling of the elements halves the
     letters' distance from the fine-rod limit, and the simulated steady state is the

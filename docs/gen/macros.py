@@ -771,6 +771,44 @@ def learning_curves_table(
 
 
 @macro
+def training_budget_table(path: str = "results/leaderboard/submitted") -> str:
+    """Where the training budget of the result files under ``path`` went: per row and
+    task, its runs, each run's samples (env steps, identification samples or expert
+    labels) and the median and total training wall-clock of its runs. A training that
+    serves several rows (one student ranked on every task, a checkpoint ranked as a
+    shorter budget's run) is on each of their lines, so the lines do not add up."""
+    from statistics import median
+
+    from soft_shape_envs.tables import markdown_table
+
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for file in sorted((ROOT / path).glob("*/*/*.json")):
+        document = load_json(str(file.relative_to(ROOT)))
+        groups.setdefault((file.parent.parent.name, file.parent.name), []).append(document)
+    if not groups:
+        raise MacroError(f"{path}: no result file <row>/<task>/<run>.json")
+    table = []
+    for (row, task), documents in groups.items():
+        clocks = [d["training"]["wall_clock_s"] for d in documents]
+        known = [c for c in clocks if c is not None]
+        samples = sorted({d["training"]["samples"] for d in documents})
+        kind = documents[0]["training"]["samples_kind"]
+        table.append(
+            [
+                row,
+                task,
+                documents[0]["agent"]["family"],
+                len(documents),
+                f"{', '.join(f'{n:,}' for n in samples)} {kind}" if samples != [None] else "-",
+                f"{median(known) / 60:.0f}" if known else "-",
+                f"{sum(known) / 3600:.2f}" if known else "-",
+            ]
+        )
+    header = ["row", "task", "family", "runs", "samples per run", "median [min]", "total [h]"]
+    return markdown_table(header, table, ["left"] * 3 + ["right"] * 4)
+
+
+@macro
 def distilled_table(path: str = "results/leaderboard/submitted/distilled") -> str:
     """The published distilled students (``policies/distilled/*.npz``), one row each from
     their result files: the final error [cm] on the held-out targets (IQM, mean and

@@ -453,4 +453,51 @@ def submitted_runs(
         if key in runs:
             raise ResultFileError(f"{path}: run {key} is also in {runs[key][0]}")
         runs[key] = (path, run)
+    check_row_configurations(list(runs.values()))
     return list(runs.values())
+
+
+BUDGET_TOLERANCE = 0.01
+"""Relative spread of training samples a row's runs may have: one budget, whose last
+rollout or resume ends a few thousand env steps past it (PPO at 1M: 1,003,520 and
+1,003,664)."""
+
+
+def row_configuration(run: AgentRun) -> tuple[str, int | None] | None:
+    """What a row's trained runs must share: their hyperparameters' digest and arm
+    count (None: the run records no hyperparameters, a Koopman or plugin run)."""
+    from agents.rl.hyperparams import hyperparams_digest
+
+    if run.hyperparams is None:
+        return None
+    return hyperparams_digest(run.hyperparams)[:12], run.n_envs
+
+
+def check_row_configurations(submitted: Sequence[tuple[Path, AgentRun]]) -> None:
+    """Refuse the submitted runs of one row (agent and task) that trained with other
+    hyperparameters, arm counts or budgets than each other, like the board refuses its
+    own run folders' (its spread would mix configurations with seeds).
+
+    Raises:
+        ResultFileError: naming the field, both values and both files.
+    """
+    rows: dict[tuple[str, str], list[tuple[Path, AgentRun]]] = {}
+    for path, run in submitted:
+        rows.setdefault((run.agent, run.task), []).append((path, run))
+    for (agent, task), members in rows.items():
+        (first_path, first), *others = members
+        for path, run in others:
+            where = f"{path} and {first_path} (the {agent} row on {task})"
+            if row_configuration(run) != row_configuration(first):
+                expected, found = row_configuration(first), row_configuration(run)
+                raise ResultFileError(
+                    f"training: hyperparameters x arms {expected} and {found} in {where}; "
+                    "rank each configuration as a row of its own (--agent NAME@LABEL)"
+                )
+            samples = [r.training_samples for r in (first, run)]
+            if None not in samples and max(samples) > min(samples) * (1 + BUDGET_TOLERANCE):
+                kind = run.training_samples_kind
+                raise ResultFileError(
+                    f"training.samples: {samples[1]:,} and {samples[0]:,} {kind} in {where}; "
+                    "rank each budget as a row of its own (--agent NAME@LABEL)"
+                )

@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -392,3 +393,24 @@ def test_an_rl_runs_file_gives_the_number_the_board_gets_itself(
     with pytest.raises(SystemExit):
         main([*labelled[:2], "ppo@", *labelled[3:], str(tmp_path / "bad"), *small])
     assert "the label after '@' must be letters" in capsys.readouterr().err
+
+    # a row's filed runs share one configuration, as its run folders must: the same
+    # file as seed_1 with another n_steps, then with twice the budget, is refused
+    mixed = tmp_path / "mixed" / "ppo" / "C"
+    mixed.mkdir(parents=True)
+    shutil.copy(files / "ppo" / "C" / "seed_0.json", mixed / "seed_0.json")
+    for edit, message in [
+        ({"hyperparams": {**training["hyperparams"], "n_steps": 64}}, "training: hyperparameters"),
+        ({"samples": 128}, "training.samples: 128 and 64 env steps in "),
+        ({"samples": 64}, None),
+    ]:
+        other = copy.deepcopy(document)
+        other["run"].update(id="seed_1", seeds=[1])
+        other["training"].update(edit)
+        (mixed / "seed_1.json").write_text(json.dumps(other))
+        out = ["--out", str(tmp_path / "mixed_board"), "--results", str(tmp_path / "mixed")]
+        assert main([*board, *out]) == (0 if message is None else 2)
+        if message is not None:
+            assert message in capsys.readouterr().err
+    rows = json.loads((tmp_path / "mixed_board" / "leaderboard.json").read_text())["rows"]
+    assert [r["runs"] for r in rows if r["agent"] == "ppo"] == [2]

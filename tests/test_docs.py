@@ -332,24 +332,27 @@ def test_prose_numbers_are_read_from_their_files() -> None:
 
 
 def test_the_learning_curves_table_has_every_filed_run_with_its_numbers() -> None:
-    """Each result file of the task is a line: its curve at the marks, its final error."""
+    """Each result file of the tasks is a line: at each mark the last evaluation since the
+    previous one, then its final error."""
     folder = ROOT / "results/leaderboard/submitted"
-    files = sorted(folder.glob("*/tip/seed_*.json"))
-    assert files, "no filed tip run"
-    [header, _, *lines] = macros.learning_curves_table("tip", 100000).splitlines()
+    files = sorted(f for task in ("tip", "C") for f in folder.glob(f"*/{task}/seed_*.json"))
+    assert files, "no filed tip or C run"
+    every = 100000
+    [header, _, *lines] = macros.learning_curves_table("tip,C", every).splitlines()
     assert len(lines) == len(files)
-    marks = [cell.strip() for cell in header.strip("|").split("|")][2:-2]
+    marks = [cell.strip() for cell in header.strip("|").split("|")][3:-2]
     for file, line in zip(files, lines, strict=True):
         document = json.loads(file.read_text())
         cells = [cell.strip() for cell in line.strip("|").split("|")]
-        assert cells[:2] == [file.parent.parent.name, file.stem]
+        assert cells[:3] == [file.parent.parent.name, file.parent.name, file.stem]
         assert cells[-2] == f"{document['summary']['final_error_m'] * 100:.2f}"
-        curve = {p["env_steps"]: p["final_error_m"] for p in document["training"]["learning_curve"]}
-        for mark, cell in zip(marks, cells[2:-2], strict=True):
+        curve = document["training"]["learning_curve"]
+        for mark, cell in zip(marks, cells[3:-2], strict=True):
             steps = int(mark.removesuffix("k")) * 1000
-            assert cell == ("-" if steps not in curve else f"{curve[steps] * 100:.1f}")
-    with pytest.raises(macros.MacroError, match="no result file <row>/Z/seed_<n>.json"):
-        macros.learning_curves_table("Z", 100000)
+            seen = [p["final_error_m"] for p in curve if steps - every < p["env_steps"] <= steps]
+            assert cell == (f"{seen[-1] * 100:.1f}" if seen else "-")
+    with pytest.raises(macros.MacroError, match="no result file <row>/<Z>/seed_<n>.json"):
+        macros.learning_curves_table("Z", every)
 
 
 def test_the_training_budget_table_sums_each_rows_wall_clock() -> None:

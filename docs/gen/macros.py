@@ -733,41 +733,49 @@ def published_policies_table(
 
 @macro
 def learning_curves_table(
-    task: str, every: int, path: str = "results/leaderboard/submitted", rows: str = ""
+    tasks: str, every: int, path: str = "results/leaderboard/submitted", rows: str = ""
 ) -> str:
-    """The learning curves of the result files ``path/<row>/<task>/seed_<n>.json`` (the
-    rows named in ``rows``, comma-separated, or every row): one line per run, its
-    evaluation error [cm] every ``every`` env steps (the training-time evaluations of
-    ``training.learning_curve``), its final error by the board's protocol and its
-    training wall-clock."""
+    """The learning curves of the result files ``path/<row>/<task>/seed_<n>.json`` of
+    ``tasks`` (comma-separated) and of the rows named in ``rows`` (comma-separated; empty:
+    every row): one line per run, its evaluation error [cm] at every ``every`` env steps
+    (the last training-time evaluation of ``training.learning_curve`` at or before the
+    mark and after the previous one; - if none), its final error by the board's protocol
+    and its training wall-clock."""
     from soft_shape_envs.tables import markdown_table
 
     wanted = {name for name in rows.split(",") if name}
     files = sorted(
         file
+        for task in tasks.split(",")
         for file in (ROOT / path).glob(f"*/{task}/seed_*.json")
         if not wanted or file.parent.parent.name in wanted
     )
     if not files:
-        raise MacroError(f"{path}: no result file <row>/{task}/seed_<n>.json of rows {rows!r}")
+        raise MacroError(f"{path}: no result file <row>/<{tasks}>/seed_<n>.json of rows {rows!r}")
     documents = [load_json(str(file.relative_to(ROOT))) for file in files]
     last = max(point["env_steps"] for d in documents for point in d["training"]["learning_curve"])
     marks = list(range(every, last + 1, every))
     table = []
     for file, document in zip(files, documents, strict=True):
-        curve = {p["env_steps"]: p["final_error_m"] for p in document["training"]["learning_curve"]}
+        curve = document["training"]["learning_curve"]
+        cells = []
+        for mark in marks:
+            seen = [p for p in curve if mark - every < p["env_steps"] <= mark]
+            cells.append(f"{seen[-1]['final_error_m'] * 100:.1f}" if seen else "-")
         wall_clock_s = document["training"]["wall_clock_s"]
         table.append(
             [
                 file.parent.parent.name,
+                file.parent.name,
                 file.stem,
-                *("-" if curve.get(m) is None else f"{curve[m] * 100:.1f}" for m in marks),
+                *cells,
                 f"{document['summary']['final_error_m'] * 100:.2f}",
                 "-" if wall_clock_s is None else f"{wall_clock_s:,.0f}",
             ]
         )
-    header = ["row", "run", *(f"{m // 1000}k" for m in marks), "final [cm]", "training [s]"]
-    return markdown_table(header, table, ["left"] * 2 + ["right"] * (len(header) - 2))
+    header = ["row", "task", "run", *(f"{m // 1000}k" for m in marks)]
+    header += ["final [cm]", "training [s]"]
+    return markdown_table(header, table, ["left"] * 3 + ["right"] * (len(header) - 3))
 
 
 @macro

@@ -494,10 +494,12 @@ def check_row_configurations(submitted: Sequence[tuple[Path, AgentRun]]) -> None
                     f"training: hyperparameters x arms {expected} and {found} in {where}; "
                     "rank each configuration as a row of its own (--agent NAME@LABEL)"
                 )
-            samples = [r.training_samples for r in (first, run)]
-            if None not in samples and max(samples) > min(samples) * (1 + BUDGET_TOLERANCE):
+            theirs, its = first.training_samples, run.training_samples
+            if theirs is None or its is None:
+                continue
+            if max(theirs, its) > min(theirs, its) * (1 + BUDGET_TOLERANCE):
                 kind = run.training_samples_kind
                 raise ResultFileError(
-                    f"training.samples: {samples[1]:,} and {samples[0]:,} {kind} in {where}; "
+                    f"training.samples: {its:,} and {theirs:,} {kind} in {where}; "
                     "rank each budget as a row of its own (--agent NAME@LABEL)"
                 )

@@ -486,10 +486,11 @@ def check_row_configurations(submitted: Sequence[tuple[Path, AgentRun]]) -> None
         rows.setdefault((run.agent, run.task), []).append((path, run))
     for (agent, task), members in rows.items():
         (first_path, first), *others = members
+        expected = row_configuration(first)
         for path, run in others:
             where = f"{path} and {first_path} (the {agent} row on {task})"
-            if row_configuration(run) != row_configuration(first):
-                expected, found = row_configuration(first), row_configuration(run)
+            found = row_configuration(run)
+            if found != expected:
                 raise ResultFileError(
                     f"training: hyperparameters x arms {expected} and {found} in {where}; "
                     "rank each configuration as a row of its own (--agent NAME@LABEL)"

@@ -799,7 +799,7 @@ def training_budget_table(path: str = "results/leaderboard/submitted") -> str:
     for (row, task), documents in groups.items():
         clocks = [d["training"]["wall_clock_s"] for d in documents]
         known = [c for c in clocks if c is not None]
-        samples = sorted({d["training"]["samples"] for d in documents})
+        samples = sorted({d["training"]["samples"] for d in documents} - {None})
         kind = documents[0]["training"]["samples_kind"]
         table.append(
             [
@@ -807,7 +807,7 @@ def training_budget_table(path: str = "results/leaderboard/submitted") -> str:
                 task,
                 documents[0]["agent"]["family"],
                 len(documents),
-                f"{', '.join(f'{n:,}' for n in samples)} {kind}" if samples != [None] else "-",
+                f"{', '.join(f'{n:,}' for n in samples)} {kind}" if samples else "-",
                 f"{median(known) / 60:.0f}" if known else "-",
                 f"{sum(known) / 3600:.2f}" if known else "-",
             ]

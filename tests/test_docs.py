@@ -368,6 +368,32 @@ def test_the_training_budget_table_sums_each_rows_wall_clock() -> None:
     assert len(rows) == len({f.parent for f in folder.glob("*/*/*.json")})
 
 
+def test_the_split_comparison_has_each_goal_run_on_both_splits(tmp_path: Path) -> None:
+    """One line per goal-task run with a training-split file and a held-out result file:
+    the IQM, mean and worst final error [cm] of each split's episodes."""
+    train, heldout = "results/her_train_split", "results/leaderboard/submitted/sac/heldout"
+    runs = sorted(
+        f.stem for f in (ROOT / train).glob("seed_*.json") if (ROOT / heldout / f.name).is_file()
+    )
+    assert runs, "no goal-task run with both files"
+    [header, _, *lines] = macros.split_comparison_table().splitlines()
+    assert len(lines) == len(runs)
+    for run, line in zip(runs, lines, strict=True):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert cells[0] == run
+        for offset, (path, key) in enumerate(
+            ((f"{train}/{run}.json", "episodes_detail"), (f"{heldout}/{run}.json", "episodes"))
+        ):
+            errors = np.sort(
+                [e["final_error_m"] * 100 for e in json.loads((ROOT / path).read_text())[key]]
+            )
+            cut = len(errors) // 4
+            expected = [errors[cut : len(errors) - cut].mean(), errors.mean(), errors.max()]
+            assert cells[1 + 3 * offset : 4 + 3 * offset] == [f"{x:.2f}" for x in expected]
+    with pytest.raises(macros.MacroError, match="no run seed_<n> with both"):
+        macros.split_comparison_table(train=str(tmp_path), heldout=heldout)
+
+
 def test_the_discretisation_is_first_order() -> None:
     """The committed discretisation check: each doubling of the elements halves the
     letters' distance from the fine-rod limit, and the simulated steady state is the

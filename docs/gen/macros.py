@@ -853,6 +853,43 @@ def distilled_table(path: str = "results/leaderboard/submitted/distilled") -> st
     return markdown_table(header, table, ["left"] + ["right"] * 8)
 
 
+@macro
+def split_comparison_table(
+    train: str = "results/her_train_split",
+    heldout: str = "results/leaderboard/submitted/sac/heldout",
+) -> str:
+    """The goal task's runs on the two target splits, one line per run that has both
+    files: the final error [cm] (IQM, mean and worst over the episodes) on targets of
+    its training split (``softarm evaluate --json`` files ``train/seed_<n>.json``) and
+    on the 20 held-out targets (result files ``heldout/seed_<n>.json``)."""
+    from scipy import stats
+
+    from soft_shape_envs.tables import markdown_table
+
+    def errors_cm(path: str, key: str) -> list[float]:
+        return [e["final_error_m"] * 100 for e in load_json(path)[key]]
+
+    runs = sorted(
+        file.stem
+        for file in (ROOT / train).glob("seed_*.json")
+        if (ROOT / heldout / file.name).is_file()
+    )
+    if not runs:
+        raise MacroError(f"no run seed_<n> with both {train}/ and {heldout}/ files")
+    table = []
+    for run in runs:
+        cells = [run]
+        for errors in (
+            errors_cm(f"{train}/{run}.json", "episodes_detail"),
+            errors_cm(f"{heldout}/{run}.json", "episodes"),
+        ):
+            mean = sum(errors) / len(errors)
+            cells += [f"{stats.trim_mean(errors, 0.25):.2f}", f"{mean:.2f}", f"{max(errors):.2f}"]
+        table.append(cells)
+    header = ["run", "training IQM", "mean", "worst", "held-out IQM", "mean", "worst"]
+    return markdown_table(header, table, ["left"] + ["right"] * 6)
+
+
 ROBUSTNESS_GOALS = (
     ("letters, 5 mm noise (worst)", ("C", "S", "U"), ("noise 5 mm",), 0.01),
     ("held-out, 1 mm noise (worst)", "heldout", ("noise 1 mm",), 0.01),

@@ -821,8 +821,7 @@ def distilled_table(path: str = "results/leaderboard/submitted/distilled") -> st
     """The published distilled students (``policies/distilled/*.npz``), one row each from
     their result files: the final error [cm] on the held-out targets (IQM, mean and
     worst of the 20) and on the letters, the expert labels and DAgger's wall-clock."""
-    from scipy import stats
-
+    from agents.experiments.statistics import interquartile_mean
     from soft_shape_envs.tables import markdown_table
 
     heldout = sorted((ROOT / path / "heldout").glob("*.json"))
@@ -840,7 +839,7 @@ def distilled_table(path: str = "results/leaderboard/submitted/distilled") -> st
         table.append(
             [
                 file.name.removesuffix(".json"),
-                f"{stats.trim_mean(errors, 0.25):.3f}",
+                f"{interquartile_mean(errors):.3f}",
                 f"{sum(errors) / len(errors):.3f}",
                 f"{max(errors):.2f}",
                 *letters,
@@ -862,8 +861,7 @@ def split_comparison_table(
     files: the final error [cm] (IQM, mean and worst over the episodes) on targets of
     its training split (``softarm evaluate --json`` files ``train/seed_<n>.json``) and
     on the 20 held-out targets (result files ``heldout/seed_<n>.json``)."""
-    from scipy import stats
-
+    from agents.experiments.statistics import interquartile_mean
     from soft_shape_envs.tables import markdown_table
 
     def errors_cm(path: str, key: str) -> list[float]:
@@ -884,7 +882,7 @@ def split_comparison_table(
             errors_cm(f"{heldout}/{run}.json", "episodes"),
         ):
             mean = sum(errors) / len(errors)
-            cells += [f"{stats.trim_mean(errors, 0.25):.2f}", f"{mean:.2f}", f"{max(errors):.2f}"]
+            cells += [f"{interquartile_mean(errors):.2f}", f"{mean:.2f}", f"{max(errors):.2f}"]
         table.append(cells)
     header = ["run", "training IQM", "mean", "worst", "held-out IQM", "mean", "worst"]
     return markdown_table(header, table, ["left"] + ["right"] * 6)

@@ -94,9 +94,17 @@ def report_best_seeds(results: Path) -> None:
     from published_runs import BEST_SEEDS, board_task
 
     published = {(row, board_task(task)): seed for (row, task), seed in BEST_SEEDS.items()}
+    moved = 0
     for key, (seed, error) in sorted(best_seeds(results).items()):
         mark = "" if published.get(key) == seed else f"  (published: {published.get(key)})"
+        moved += bool(mark)
         print(f"best {key[0]}/{key[1]}: seed {seed}, {100 * error:.2f} cm{mark}")
+    if moved:
+        print(
+            f"{moved} rows' best seeds moved: update BEST_SEEDS, then publish them with "
+            "python examples/published_runs.py --root RUNS --best --export policies "
+            "--results results/policies"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -35,10 +35,13 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from published_runs import BEST_SEEDS, BUDGETS, board_task  # noqa: E402
+
 SUBMITTED = Path("results/leaderboard/submitted")
+ROBUSTNESS = "results/robustness/robustness.json"
 IDENT_SEEDS = (0, 1, 2, 3, 4)
-RL_ROWS = ("ppo", "sac", "sac@600k")
 
 
 def commands(ident_root: Path, results: Path, out: Path) -> dict[int, list[list[str]]]:
@@ -54,11 +57,11 @@ def commands(ident_root: Path, results: Path, out: Path) -> dict[int, list[list[
         3: [
             ["softarm", "leaderboard", "--out", str(out), "--ident-root", str(ident_root)]
             + ["--ident-seeds", *map(str, IDENT_SEEDS), "--agent", "zero", "--agent", "random"]
-            + ["--results", str(results), "--robustness", "results/robustness/robustness.json"]
+            + ["--results", str(results), "--robustness", ROBUSTNESS]
         ],
         4: [
             ["softarm", "board-page", str(out / "leaderboard.json")]
-            + ["--robustness", "results/robustness/robustness.json"]
+            + ["--robustness", ROBUSTNESS]
             + ["--screenshot", str(out / "leaderboard.png"), "--window", "1600x2400"]
             + ["--view", "open=tip:koopman-mpc-strain-fast"],
             [sys.executable, "docs/gen/readme.py"],
@@ -74,10 +77,10 @@ def identify(ident_root: Path) -> None:
 
 
 def best_seeds(results: Path) -> dict[tuple[str, str], tuple[int, float]]:
-    """Each filed RL row's seed with the lowest final error [m] (its mean over the
-    run's episodes), from its result files."""
+    """Each filed RL row's (:data:`published_runs.BUDGETS`) seed with the lowest final
+    error [m] (its mean over the run's episodes), from its result files."""
     best: dict[tuple[str, str], tuple[int, float]] = {}
-    for row in RL_ROWS:
+    for row in BUDGETS:
         for path in sorted((results / row).glob("*/seed_*.json")):
             document = json.loads(path.read_text())
             task = path.parent.name
@@ -90,9 +93,6 @@ def best_seeds(results: Path) -> dict[tuple[str, str], tuple[int, float]]:
 
 def report_best_seeds(results: Path) -> None:
     """Step 5: print where a row's best filed seed is not its published one."""
-    sys.path.insert(0, str(ROOT / "examples"))
-    from published_runs import BEST_SEEDS, board_task
-
     published = {(row, board_task(task)): seed for (row, task), seed in BEST_SEEDS.items()}
     moved = 0
     for key, (seed, error) in sorted(best_seeds(results).items()):

@@ -303,6 +303,23 @@ def test_a_changed_result_fails_the_headline_check(tmp_path: Path) -> None:
     assert "| 1.23 |" in c_line
 
 
+def test_the_headline_shows_the_run_count_of_a_row_short_of_its_runs(tmp_path: Path) -> None:
+    """A row with fewer than 5 runs is marked with its count; the zero baseline's single
+    run (deterministic: its row is complete) is not."""
+    board = json.loads((ROOT / "results/leaderboard/leaderboard.json").read_text())
+    [row] = [r for r in board["rows"] if (r["task"], r["agent"]) == ("C", "koopman-mpc-strain")]
+    row["runs"] = 3
+    (tmp_path / "leaderboard.json").write_text(json.dumps(board))
+    macros.load_json.cache_clear()
+    table = macros.headline_table(str(tmp_path / "leaderboard.json"), rl_from=None)
+    header, _, *lines = table.splitlines()
+    column = header.split(" | ").index("koopman-mpc-strain")
+    cells = {line.split(" | ")[0].strip("| "): line.split(" | ") for line in lines}
+    assert cells["C"][column].endswith(" (3)")
+    assert not cells["S"][column].endswith(")")
+    assert not any(cells[task][header.split(" | ").index("zero")].endswith(")") for task in cells)
+
+
 def test_a_macro_without_its_data_fails_the_build() -> None:
     with pytest.raises(macros.MacroError, match="no file results/missing.json"):
         macros.expand('{{ value("results/missing.json", "x") }}', "page.md")

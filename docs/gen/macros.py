@@ -260,6 +260,9 @@ def bench_table(path: str) -> str:
     return formatter(document["rows"]) + "\n"
 
 
+FULL_ROW_RUNS = 5
+"""Runs a leaderboard row has when complete (RL training seeds, identification seeds)."""
+
 PREVIOUS_RL_BOARD = "results/leaderboard_rl/leaderboard.json"
 """The board whose RL rows the headline adds until the RL runs are retrained: its runs
 are no longer on the machine that regenerates ``results/leaderboard``."""
@@ -271,7 +274,9 @@ def headline_table(
 ) -> str:
     """The front page's table: final tracking error [cm] (IQM over runs) per task and
     agent of the published leaderboard, the best of each task in bold; the agents of
-    ``rl_from``'s board that ``path``'s lacks are added as columns marked ``*``."""
+    ``rl_from``'s board that ``path``'s lacks are added as columns marked ``*``. A row
+    with fewer than :data:`FULL_ROW_RUNS` runs (a deterministic baseline's one run
+    aside) shows its count in parentheses."""
     from soft_shape_envs.tables import markdown_table
 
     rows = list(load_json(path)["rows"])
@@ -286,6 +291,11 @@ def headline_table(
         rows += [r for r in previous if r["agent"] in added]
     tasks = list(dict.fromkeys(row["task"] for row in rows))
     error = {(r["task"], r["agent"]): r["final_error_m_iqm"] for r in rows}
+    short = {
+        (r["task"], r["agent"]): r["runs"]
+        for r in rows
+        if r.get("runs", FULL_ROW_RUNS) < FULL_ROW_RUNS and r.get("family") != "baseline"
+    }
     table = []
     for task in tasks:
         present = [error[task, a] for a in agents + added if error.get((task, a)) is not None]
@@ -294,7 +304,9 @@ def headline_table(
         for agent in agents + added:
             found = error.get((task, agent))
             text = "-" if found is None else f"{found * 100:.2f}"
-            cells.append(f"**{text}**" if found == best else text)
+            text = f"**{text}**" if found == best else text
+            runs = short.get((task, agent))
+            cells.append(text if runs is None else f"{text} ({runs})")
         table.append([task, *cells])
     header = ["task", *agents, *(f"{a}*" for a in added)]
     return markdown_table(header, table, ["left"] + ["right"] * (len(agents) + len(added)))

@@ -55,19 +55,19 @@ SNAPSHOTS = {("sac", "tip"): "sac@600k"}
 """Rows whose missing runs are a longer row's runs at this row's budget."""
 BEST_SEEDS = {
     ("ppo", "C"): 0,
-    ("ppo", "S"): 0,
+    ("ppo", "S"): 1,
     ("ppo", "U"): 0,
     ("ppo", "tip"): 4,
     ("sac", "C"): 2,
     ("sac", "S"): 2,
     ("sac", "U"): 4,
-    ("sac", "tip"): 0,
-    ("sac", "random"): 1,
-    ("sac@600k", "tip"): 1,
+    ("sac", "tip"): 1,
+    ("sac", "random"): 3,
+    ("sac@600k", "tip"): 4,
 }
-"""The seed of each published row with the lowest final error (results/leaderboard at
-10e085c); for the rows still being trained (the goal task's tuned HER and the tip
-task's ``sac@600k``), their first seed retrained, until the row has its 5."""
+"""The published seed of each row: the filed run with the lowest final error
+(``results/leaderboard/submitted``; ``examples/regenerate_board.py`` prints where a
+row's best has moved), at 2026-12-18 with the rows' runs filed by then."""
 
 
 def planned(best: bool) -> list[tuple[str, str, int]]:
@@ -81,15 +81,18 @@ def planned(best: bool) -> list[tuple[str, str, int]]:
     ]
 
 
-def is_complete(folder: Path, env_steps: int) -> bool:
-    """Whether ``folder`` holds a finished run of ``env_steps`` (a shorter finished run
-    is continued: ``--resume`` with the longer budget)."""
+def is_complete(folder: Path, timesteps: int) -> bool:
+    """Whether ``folder`` holds a finished run asked for ``timesteps`` env steps (its
+    ``budget.timesteps``; PPO stops at the end of the rollout that passes it, so its
+    ``budget.env_steps`` is larger). A shorter finished run is continued: ``--resume``
+    with the longer budget."""
     record = folder / "run.json"
     if not record.is_file():
         return False
     document = json.loads(record.read_text())
-    steps = (document.get("budget") or {}).get("env_steps")
-    return document.get("status") == "complete" and steps == env_steps
+    budget = document.get("budget") or {}
+    asked = budget.get("timesteps", budget.get("env_steps"))
+    return document.get("status") == "complete" and asked == timesteps
 
 
 def train(root: Path, algo: str, task: str, seed: int, results: Path | None = None) -> None:

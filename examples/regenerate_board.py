@@ -17,7 +17,10 @@ every file the board reads, in order, then the board itself.
    those seeds').
 
 Run it with no RL training beside it: the board's ``control_ms`` columns time each
-agent's step on this machine.
+agent's step on this machine. It runs with one BLAS thread (``OPENBLAS_NUM_THREADS``,
+unless set): the identification fits' last bits depend on the thread count (here,
+fits with 1 and 2 threads differ by up to 4e-13 in a strain model's entries and 4e-9
+in the paper lift's).
 
     python examples/regenerate_board.py                # all of it
     python examples/regenerate_board.py --from 3       # from the leaderboard on
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import subprocess
 import sys
@@ -35,6 +39,10 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+# One BLAS thread, as the Makefile's targets run (before numpy loads; the commands
+# inherit it): the identification fits' last bits depend on the thread count, so the
+# models, and the episodes on them, are bitwise the published ones only with the same.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from published_runs import BEST_SEEDS, BUDGETS, board_task  # noqa: E402
@@ -67,6 +75,13 @@ def commands(ident_root: Path, results: Path, out: Path) -> dict[int, list[list[
             [sys.executable, "docs/gen/readme.py"],
         ],
     }
+
+
+def runnable(command: list[str]) -> list[str]:
+    """``command`` with ``softarm`` taken from this interpreter's environment where it has
+    one (``.venv/bin/python examples/regenerate_board.py`` without the venv on PATH)."""
+    beside = Path(sys.executable).with_name("softarm")
+    return [str(beside), *command[1:]] if command[0] == "softarm" and beside.is_file() else command
 
 
 def identify(ident_root: Path) -> None:
@@ -127,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for command in steps.get(step, []):
             print(f"step {step}: {shlex.join(command)}", flush=True)
             if not args.dry_run:
-                subprocess.run(command, check=True)
+                subprocess.run(runnable(command), check=True)
         if not args.dry_run:
             print(f"step {step} done in {time.perf_counter() - start:.0f} s", flush=True)
     return 0

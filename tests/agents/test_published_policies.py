@@ -105,12 +105,12 @@ def test_a_policys_episode_does_not_depend_on_torchs_threads() -> None:
     a fresh process reproduces inside a test suite that changed the thread count."""
     import torch
 
-    path = PUBLISHED / "sac" / "tip" / "seed_0.json"
+    [path] = (PUBLISHED / "sac" / "tip").glob("seed_*.json")
     published = read_result(path)
     require_its_platform(published)
     env_kwargs = board_env_kwargs("tip", {})
     target = env_kwargs.pop("target")
-    policy = ROOT / "policies" / "sac" / "tip" / "seed_0"
+    policy = ROOT / "policies" / "sac" / "tip" / path.stem
     before = torch.get_num_threads()
     finals = []
     try:

@@ -1,0 +1,48 @@
+"""examples/published_runs.py: which run folders count as finished runs of a row's budget
+(the campaign skips them, ``--export`` publishes them)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+from types import ModuleType
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        "published_runs", ROOT / "examples" / "published_runs.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_published_ppo_run_is_complete_at_its_rows_budget() -> None:
+    """PPO ends at the rollout past its budget (1,003,520 env steps for 1M): still the
+    1M row's run, and no other budget's."""
+    script = load_script()
+    [folder] = (ROOT / "policies" / "ppo" / "S").glob("seed_*")
+    budget = json.loads((folder / "run.json").read_text())["budget"]
+    assert budget["env_steps"] > budget["timesteps"] == script.BUDGETS["ppo"][0]
+    assert script.is_complete(folder, script.BUDGETS["ppo"][0])
+    assert not script.is_complete(folder, 2_000_000)
+
+
+def test_a_300k_checkpoint_is_not_a_600k_run_and_a_running_run_is_no_run(
+    tmp_path: Path,
+) -> None:
+    script = load_script()
+    [folder] = (ROOT / "policies" / "sac" / "tip").glob("seed_*")
+    assert script.is_complete(folder, script.BUDGETS["sac"][0])
+    assert not script.is_complete(folder, script.BUDGETS["sac@600k"][0])
+    running = tmp_path / "seed_0"
+    shutil.copytree(folder, running)
+    record = json.loads((running / "run.json").read_text())
+    (running / "run.json").write_text(json.dumps({**record, "status": "running"}))
+    assert not script.is_complete(running, script.BUDGETS["sac"][0])
+    assert not script.is_complete(tmp_path / "missing", script.BUDGETS["sac"][0])

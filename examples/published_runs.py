@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 from agents.registry import base_agent
@@ -81,6 +82,13 @@ def planned(best: bool) -> list[tuple[str, str, int]]:
     ]
 
 
+def runnable(command: list[str]) -> list[str]:
+    """``command`` with ``softarm`` taken from this interpreter's environment where it has
+    one (``.venv/bin/python examples/...`` without the venv on PATH)."""
+    beside = Path(sys.executable).with_name("softarm")
+    return [str(beside), *command[1:]] if command[0] == "softarm" and beside.is_file() else command
+
+
 def is_complete(folder: Path, timesteps: int) -> bool:
     """Whether ``folder`` holds a finished run asked for ``timesteps`` env steps (its
     ``budget.timesteps``; PPO stops at the end of the rollout that passes it, so its
@@ -106,7 +114,7 @@ def train(root: Path, algo: str, task: str, seed: int, results: Path | None = No
         source = root / longer / task / f"seed_{seed}"
         command = ["softarm", "export-policy", str(source), "--env-steps", str(BUDGETS[algo][0])]
         print(" ".join(command + ["--out", str(out)]), flush=True)
-        subprocess.run([*command, "--out", str(out)], check=True)
+        subprocess.run(runnable([*command, "--out", str(out)]), check=True)
     else:
         _train(out, algo, task, seed)
     if (
@@ -128,7 +136,7 @@ def _train(out: Path, algo: str, task: str, seed: int) -> None:
     elif resumable:
         command.append("--resume")
     print(" ".join(command), flush=True)
-    subprocess.run(command, check=True)
+    subprocess.run(runnable(command), check=True)
 
 
 def main() -> None:
@@ -158,7 +166,7 @@ def main() -> None:
     if not complete:
         raise SystemExit(f"no complete run below {args.root} to export")
     command = ["softarm", "export-policy", *map(str, complete), "--root", str(args.root)]
-    subprocess.run([*command, "--out", str(args.export), "--overwrite"], check=True)
+    subprocess.run(runnable([*command, "--out", str(args.export), "--overwrite"]), check=True)
     if args.results is not None:
         for folder in complete:
             evaluate(args.export / folder.relative_to(args.root), args.results)
@@ -177,7 +185,7 @@ def evaluate(policy: Path, results: Path, agent: str | None = None) -> None:
     command = ["softarm", "evaluate", "--agent", agent or algo, "--model", str(policy)]
     command += ["--benchmark", str(results), "--tasks", board_task(task)]
     print(" ".join(command), flush=True)
-    subprocess.run(command, check=True)
+    subprocess.run(runnable(command), check=True)
 
 
 if __name__ == "__main__":

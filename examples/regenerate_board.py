@@ -39,13 +39,14 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-# One BLAS thread, as the Makefile's targets run (before numpy loads; the commands
-# inherit it): the identification fits' last bits depend on the thread count, so the
-# models, and the episodes on them, are bitwise the published ones only with the same.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+if __name__ == "__main__":
+    # One BLAS thread, as the Makefile's targets run (before numpy loads; the commands
+    # inherit it): the identification fits' last bits depend on the thread count, so
+    # the models, and the episodes on them, are bitwise the published ones only with it.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from published_runs import BEST_SEEDS, BUDGETS, board_task  # noqa: E402
+from published_runs import BEST_SEEDS, BUDGETS, board_task, runnable  # noqa: E402
 
 SUBMITTED = Path("results/leaderboard/submitted")
 ROBUSTNESS = "results/robustness/robustness.json"
@@ -75,13 +76,6 @@ def commands(ident_root: Path, results: Path, out: Path) -> dict[int, list[list[
             [sys.executable, "docs/gen/readme.py"],
         ],
     }
-
-
-def runnable(command: list[str]) -> list[str]:
-    """``command`` with ``softarm`` taken from this interpreter's environment where it has
-    one (``.venv/bin/python examples/regenerate_board.py`` without the venv on PATH)."""
-    beside = Path(sys.executable).with_name("softarm")
-    return [str(beside), *command[1:]] if command[0] == "softarm" and beside.is_file() else command
 
 
 def identify(ident_root: Path) -> None:

@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import shutil
+import sys
 from pathlib import Path
 from types import ModuleType
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,3 +50,22 @@ def test_a_300k_checkpoint_is_not_a_600k_run_and_a_running_run_is_no_run(
     (running / "run.json").write_text(json.dumps({**record, "status": "running"}))
     assert not script.is_complete(running, script.BUDGETS["sac"][0])
     assert not script.is_complete(tmp_path / "missing", script.BUDGETS["sac"][0])
+
+
+def test_softarm_runs_from_the_interpreters_environment_or_from_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``.venv/bin/python examples/...`` with no venv on PATH runs the venv's
+    ``softarm``; an interpreter with none beside it leaves the command to PATH, and other
+    programs are left as they are."""
+    script = load_script()
+    command = ["softarm", "leaderboard", "--out", "x"]
+    venv = tmp_path / "venv" / "bin"
+    venv.mkdir(parents=True)
+    (venv / "softarm").write_text("#!/bin/sh\n")
+    os.chmod(venv / "softarm", 0o755)
+    monkeypatch.setattr(sys, "executable", str(venv / "python"))
+    assert script.runnable(command) == [str(venv / "softarm"), "leaderboard", "--out", "x"]
+    assert script.runnable(["python", "docs/gen/readme.py"]) == ["python", "docs/gen/readme.py"]
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "python"))
+    assert script.runnable(command) == command

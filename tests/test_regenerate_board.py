@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -48,19 +46,6 @@ def test_every_softarm_step_is_a_valid_command_line() -> None:
     assert [w for w in softarm[0] if w.endswith(".npz")] == [
         f"ident/models/strain_s{s}.npz" for s in range(5)
     ]
-
-
-def test_softarm_is_run_from_the_interpreters_environment() -> None:
-    """The script runs with the venv's python and no venv on PATH: its ``softarm`` is the
-    one installed beside that python; other programs are left as they are."""
-    script = load_script()
-    [resolved, *rest] = script.runnable(["softarm", "leaderboard", "--out", "x"])
-    assert rest == ["leaderboard", "--out", "x"]
-    assert Path(resolved) == Path(sys.executable).with_name("softarm")
-    assert os.access(resolved, os.X_OK)
-    assert script.runnable([sys.executable, "docs/gen/readme.py"]) == [
-        sys.executable, "docs/gen/readme.py"
-    ]  # fmt: skip
 
 
 def _file(folder: Path, row: str, task: str, seed: int, error_m: float) -> None:

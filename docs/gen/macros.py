@@ -291,10 +291,12 @@ def headline_table(
         rows += [r for r in previous if r["agent"] in added]
     tasks = list(dict.fromkeys(row["task"] for row in rows))
     error = {(r["task"], r["agent"]): r["final_error_m_iqm"] for r in rows}
+    from agents.registry import agent_family
+
     short = {
         (r["task"], r["agent"]): r["runs"]
         for r in rows
-        if r.get("runs", FULL_ROW_RUNS) < FULL_ROW_RUNS and r.get("family") != "baseline"
+        if r.get("runs", FULL_ROW_RUNS) < FULL_ROW_RUNS and agent_family(r["agent"]) != "baseline"
     }
     table = []
     for task in tasks:

@@ -3,11 +3,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -16,20 +16,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "published_runs", ROOT / "examples" / "published_runs.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_a_published_ppo_run_is_complete_at_its_rows_budget() -> None:
+def test_a_published_ppo_run_is_complete_at_its_rows_budget(
+    example_script: Callable[[str], ModuleType],
+) -> None:
     """PPO ends at the rollout past its budget (1,003,520 env steps for 1M): still the
     1M row's run, and no other budget's."""
-    script = load_script()
+    script = example_script("published_runs")
     [folder] = (ROOT / "policies" / "ppo" / "S").glob("seed_*")
     budget = json.loads((folder / "run.json").read_text())["budget"]
     assert budget["env_steps"] > budget["timesteps"] == script.BUDGETS["ppo"][0]
@@ -38,9 +30,9 @@ def test_a_published_ppo_run_is_complete_at_its_rows_budget() -> None:
 
 
 def test_a_300k_checkpoint_is_not_a_600k_run_and_a_running_run_is_no_run(
-    tmp_path: Path,
+    tmp_path: Path, example_script: Callable[[str], ModuleType]
 ) -> None:
-    script = load_script()
+    script = example_script("published_runs")
     [folder] = (ROOT / "policies" / "sac" / "tip").glob("seed_*")
     assert script.is_complete(folder, script.BUDGETS["sac"][0])
     assert not script.is_complete(folder, script.BUDGETS["sac@600k"][0])
@@ -53,12 +45,12 @@ def test_a_300k_checkpoint_is_not_a_600k_run_and_a_running_run_is_no_run(
 
 
 def test_softarm_runs_from_the_interpreters_environment_or_from_path(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, example_script: Callable[[str], ModuleType]
 ) -> None:
     """``.venv/bin/python examples/...`` with no venv on PATH runs the venv's
     ``softarm``; an interpreter with none beside it leaves the command to PATH, and other
     programs are left as they are."""
-    script = load_script()
+    script = example_script("published_runs")
     command = ["softarm", "leaderboard", "--out", "x"]
     venv = tmp_path / "venv" / "bin"
     venv.mkdir(parents=True)

@@ -4,8 +4,8 @@ final error."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -13,21 +13,11 @@ import pytest
 
 from agents.cli import build_parser
 
-ROOT = Path(__file__).resolve().parents[1]
 
-
-def load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "regenerate_board", ROOT / "examples" / "regenerate_board.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_every_softarm_step_is_a_valid_command_line() -> None:
-    script = load_script()
+def test_every_softarm_step_is_a_valid_command_line(
+    example_script: Callable[[str], ModuleType],
+) -> None:
+    script = example_script("regenerate_board")
     lines = [c for step in script.commands(Path("ident"), Path("sub"), Path("out")).values()
              for c in step]  # fmt: skip
     softarm = [line for line in lines if line[0] == "softarm"]
@@ -54,8 +44,10 @@ def _file(folder: Path, row: str, task: str, seed: int, error_m: float) -> None:
     path.write_text(json.dumps({"summary": {"final_error_m": error_m}}))
 
 
-def test_a_rows_best_seed_is_its_lowest_final_error(tmp_path: Path) -> None:
-    script = load_script()
+def test_a_rows_best_seed_is_its_lowest_final_error(
+    tmp_path: Path, example_script: Callable[[str], ModuleType]
+) -> None:
+    script = example_script("regenerate_board")
     _file(tmp_path, "ppo", "C", 0, 0.0078)
     _file(tmp_path, "ppo", "C", 3, 0.0053)
     _file(tmp_path, "ppo", "C", 4, 0.0110)

@@ -277,22 +277,19 @@ def headline_table(
     ``rl_from``'s board that ``path``'s lacks are added as columns marked ``*``. A row
     with fewer than :data:`FULL_ROW_RUNS` runs (a deterministic baseline's one run
     aside) shows its count in parentheses."""
+    from agents.registry import AGENTS, agent_family
     from soft_shape_envs.tables import markdown_table
 
     rows = list(load_json(path)["rows"])
     agents = list(dict.fromkeys(row["agent"] for row in rows if row["agent"] != "random"))
     added: list[str] = []
     if rl_from is not None and (ROOT / rl_from).is_file():
-        from agents.registry import AGENTS
-
         rl = {name for name, spec in AGENTS.items() if spec.family == "rl"}
         previous = [r for r in load_json(rl_from)["rows"] if r["agent"] in rl]
         added = [a for a in dict.fromkeys(r["agent"] for r in previous) if a not in agents]
         rows += [r for r in previous if r["agent"] in added]
     tasks = list(dict.fromkeys(row["task"] for row in rows))
     error = {(r["task"], r["agent"]): r["final_error_m_iqm"] for r in rows}
-    from agents.registry import agent_family
-
     short = {
         (r["task"], r["agent"]): r["runs"]
         for r in rows

@@ -98,8 +98,7 @@ def is_complete(folder: Path, timesteps: int) -> bool:
     if not record.is_file():
         return False
     document = json.loads(record.read_text())
-    budget = document.get("budget") or {}
-    asked = budget.get("timesteps", budget.get("env_steps"))
+    asked = (document.get("budget") or {}).get("timesteps")
     return document.get("status") == "complete" and asked == timesteps
 
 

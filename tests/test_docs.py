@@ -312,23 +312,17 @@ def test_the_headline_shows_the_run_count_of_a_row_short_of_its_runs(tmp_path: P
     (tmp_path / "leaderboard.json").write_text(json.dumps(board))
     macros.load_json.cache_clear()
     table = macros.headline_table(str(tmp_path / "leaderboard.json"), rl_from=None)
-    assert _headline_cells(table, "koopman-mpc-strain")["C"].endswith(" (3)")
-    assert not _headline_cells(table, "koopman-mpc-strain")["S"].endswith(")")
-    assert not any(cell.endswith(")") for cell in _headline_cells(table, "zero").values())
+    [rows] = macros.markdown_tables(table)
+    strain = {row["task"]: row["koopman-mpc-strain"] for row in rows}
+    assert strain["C"].endswith(" (3)")
+    assert not strain["S"].endswith(")")
+    assert not any(row["zero"].endswith(")") for row in rows)
     # a board whose rows predate their family field: the baseline is still known
     old = macros.headline_table("results/leaderboard_rl/leaderboard.json", rl_from=None)
     assert [r["runs"] for r in macros.load_json("results/leaderboard_rl/leaderboard.json")["rows"]
             if r["agent"] == "zero"] == [1] * 5  # fmt: skip
-    assert not any(cell.endswith(")") for cell in _headline_cells(old, "zero").values())
-
-
-def _headline_cells(table: str, agent: str) -> dict[str, str]:
-    """The cells of ``agent``'s column of a headline table, by task, stripped."""
-    header, _, *lines = [
-        [c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()
-    ]
-    column = header.index(agent)
-    return {line[0]: line[column] for line in lines}
+    [old_rows] = macros.markdown_tables(old)
+    assert not any(row["zero"].endswith(")") for row in old_rows)
 
 
 def test_a_macro_without_its_data_fails_the_build() -> None:
